@@ -1,0 +1,25 @@
+//! The embedded DEM kernel: Hertz–Mindlin spheres with rolling resistance in a cylindrical
+//! container, pushed by a rigid flat-bottomed cylinder, plus the penetration scene built on it.
+//!
+//! This module imports nothing from the rest of the crate (no tokio, SQLite, clap or sweep-file
+//! types), so it can become its own crate. All quantities are SI.
+
+pub mod boundaries;
+pub mod checkpoint;
+pub mod hertz_mindlin;
+pub mod neighbours;
+pub mod parallel;
+pub mod params;
+pub mod particles;
+pub mod simulation;
+pub mod timestep;
+pub mod vec3;
+
+pub use boundaries::{Intruder, IntruderLoad, IntruderPart, Wall, WallMaterial, WallShape};
+pub use params::{ContactParams, GrainMaterial, NumericsParams, RollingModel, SurfaceFriction};
+pub use particles::Particles;
+pub use simulation::{Diagnostics, KernelAbort, Simulation};
+
+/// Version of the physics model; part of every job key and checkpoint. Bump it whenever a change
+/// can alter any result bit.
+pub const MODEL_VERSION: &str = "kphi-dem-1";

@@ -1,0 +1,186 @@
+//! Linked cells plus a half Verlet list with a skin, stored as flat pair arrays in CSR order.
+//!
+//! Rows are built independently per particle and sorted by partner index, so the list depends
+//! only on the positions, never on the thread count. Each pair carries its tangential history;
+//! at a rebuild histories move to the new list by a merge on (i, j), which keeps a contact's
+//! spring across rebuilds without any hash-map iteration. The transposed index (the pairs in
+//! which a particle is the second member, in pair order) lets every particle sum its forces in a
+//! fixed order without atomics.
+
+use super::vec3::Vec3;
+use rayon::prelude::*;
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NeighbourList {
+    pub pair_first: Vec<u32>,
+    pub pair_second: Vec<u32>,
+    /// Elastic tangential force of each pair (zero when not touching).
+    pub history: Vec<Vec3>,
+    /// Pairs whose first member is i: `row_start[i]..row_start[i + 1]`.
+    pub row_start: Vec<u32>,
+    /// Pairs whose second member is i: `transposed_pairs[transposed_start[i]..transposed_start[i+1]]`.
+    pub transposed_start: Vec<u32>,
+    pub transposed_pairs: Vec<u32>,
+    pub builds: u64,
+}
+
+impl NeighbourList {
+    pub fn len(&self) -> usize {
+        self.pair_first.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pair_first.is_empty()
+    }
+
+    /// Rebuilds the list for cut-off r_i + r_j + skin, carrying histories of surviving pairs.
+    pub fn rebuild(&mut self, positions: &[Vec3], radii: &[f64], skin: f64) {
+        let n = positions.len();
+        let largest_radius = radii.iter().cloned().fold(0.0, f64::max);
+        let mut cell_size = 2.0 * largest_radius + skin;
+        let mut low = [f64::INFINITY; 3];
+        let mut high = [f64::NEG_INFINITY; 3];
+        for p in positions {
+            for k in 0..3 {
+                low[k] = low[k].min(p[k]);
+                high[k] = high[k].max(p[k]);
+            }
+        }
+        if n == 0 {
+            low = [0.0; 3];
+            high = [0.0; 3];
+        }
+        // Keep the grid at most ~4 cells per particle even if a grain escaped far away.
+        let mut dims = [1usize; 3];
+        loop {
+            let mut total = 1usize;
+            for k in 0..3 {
+                dims[k] = (((high[k] - low[k]) / cell_size).floor() as usize + 1).max(1);
+                total = total.saturating_mul(dims[k]);
+            }
+            if total <= 4 * n.max(16) {
+                break;
+            }
+            cell_size *= 1.5;
+        }
+        let cell_of = |p: &Vec3| -> [usize; 3] {
+            let mut c = [0usize; 3];
+            for k in 0..3 {
+                c[k] = (((p[k] - low[k]) / cell_size) as usize).min(dims[k] - 1);
+            }
+            c
+        };
+        let linear = |c: [usize; 3]| (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+        let n_cells = dims[0] * dims[1] * dims[2];
+        let particle_cell: Vec<u32> = positions.par_iter().map(|p| linear(cell_of(p)) as u32).collect();
+        let mut cell_start = vec![0u32; n_cells + 1];
+        for &c in &particle_cell {
+            cell_start[c as usize + 1] += 1;
+        }
+        for c in 0..n_cells {
+            cell_start[c + 1] += cell_start[c];
+        }
+        let mut fill = cell_start.clone();
+        let mut cell_members = vec![0u32; n];
+        for (i, &c) in particle_cell.iter().enumerate() {
+            cell_members[fill[c as usize] as usize] = i as u32;
+            fill[c as usize] += 1;
+        }
+
+        let rows: Vec<Vec<u32>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let p = positions[i];
+                let c = cell_of(&p);
+                let mut row = Vec::new();
+                for cz in c[2].saturating_sub(1)..=(c[2] + 1).min(dims[2] - 1) {
+                    for cy in c[1].saturating_sub(1)..=(c[1] + 1).min(dims[1] - 1) {
+                        for cx in c[0].saturating_sub(1)..=(c[0] + 1).min(dims[0] - 1) {
+                            let cell = linear([cx, cy, cz]);
+                            for &j in &cell_members[cell_start[cell] as usize..cell_start[cell + 1] as usize] {
+                                if (j as usize) <= i {
+                                    continue;
+                                }
+                                let q = positions[j as usize];
+                                let cutoff = radii[i] + radii[j as usize] + skin;
+                                let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < cutoff * cutoff {
+                                    row.push(j);
+                                }
+                            }
+                        }
+                    }
+                }
+                row.sort_unstable();
+                row
+            })
+            .collect();
+
+        let total: usize = rows.iter().map(|r| r.len()).sum();
+        let mut pair_first = Vec::with_capacity(total);
+        let mut pair_second = Vec::with_capacity(total);
+        let mut row_start = Vec::with_capacity(n + 1);
+        row_start.push(0u32);
+        for (i, row) in rows.iter().enumerate() {
+            for &j in row {
+                pair_first.push(i as u32);
+                pair_second.push(j);
+            }
+            row_start.push(pair_first.len() as u32);
+        }
+        // Carry histories: both lists are sorted by (first, second).
+        let mut history = vec![[0.0; 3]; total];
+        let mut old = 0usize;
+        for p in 0..total {
+            let key = (pair_first[p], pair_second[p]);
+            while old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) < key {
+                old += 1;
+            }
+            if old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) == key {
+                history[p] = self.history[old];
+            }
+        }
+        let mut transposed_start = vec![0u32; n + 1];
+        for &j in &pair_second {
+            transposed_start[j as usize + 1] += 1;
+        }
+        for i in 0..n {
+            transposed_start[i + 1] += transposed_start[i];
+        }
+        let mut fill = transposed_start.clone();
+        let mut transposed_pairs = vec![0u32; total];
+        for (p, &j) in pair_second.iter().enumerate() {
+            transposed_pairs[fill[j as usize] as usize] = p as u32;
+            fill[j as usize] += 1;
+        }
+        self.pair_first = pair_first;
+        self.pair_second = pair_second;
+        self.history = history;
+        self.row_start = row_start;
+        self.transposed_start = transposed_start;
+        self.transposed_pairs = transposed_pairs;
+        self.builds += 1;
+    }
+
+    /// Renumbers pairs after particles were removed (`new_index[i]` = None for removed ones).
+    /// Keeps the order, so rows stay sorted; the caller rebuilds before the next force pass.
+    pub fn remap(&mut self, new_index: &[Option<u32>]) {
+        let mut first = Vec::new();
+        let mut second = Vec::new();
+        let mut history = Vec::new();
+        for p in 0..self.len() {
+            if let (Some(a), Some(b)) =
+                (new_index[self.pair_first[p] as usize], new_index[self.pair_second[p] as usize])
+            {
+                first.push(a);
+                second.push(b);
+                history.push(self.history[p]);
+            }
+        }
+        self.pair_first = first;
+        self.pair_second = second;
+        self.history = history;
+        self.row_start.clear();
+        self.transposed_start.clear();
+        self.transposed_pairs.clear();
+    }
+}

@@ -1,0 +1,803 @@
+//! The time-stepping core: velocity Verlet for translation and rotation, the pair pass, the
+//! per-grain gather (pairs, walls, intruder, rolling resistance) and the typed aborts.
+//!
+//! One step:
+//! 1. half kick + drift (parallel per grain); largest displacement since the last build;
+//! 2. the intruder moves to start + v·(steps since start)·dt (time is step × dt, never summed);
+//! 3. neighbour rebuild when the largest displacement exceeds half the skin;
+//! 4. pair pass (parallel per pair, one writer per pair): force and history of each contact;
+//! 5. gather (parallel per grain): its pairs in CSR order, then its transposed pairs, then walls,
+//!    the intruder and the rolling torque, then the second half kick;
+//! 6. fixed-chunk reductions for the intruder load and the diagnostics.
+//!
+//! Every sum over grains is in a fixed order, so states are bitwise identical for any number
+//! of threads.
+
+use super::boundaries::{Intruder, IntruderLoad, IntruderPart, Wall, WallMaterial};
+use super::hertz_mindlin::{hertz_mindlin, rotate_history, ContactProperties};
+use super::neighbours::NeighbourList;
+use super::parallel::{deterministic_sum, DisjointSlice, REDUCTION_CHUNK};
+use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
+use super::particles::Particles;
+use super::vec3::{self, Vec3};
+use rayon::prelude::*;
+
+/// Why a run stopped early. The step loop never panics on bad numbers; it returns one of these.
+#[derive(Clone, Debug, PartialEq)]
+pub enum KernelAbort {
+    NonFinite { step: u64, particle_id: u32 },
+    Overlap { step: u64, particle_id: u32, overlap_fraction: f64 },
+    Speed { step: u64, particle_id: u32, speed: f64 },
+    EnergyJump { step: u64, kinetic_before: f64, kinetic_after: f64 },
+}
+
+impl std::fmt::Display for KernelAbort {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            KernelAbort::NonFinite { step, particle_id } => {
+                write!(f, "non-finite state at step {step}, grain {particle_id}")
+            }
+            KernelAbort::Overlap { step, particle_id, overlap_fraction } => write!(
+                f,
+                "overlap {:.3} of the radius at step {step}, grain {particle_id} (limit set by max_overlap_fraction)",
+                overlap_fraction
+            ),
+            KernelAbort::Speed { step, particle_id, speed } => {
+                write!(f, "grain {particle_id} reached {speed:.3e} m/s at step {step}")
+            }
+            KernelAbort::EnergyJump { step, kinetic_before, kinetic_after } => write!(
+                f,
+                "kinetic energy jumped from {kinetic_before:.3e} J to {kinetic_after:.3e} J by step {step}"
+            ),
+        }
+    }
+}
+
+/// Running maxima and last-step counts, for reports and warnings.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Largest overlap / smaller radius seen so far.
+    pub max_overlap_fraction: f64,
+    /// Largest dt·√(k/m_eff) over contacts seen so far (normal and tangential–rotational).
+    pub max_stiffness_number: f64,
+    pub contacts_last_step: u64,
+    pub sliding_last_step: u64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct PairOutput {
+    /// Force on the pair's first grain.
+    pub force: Vec3,
+    /// n × F_t (torques follow with each grain's lever).
+    pub moment: Vec3,
+    pub elastic_normal_force: f64,
+    pub overlap: f64,
+}
+
+/// The prescribed motion of the intruder: position = start + velocity·(step − start_step)·dt.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IntruderMotion {
+    pub start: Vec3,
+    pub start_step: u64,
+}
+
+pub struct Simulation {
+    pub particles: Particles,
+    pub contact: ContactParams,
+    pub numerics: NumericsParams,
+    pub walls: Vec<Wall>,
+    /// Tangential history per wall and grain.
+    pub wall_history: Vec<Vec<Vec3>>,
+    /// Force on each grain from each wall, last step.
+    pub wall_force: Vec<Vec<Vec3>>,
+    pub intruder: Option<Intruder>,
+    pub intruder_motion: Option<IntruderMotion>,
+    pub intruder_history: Vec<Vec3>,
+    intruder_force_on_grain: Vec<Vec3>,
+    intruder_torque_from_grain: Vec<Vec3>,
+    intruder_part: Vec<u8>,
+    pub neighbours: NeighbourList,
+    pair_output: Vec<PairOutput>,
+    pair_rolling_torque: Vec<Vec3>,
+    pub step_count: u64,
+    pub intruder_load: IntruderLoad,
+    pub diagnostics: Diagnostics,
+    last_energy_check: f64,
+    pool: Option<rayon::ThreadPool>,
+    threads: usize,
+}
+
+struct Precomputed {
+    dt: f64,
+    gravity: Vec3,
+    youngs_gg: f64,
+    shear_gg: f64,
+    youngs_rigid: f64,
+    shear_rigid: f64,
+    beta_abs: f64,
+    grain_grain: SurfaceFriction,
+    grain_intruder: SurfaceFriction,
+    grain_wall: SurfaceFriction,
+    rolling_model: RollingModel,
+}
+
+impl Simulation {
+    pub fn new(contact: ContactParams, numerics: NumericsParams) -> Simulation {
+        Simulation {
+            particles: Particles::default(),
+            contact,
+            numerics,
+            walls: Vec::new(),
+            wall_history: Vec::new(),
+            wall_force: Vec::new(),
+            intruder: None,
+            intruder_motion: None,
+            intruder_history: Vec::new(),
+            intruder_force_on_grain: Vec::new(),
+            intruder_torque_from_grain: Vec::new(),
+            intruder_part: Vec::new(),
+            neighbours: NeighbourList::default(),
+            pair_output: Vec::new(),
+            pair_rolling_torque: Vec::new(),
+            step_count: 0,
+            intruder_load: IntruderLoad::default(),
+            diagnostics: Diagnostics::default(),
+            last_energy_check: 0.0,
+            pool: None,
+            threads: 0,
+        }
+    }
+
+    /// Runs the step loop on its own pool of `threads` threads (0 = rayon's global pool).
+    /// Results never depend on it; a change takes effect at the next step.
+    pub fn set_threads(&mut self, threads: usize) {
+        if threads == self.threads {
+            return;
+        }
+        self.threads = threads;
+        self.pool = if threads == 0 {
+            None
+        } else {
+            Some(rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("rayon pool"))
+        };
+    }
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    pub fn time(&self) -> f64 {
+        self.step_count as f64 * self.numerics.dt
+    }
+
+    pub fn add_wall(&mut self, wall: Wall) {
+        self.walls.push(wall);
+        self.wall_history.push(vec![[0.0; 3]; self.particles.len()]);
+        self.wall_force.push(vec![[0.0; 3]; self.particles.len()]);
+    }
+
+    pub fn set_intruder(&mut self, intruder: Intruder) {
+        self.intruder = Some(intruder);
+    }
+
+    /// Starts moving the intruder at its current velocity from its current position.
+    pub fn start_intruder_motion(&mut self) {
+        if let Some(intruder) = &self.intruder {
+            self.intruder_motion =
+                Some(IntruderMotion { start: intruder.bottom_centre, start_step: self.step_count });
+        }
+    }
+
+    /// Adds a solid sphere; its force starts as its weight. Returns the index.
+    pub fn add_sphere(&mut self, position: Vec3, velocity: Vec3, radius: f64) -> usize {
+        let index = self.particles.push_sphere(position, velocity, radius, self.contact.material.density);
+        self.particles.force[index] = vec3::scale(self.numerics.gravity, self.particles.mass[index]);
+        for w in 0..self.walls.len() {
+            self.wall_history[w].push([0.0; 3]);
+            self.wall_force[w].push([0.0; 3]);
+        }
+        self.intruder_history.push([0.0; 3]);
+        self.intruder_force_on_grain.push([0.0; 3]);
+        self.intruder_torque_from_grain.push([0.0; 3]);
+        self.intruder_part.push(0);
+        index
+    }
+
+    /// Removes flagged grains (`keep[i] == false`), keeping histories of the rest.
+    pub fn retain_particles(&mut self, keep: &[bool]) {
+        let mut new_index = Vec::with_capacity(keep.len());
+        let mut next = 0u32;
+        for &k in keep {
+            new_index.push(if k {
+                next += 1;
+                Some(next - 1)
+            } else {
+                None
+            });
+        }
+        self.neighbours.remap(&new_index);
+        self.particles.retain(keep);
+        fn filter<T: Clone>(values: &mut Vec<T>, keep: &[bool]) {
+            let mut index = 0;
+            values.retain(|_| {
+                index += 1;
+                keep[index - 1]
+            });
+        }
+        for w in 0..self.walls.len() {
+            filter(&mut self.wall_history[w], keep);
+            filter(&mut self.wall_force[w], keep);
+        }
+        filter(&mut self.intruder_history, keep);
+        filter(&mut self.intruder_force_on_grain, keep);
+        filter(&mut self.intruder_torque_from_grain, keep);
+        filter(&mut self.intruder_part, keep);
+    }
+
+    fn precomputed(&self) -> Precomputed {
+        let m = &self.contact.material;
+        Precomputed {
+            dt: self.numerics.dt,
+            gravity: self.numerics.gravity,
+            youngs_gg: m.effective_youngs_grain_grain(),
+            shear_gg: m.effective_shear_grain_grain(),
+            youngs_rigid: m.effective_youngs_grain_rigid(),
+            shear_rigid: m.effective_shear_grain_rigid(),
+            beta_abs: m.damping_beta().abs(),
+            grain_grain: self.contact.grain_grain,
+            grain_intruder: self.contact.grain_intruder,
+            grain_wall: self.contact.grain_wall,
+            rolling_model: self.contact.rolling_model,
+        }
+    }
+
+    /// Advances one step. On an abort the state is left as it was when the problem was found.
+    pub fn step(&mut self) -> Result<(), KernelAbort> {
+        let pool = self.pool.take();
+        let result = match &pool {
+            Some(p) => p.install(|| self.step_inner()),
+            None => self.step_inner(),
+        };
+        self.pool = pool;
+        result
+    }
+
+    /// Forces the next step to rebuild the neighbour list (after adding or removing grains).
+    pub fn invalidate_neighbours(&mut self) {
+        for r in self.particles.reference_position.iter_mut() {
+            *r = [f64::NAN; 3];
+        }
+    }
+
+    fn step_inner(&mut self) -> Result<(), KernelAbort> {
+        let k = self.precomputed();
+        let dt = k.dt;
+        let step = self.step_count;
+        let n = self.particles.len();
+
+        // 1. Half kick + drift.
+        let (max_displacement2, worst_speed2, worst_speed_index, non_finite) = {
+            let p = &mut self.particles;
+            let positions = DisjointSlice::new(&mut p.position);
+            let velocities = DisjointSlice::new(&mut p.velocity);
+            let spins = DisjointSlice::new(&mut p.angular_velocity);
+            let (force, torque, mass, inertia, reference) = (&p.force, &p.torque, &p.mass, &p.inertia, &p.reference_position);
+            let chunks = n.div_ceil(REDUCTION_CHUNK);
+            let partial: Vec<(f64, f64, usize, usize)> = (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut max_d2 = 0.0f64;
+                    let mut max_v2 = 0.0f64;
+                    let mut max_v_index = usize::MAX;
+                    let mut bad = usize::MAX;
+                    for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
+                        // SAFETY: index i belongs to this chunk only.
+                        let (x, v, w) = unsafe { (positions.get(i), velocities.get(i), spins.get(i)) };
+                        let half_dt_over_m = 0.5 * dt / mass[i];
+                        let half_dt_over_i = 0.5 * dt / inertia[i];
+                        for a in 0..3 {
+                            v[a] += half_dt_over_m * force[i][a];
+                            w[a] += half_dt_over_i * torque[i][a];
+                            x[a] += dt * v[a];
+                        }
+                        let d = vec3::sub(*x, reference[i]);
+                        let d2 = vec3::norm2(d);
+                        let v2 = vec3::norm2(*v);
+                        if !(x[0].is_finite() && x[1].is_finite() && x[2].is_finite() && v2.is_finite() && vec3::norm2(*w).is_finite()) {
+                            bad = bad.min(i);
+                        }
+                        // NaN reference (fresh grain) compares false: force a rebuild.
+                        if d2.is_nan() {
+                            max_d2 = f64::INFINITY;
+                        } else if d2 > max_d2 {
+                            max_d2 = d2;
+                        }
+                        if v2 > max_v2 {
+                            max_v2 = v2;
+                            max_v_index = i;
+                        }
+                    }
+                    (max_d2, max_v2, max_v_index, bad)
+                })
+                .collect();
+            let mut result = (0.0f64, 0.0f64, usize::MAX, usize::MAX);
+            for (d2, v2, vi, bad) in partial {
+                result.0 = result.0.max(d2);
+                if v2 > result.1 {
+                    result.1 = v2;
+                    result.2 = vi;
+                }
+                result.3 = result.3.min(bad);
+            }
+            result
+        };
+        if non_finite != usize::MAX {
+            return Err(KernelAbort::NonFinite { step, particle_id: self.particles.id[non_finite] });
+        }
+        if worst_speed2 > self.numerics.max_speed * self.numerics.max_speed {
+            return Err(KernelAbort::Speed {
+                step,
+                particle_id: self.particles.id[worst_speed_index],
+                speed: worst_speed2.sqrt(),
+            });
+        }
+
+        // 2. The intruder follows its prescribed path.
+        if let (Some(intruder), Some(motion)) = (&mut self.intruder, &self.intruder_motion) {
+            let elapsed = (step + 1 - motion.start_step) as f64 * dt;
+            intruder.bottom_centre = vec3::axpy(motion.start, elapsed, intruder.velocity);
+        }
+
+        // 3. Neighbour list.
+        let half_skin = 0.5 * self.numerics.skin;
+        if max_displacement2 > half_skin * half_skin || self.neighbours.row_start.len() != n + 1 {
+            self.neighbours.rebuild(&self.particles.position, &self.particles.radius, self.numerics.skin);
+            self.particles.reference_position.clone_from(&self.particles.position);
+        }
+
+        // 4. Pair pass.
+        let n_pairs = self.neighbours.len();
+        self.pair_output.resize(n_pairs, PairOutput::default());
+        let use_cdt = k.rolling_model == RollingModel::RelativeCdt;
+        if use_cdt {
+            self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
+        }
+        let pair_stats = {
+            let p = &self.particles;
+            let nl = &mut self.neighbours;
+            let (first, second) = (&nl.pair_first, &nl.pair_second);
+            let histories = DisjointSlice::new(&mut nl.history);
+            let outputs = DisjointSlice::new(&mut self.pair_output);
+            let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
+            let chunks = n_pairs.div_ceil(REDUCTION_CHUNK);
+            let partial: Vec<PassStats> = (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut stats = PassStats::default();
+                    for q in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n_pairs) {
+                        // SAFETY: each pair index is handled by exactly one chunk.
+                        let (history, out) = unsafe { (histories.get(q), outputs.get(q)) };
+                        let i = first[q] as usize;
+                        let j = second[q] as usize;
+                        let d = vec3::sub(p.position[i], p.position[j]);
+                        let reach = p.radius[i] + p.radius[j];
+                        let dist2 = vec3::norm2(d);
+                        if dist2 >= reach * reach {
+                            *history = vec3::ZERO;
+                            *out = PairOutput::default();
+                            if use_cdt {
+                                unsafe { *rolling.get(q) = vec3::ZERO };
+                            }
+                            continue;
+                        }
+                        let dist = dist2.sqrt();
+                        let overlap = reach - dist;
+                        let normal = vec3::scale(d, 1.0 / dist);
+                        let lever_i = p.radius[i] - 0.5 * overlap;
+                        let lever_j = p.radius[j] - 0.5 * overlap;
+                        let wi = p.angular_velocity[i];
+                        let wj = p.angular_velocity[j];
+                        let spin_sum = vec3::add(vec3::scale(wi, lever_i), vec3::scale(wj, lever_j));
+                        let relative = vec3::sub(vec3::sub(p.velocity[i], p.velocity[j]), vec3::cross(spin_sum, normal));
+                        let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
+                        rotate_history(history, normal, twist);
+                        let (mi, mj) = (p.mass[i], p.mass[j]);
+                        let effective_radius = p.radius[i] * p.radius[j] / reach;
+                        let props = ContactProperties {
+                            effective_radius,
+                            effective_mass: mi * mj / (mi + mj),
+                            effective_youngs: k.youngs_gg,
+                            effective_shear: k.shear_gg,
+                            damping_beta_abs: k.beta_abs,
+                            friction: k.grain_grain.sliding,
+                        };
+                        let cf = hertz_mindlin(&props, normal, overlap, relative, history, dt);
+                        out.force = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
+                        out.moment = vec3::cross(normal, cf.tangential_force);
+                        out.elastic_normal_force = cf.elastic_normal_force;
+                        out.overlap = overlap;
+                        if use_cdt {
+                            let w_rel = vec3::sub(wi, wj);
+                            let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);
+                            let w_t_len = vec3::norm(w_t);
+                            let torque_rolling = if w_t_len > 0.0 {
+                                let inertia_eff = p.inertia[i] * p.inertia[j] / (p.inertia[i] + p.inertia[j]);
+                                let magnitude = (k.grain_grain.rolling * cf.elastic_normal_force * effective_radius)
+                                    .min(inertia_eff * w_t_len / dt);
+                                vec3::scale(w_t, -magnitude / w_t_len)
+                            } else {
+                                vec3::ZERO
+                            };
+                            unsafe { *rolling.get(q) = torque_rolling };
+                        }
+                        let inv_m = 1.0 / mi + 1.0 / mj;
+                        stats.record(
+                            i,
+                            overlap / p.radius[i].min(p.radius[j]),
+                            dt * dt * cf.normal_stiffness * inv_m,
+                            dt * dt
+                                * cf.tangential_stiffness
+                                * (inv_m + lever_i * lever_i / p.inertia[i] + lever_j * lever_j / p.inertia[j]),
+                            cf.sliding,
+                        );
+                    }
+                    stats
+                })
+                .collect();
+            PassStats::combine(partial)
+        };
+
+        // 5. Gather, boundaries, rolling, second half kick.
+        let wall_stats = {
+            let p = &mut self.particles;
+            let nl = &self.neighbours;
+            let outputs = &self.pair_output;
+            let rolling_pairs = &self.pair_rolling_torque;
+            let forces = DisjointSlice::new(&mut p.force);
+            let torques = DisjointSlice::new(&mut p.torque);
+            let velocities = DisjointSlice::new(&mut p.velocity);
+            let spins = DisjointSlice::new(&mut p.angular_velocity);
+            let (position, radius, mass, inertia) = (&p.position, &p.radius, &p.mass, &p.inertia);
+            let walls = &self.walls;
+            let wall_histories: Vec<DisjointSlice<Vec3>> =
+                self.wall_history.iter_mut().map(|h| DisjointSlice::new(h.as_mut_slice())).collect();
+            let wall_forces: Vec<DisjointSlice<Vec3>> =
+                self.wall_force.iter_mut().map(|h| DisjointSlice::new(h.as_mut_slice())).collect();
+            let intruder = self.intruder.as_ref();
+            let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
+            let intruder_forces = DisjointSlice::new(&mut self.intruder_force_on_grain);
+            let intruder_torques = DisjointSlice::new(&mut self.intruder_torque_from_grain);
+            let intruder_parts = DisjointSlice::new(&mut self.intruder_part);
+            let chunks = n.div_ceil(REDUCTION_CHUNK);
+            let partial: Vec<PassStats> = (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut stats = PassStats::default();
+                    for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
+                        // SAFETY: grain i is handled by exactly one chunk.
+                        let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
+                        let r = radius[i];
+                        let mut force = vec3::scale(k.gravity, mass[i]);
+                        let mut torque = vec3::ZERO;
+                        let mut rolling_capacity = 0.0;
+                        let mut cdt_torque = vec3::ZERO;
+                        for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
+                            let out = &outputs[q];
+                            if out.overlap > 0.0 {
+                                let lever = r - 0.5 * out.overlap;
+                                vec3::add_assign(&mut force, out.force);
+                                torque = vec3::axpy(torque, -lever, out.moment);
+                                rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
+                                if use_cdt {
+                                    vec3::add_assign(&mut cdt_torque, rolling_pairs[q]);
+                                }
+                            }
+                        }
+                        for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
+                            let q = nl.transposed_pairs[t] as usize;
+                            let out = &outputs[q];
+                            if out.overlap > 0.0 {
+                                let lever = r - 0.5 * out.overlap;
+                                vec3::sub_assign(&mut force, out.force);
+                                torque = vec3::axpy(torque, -lever, out.moment);
+                                rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
+                                if use_cdt {
+                                    vec3::sub_assign(&mut cdt_torque, rolling_pairs[q]);
+                                }
+                            }
+                        }
+                        let x = position[i];
+                        let rigid = |friction: f64| ContactProperties {
+                            effective_radius: r,
+                            effective_mass: mass[i],
+                            effective_youngs: k.youngs_rigid,
+                            effective_shear: k.shear_rigid,
+                            damping_beta_abs: k.beta_abs,
+                            friction,
+                        };
+                        // One boundary contact: returns the force on the grain.
+                        let mut boundary = |normal: Vec3, overlap: f64, surface_velocity: Vec3, surface: SurfaceFriction, history: &mut Vec3, stats: &mut PassStats| -> Vec3 {
+                            let lever = r - overlap;
+                            let contact_velocity = vec3::sub(vec3::sub(*v, vec3::scale(vec3::cross(*w, normal), lever)), surface_velocity);
+                            rotate_history(history, normal, 0.5 * vec3::dot(*w, normal) * dt);
+                            let cf = hertz_mindlin(&rigid(surface.sliding), normal, overlap, contact_velocity, history, dt);
+                            let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
+                            torque = vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
+                            rolling_capacity += surface.rolling * cf.elastic_normal_force * lever;
+                            if use_cdt {
+                                let w_t = vec3::axpy(*w, -vec3::dot(*w, normal), normal);
+                                let w_t_len = vec3::norm(w_t);
+                                if w_t_len > 0.0 {
+                                    let magnitude = (surface.rolling * cf.elastic_normal_force * r).min(inertia[i] * w_t_len / dt);
+                                    cdt_torque = vec3::axpy(cdt_torque, -magnitude / w_t_len, w_t);
+                                }
+                            }
+                            stats.record(
+                                i,
+                                overlap / r,
+                                dt * dt * cf.normal_stiffness / mass[i],
+                                dt * dt * cf.tangential_stiffness * (1.0 / mass[i] + lever * lever / inertia[i]),
+                                cf.sliding,
+                            );
+                            vec3::add_assign(&mut force, f);
+                            f
+                        };
+                        for (wi, wall) in walls.iter().enumerate() {
+                            let history = unsafe { wall_histories[wi].get(i) };
+                            let wall_force = unsafe { wall_forces[wi].get(i) };
+                            match wall.contact(x, r) {
+                                Some(contact) => {
+                                    let surface = match wall.material {
+                                        WallMaterial::Container => k.grain_wall,
+                                        WallMaterial::IntruderLike => k.grain_intruder,
+                                    };
+                                    *wall_force = boundary(contact.normal, contact.overlap, vec3::ZERO, surface, history, &mut stats);
+                                }
+                                None => {
+                                    *history = vec3::ZERO;
+                                    *wall_force = vec3::ZERO;
+                                }
+                            }
+                        }
+                        if let Some(body) = intruder {
+                            let history = unsafe { intruder_histories.get(i) };
+                            let (f_out, t_out, part_out) = unsafe { (intruder_forces.get(i), intruder_torques.get(i), intruder_parts.get(i)) };
+                            match body.contact(x, r) {
+                                Some((contact, part)) => {
+                                    let f = boundary(contact.normal, contact.overlap, body.velocity, k.grain_intruder, history, &mut stats);
+                                    let contact_point = vec3::axpy(x, -(r - contact.overlap), contact.normal);
+                                    *f_out = f;
+                                    *t_out = vec3::cross(vec3::sub(contact_point, body.bottom_centre), vec3::scale(f, -1.0));
+                                    *part_out = part as u8;
+                                }
+                                None => {
+                                    *history = vec3::ZERO;
+                                    *f_out = vec3::ZERO;
+                                    *t_out = vec3::ZERO;
+                                    *part_out = IntruderPart::None as u8;
+                                }
+                            }
+                        }
+                        // Rolling resistance.
+                        let inertia_over_dt = inertia[i] / dt;
+                        match k.rolling_model {
+                            RollingModel::OwnSpin => {
+                                if rolling_capacity > 0.0 {
+                                    // Torque that would bring the spin to rest by the next force evaluation.
+                                    let needed = vec3::scale(vec3::axpy(torque, inertia_over_dt, *w), -1.0);
+                                    let needed_len = vec3::norm(needed);
+                                    let spin = vec3::norm(*w);
+                                    let rolling_torque = if needed_len <= rolling_capacity {
+                                        needed
+                                    } else if spin > 0.0 {
+                                        let spin_dir = vec3::scale(*w, 1.0 / spin);
+                                        let limit = (inertia_over_dt * spin + vec3::dot(torque, spin_dir)).max(0.0);
+                                        vec3::scale(spin_dir, -rolling_capacity.min(limit))
+                                    } else {
+                                        vec3::scale(needed, rolling_capacity / needed_len)
+                                    };
+                                    vec3::add_assign(&mut torque, rolling_torque);
+                                }
+                            }
+                            RollingModel::RelativeCdt => vec3::add_assign(&mut torque, cdt_torque),
+                        }
+                        unsafe {
+                            *forces.get(i) = force;
+                            *torques.get(i) = torque;
+                        }
+                        let half_dt_over_m = 0.5 * dt / mass[i];
+                        let half_dt_over_i = 0.5 * dt / inertia[i];
+                        for a in 0..3 {
+                            v[a] += half_dt_over_m * force[a];
+                            w[a] += half_dt_over_i * torque[a];
+                        }
+                    }
+                    stats
+                })
+                .collect();
+            PassStats::combine(partial)
+        };
+
+        // 6. Reductions.
+        if self.intruder.is_some() {
+            let forces = &self.intruder_force_on_grain;
+            let torques = &self.intruder_torque_from_grain;
+            let parts = &self.intruder_part;
+            let sums = deterministic_sum::<19, _>(n, |i| {
+                let part = parts[i];
+                let f = forces[i];
+                let mut t = [0.0; 19];
+                if part == 0 {
+                    return t;
+                }
+                let slot = 6 + 3 * (part as usize - 1);
+                for a in 0..3 {
+                    t[a] = -f[a];
+                    t[3 + a] = torques[i][a];
+                    t[slot + a] = -f[a];
+                }
+                t[18] = 1.0;
+                t
+            });
+            self.intruder_load = IntruderLoad {
+                total_force: [sums[0], sums[1], sums[2]],
+                total_torque: [sums[3], sums[4], sums[5]],
+                bottom_force: [sums[6], sums[7], sums[8]],
+                side_force: [sums[9], sums[10], sums[11]],
+                rim_force: [sums[12], sums[13], sums[14]],
+                top_force: [sums[15], sums[16], sums[17]],
+                contacts: sums[18] as u32,
+            };
+        }
+        let stats = PassStats::combine(vec![pair_stats, wall_stats]);
+        self.diagnostics.contacts_last_step = stats.contacts;
+        self.diagnostics.sliding_last_step = stats.sliding;
+        self.diagnostics.max_stiffness_number = self.diagnostics.max_stiffness_number.max(stats.max_stiffness2.sqrt());
+        self.diagnostics.max_overlap_fraction = self.diagnostics.max_overlap_fraction.max(stats.max_overlap_fraction);
+        self.step_count += 1;
+        if stats.max_overlap_fraction > self.numerics.max_overlap_fraction {
+            return Err(KernelAbort::Overlap {
+                step: self.step_count,
+                particle_id: self.particles.id[stats.max_overlap_particle],
+                overlap_fraction: stats.max_overlap_fraction,
+            });
+        }
+        if self.step_count % 256 == 0 {
+            let kinetic = self.particles.kinetic_energy();
+            let floor = self.weight_energy_scale();
+            if kinetic > 100.0 * self.last_energy_check.max(floor) {
+                return Err(KernelAbort::EnergyJump {
+                    step: self.step_count,
+                    kinetic_before: self.last_energy_check,
+                    kinetic_after: kinetic,
+                });
+            }
+            self.last_energy_check = kinetic;
+        }
+        Ok(())
+    }
+
+    /// Energy scale of lifting every grain by 100 of its radii, or an elastic scale without
+    /// gravity: the kinetic-energy jump detector ignores anything below it.
+    fn weight_energy_scale(&self) -> f64 {
+        let g = vec3::norm(self.numerics.gravity).max(1.0);
+        let mut scale = 0.0;
+        for i in 0..self.particles.len() {
+            scale += self.particles.mass[i] * g * 100.0 * self.particles.radius[i];
+        }
+        scale.max(1e-300)
+    }
+
+    /// Hertz elastic energy (8/15) E* √R* δ^{5/2} over pairs and boundaries, at the current
+    /// positions (tangential springs excluded; they vanish for μ = 0).
+    pub fn elastic_energy(&self) -> f64 {
+        let k = self.precomputed();
+        let p = &self.particles;
+        let mut total = 0.0;
+        let nl = &self.neighbours;
+        for q in 0..nl.len() {
+            let (i, j) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
+            let reach = p.radius[i] + p.radius[j];
+            let dist = vec3::norm(vec3::sub(p.position[i], p.position[j]));
+            if dist < reach {
+                let delta = reach - dist;
+                let rstar = p.radius[i] * p.radius[j] / reach;
+                total += 8.0 / 15.0 * k.youngs_gg * rstar.sqrt() * delta * delta * delta.sqrt();
+            }
+        }
+        for i in 0..p.len() {
+            for wall in &self.walls {
+                if let Some(c) = wall.contact(p.position[i], p.radius[i]) {
+                    let delta = c.overlap;
+                    total += 8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt();
+                }
+            }
+            if let Some(body) = &self.intruder {
+                if let Some((c, _)) = body.contact(p.position[i], p.radius[i]) {
+                    let delta = c.overlap;
+                    total += 8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt();
+                }
+            }
+        }
+        total
+    }
+
+    /// Sum of the forces each wall exerted on the grains in the last step, wall by wall.
+    pub fn wall_force_totals(&self) -> Vec<Vec3> {
+        self.wall_force
+            .iter()
+            .map(|forces| {
+                let s = deterministic_sum::<3, _>(forces.len(), |i| forces[i]);
+                [s[0], s[1], s[2]]
+            })
+            .collect()
+    }
+
+    /// Per-grain force from the intruder in the last step (on the grain) and the part touched.
+    pub fn intruder_contacts(&self) -> (&[Vec3], &[u8]) {
+        (&self.intruder_force_on_grain, &self.intruder_part)
+    }
+
+    /// Pair contact forces of the last step: (first, second, force on first, overlap).
+    pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, f64)> + '_ {
+        (0..self.neighbours.len().min(self.pair_output.len())).filter_map(move |q| {
+            let out = &self.pair_output[q];
+            (out.overlap > 0.0).then(|| {
+                (self.neighbours.pair_first[q] as usize, self.neighbours.pair_second[q] as usize, out.force, out.overlap)
+            })
+        })
+    }
+
+    pub(crate) fn intruder_arrays_mut(&mut self) -> (&mut Vec<Vec3>, &mut Vec<Vec3>, &mut Vec<u8>) {
+        (&mut self.intruder_force_on_grain, &mut self.intruder_torque_from_grain, &mut self.intruder_part)
+    }
+    pub(crate) fn intruder_arrays(&self) -> (&[Vec3], &[Vec3], &[u8]) {
+        (&self.intruder_force_on_grain, &self.intruder_torque_from_grain, &self.intruder_part)
+    }
+    pub(crate) fn energy_check_state(&self) -> f64 {
+        self.last_energy_check
+    }
+    pub(crate) fn set_energy_check_state(&mut self, value: f64) {
+        self.last_energy_check = value;
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct PassStats {
+    max_overlap_fraction: f64,
+    max_overlap_particle: usize,
+    max_stiffness2: f64,
+    contacts: u64,
+    sliding: u64,
+}
+
+impl Default for PassStats {
+    fn default() -> Self {
+        PassStats { max_overlap_fraction: 0.0, max_overlap_particle: 0, max_stiffness2: 0.0, contacts: 0, sliding: 0 }
+    }
+}
+
+impl PassStats {
+    #[inline(always)]
+    fn record(&mut self, particle: usize, overlap_fraction: f64, normal2: f64, tangential2: f64, sliding: bool) {
+        if overlap_fraction > self.max_overlap_fraction {
+            self.max_overlap_fraction = overlap_fraction;
+            self.max_overlap_particle = particle;
+        }
+        self.max_stiffness2 = self.max_stiffness2.max(normal2).max(tangential2);
+        self.contacts += 1;
+        self.sliding += sliding as u64;
+    }
+    fn combine(parts: Vec<PassStats>) -> PassStats {
+        let mut total = PassStats::default();
+        for p in parts {
+            if p.max_overlap_fraction > total.max_overlap_fraction {
+                total.max_overlap_fraction = p.max_overlap_fraction;
+                total.max_overlap_particle = p.max_overlap_particle;
+            }
+            total.max_stiffness2 = total.max_stiffness2.max(p.max_stiffness2);
+            total.contacts += p.contacts;
+            total.sliding += p.sliding;
+        }
+        total
+    }
+}

@@ -1,0 +1,4 @@
+//! kphi: sweeps of DEM penetration experiments (Feng, Blumenfeld & Liu, Soft Matter 2019) on an
+//! embedded kernel, with every job and result in one SQLite database.
+
+pub mod dem;
