@@ -2,3 +2,4 @@
 //! embedded kernel, with every job and result in one SQLite database.
 
 pub mod dem;
+pub mod sweep;

@@ -5,6 +5,9 @@
 //! types), so it can become its own crate. All quantities are SI.
 
 pub mod boundaries;
+pub mod measure;
+pub mod penetration;
+pub mod scene;
 pub mod checkpoint;
 pub mod hertz_mindlin;
 pub mod neighbours;
