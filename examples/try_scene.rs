@@ -11,7 +11,7 @@ fn main() {
     let th = AtomicUsize::new(threads);
     let t0 = std::time::Instant::now();
     let mut progress = |p: &Progress| println!("{:?} {:.3} depth {:.4} grains {} step {} rate {:.2e}", p.phase, p.phase_fraction, p.depth, p.grains, p.step, p.particle_steps_per_second);
-    let mut ctl = RunControl { cancel: &cancel, threads: &th, progress: &mut progress, checkpoint: None, stop_after_steps: None };
+    let mut ctl = RunControl { cancel: &cancel, threads: &th, progress: &mut progress, checkpoint: None, stop_after_steps: None, on_checkpoint: None };
     match run.run(&mut ctl) {
         Ok(RunStatus::Finished(r)) => {
             println!("bed {:?}", r.bed);

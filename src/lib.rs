@@ -4,3 +4,7 @@
 pub mod dem;
 pub mod sweep;
 pub mod db;
+pub mod analysis;
+pub mod sched;
+pub mod pipeline;
+pub mod cli;

@@ -1,1 +1,8 @@
-fn main(){}
+fn main() {
+    // Die quietly on a closed pipe (`kphi query … | head`) instead of panicking.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    std::process::exit(kphi::cli::main());
+}

@@ -148,6 +148,8 @@ pub struct RunControl<'a> {
     pub checkpoint: Option<(&'a Path, Duration)>,
     /// Stop (as if cancelled, with a checkpoint) after this many steps — for tests and slices.
     pub stop_after_steps: Option<u64>,
+    /// Called after every checkpoint written, with the phase and step.
+    pub on_checkpoint: Option<&'a mut dyn FnMut(&str, u64)>,
 }
 
 pub struct SceneRun {
@@ -579,6 +581,7 @@ impl SceneRun {
                 self.add_wall_time(phase_clock.elapsed().as_secs_f64());
                 if let Some((path, _)) = control.checkpoint {
                     self.save(path)?;
+                    self.notify_checkpoint(control);
                 }
                 return Ok(RunStatus::Interrupted);
             }
@@ -612,6 +615,7 @@ impl SceneRun {
                     self.add_wall_time(phase_clock.elapsed().as_secs_f64());
                     phase_clock = Instant::now();
                     self.save(path)?;
+                    self.notify_checkpoint(control);
                     last_checkpoint = Instant::now();
                 }
             }
@@ -653,9 +657,20 @@ impl SceneRun {
         }
         *clock = Instant::now();
         if let Some((path, _)) = control.checkpoint {
-            self.save(path)?;
+            if self.phase != Phase::Done {
+                self.save(path)?;
+                self.notify_checkpoint(control);
+            }
         }
         Ok(())
+    }
+
+    fn notify_checkpoint(&self, control: &mut RunControl) {
+        let phase = self.phase.name();
+        let step = self.sim.step_count;
+        if let Some(callback) = control.on_checkpoint.as_mut() {
+            callback(phase, step);
+        }
     }
 
     /// Writes the whole run state atomically.

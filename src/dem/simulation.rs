@@ -801,3 +801,25 @@ impl PassStats {
         total
     }
 }
+
+impl Simulation {
+    /// Bytes held by the state arrays, neighbour list and per-pair buffers (capacities).
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let p = &self.particles;
+        let v3 = size_of::<Vec3>();
+        let mut total = p.id.capacity() * 4
+            + (p.position.capacity() + p.velocity.capacity() + p.angular_velocity.capacity() + p.force.capacity() + p.torque.capacity() + p.reference_position.capacity()) * v3
+            + (p.radius.capacity() + p.mass.capacity() + p.inertia.capacity()) * 8;
+        for w in 0..self.walls.len() {
+            total += (self.wall_history[w].capacity() + self.wall_force[w].capacity()) * v3;
+        }
+        total += (self.intruder_history.capacity() + self.intruder_force_on_grain.capacity() + self.intruder_torque_from_grain.capacity()) * v3
+            + self.intruder_part.capacity();
+        let nl = &self.neighbours;
+        total += (nl.pair_first.capacity() + nl.pair_second.capacity() + nl.row_start.capacity() + nl.transposed_start.capacity() + nl.transposed_pairs.capacity()) * 4
+            + nl.history.capacity() * v3;
+        total += self.pair_output.capacity() * size_of::<PairOutput>() + self.pair_rolling_torque.capacity() * v3;
+        total
+    }
+}

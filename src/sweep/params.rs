@@ -211,3 +211,20 @@ pub fn in_range(kind: &Kind, x: f64) -> bool {
         _ => true,
     }
 }
+
+/// Reads a resolved parameter set back from its canonical JSON (`{"model_version", "params"}`).
+pub fn params_from_json(json: &str) -> Result<Params, String> {
+    let root: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("parameters are not JSON: {e}"))?;
+    let object = root.get("params").and_then(|p| p.as_object()).ok_or("parameters lack a 'params' object")?;
+    let mut params = Params::new();
+    for spec in PARAMS {
+        let value = object.get(spec.key).ok_or_else(|| format!("parameter {} missing", spec.key))?;
+        let v = match spec.kind {
+            Kind::Number { .. } => Value::Number(value.as_f64().ok_or_else(|| format!("parameter {} is not a number", spec.key))?),
+            Kind::Integer { .. } => Value::Integer(value.as_u64().ok_or_else(|| format!("parameter {} is not an integer", spec.key))?),
+            Kind::Choice(_) => Value::Text(value.as_str().ok_or_else(|| format!("parameter {} is not a string", spec.key))?.to_string()),
+        };
+        params.insert(spec.key, v);
+    }
+    Ok(params)
+}

@@ -1,0 +1,123 @@
+//! `kphi bench`: kernel throughput on a settled bed in the cylinder, with the materials of the
+//! LIGGGHTS comparison (d = 3 mm, ρ = 2500 kg/m³, G = 1 MPa, ν = 0.3, e = 0.8, μ = 0.5,
+//! μ_r = 0.01, dt = 5e-5 s, skin 1.5 mm in LIGGGHTS; here 0.15 d = 0.45 mm, kphi's default).
+//! The settled bed is cached as a checkpoint under `target/kphi-bench/`, so only the first run
+//! of a size pays for settling. The last line is `particle_steps_per_s=<value>`.
+
+use crate::dem::checkpoint::{self, StateReader, StateWriter};
+use crate::dem::{ContactParams, GrainMaterial, NumericsParams, RollingModel, Simulation, SurfaceFriction, Wall, WallMaterial, WallShape};
+use rand::{Rng, SeedableRng};
+use std::path::PathBuf;
+use std::time::Instant;
+
+pub const BENCH_DIAMETER: f64 = 3.0e-3;
+pub const BENCH_DT: f64 = 5.0e-5;
+
+fn contact(rolling: RollingModel) -> ContactParams {
+    ContactParams {
+        material: GrainMaterial { density: 2500.0, shear_modulus: 1.0e6, poisson_ratio: 0.3, restitution: 0.8 },
+        grain_grain: SurfaceFriction { sliding: 0.5, rolling: 0.01 },
+        grain_intruder: SurfaceFriction { sliding: 0.3, rolling: 0.01 },
+        grain_wall: SurfaceFriction { sliding: 0.3, rolling: 0.01 },
+        rolling_model: rolling,
+    }
+}
+
+/// Container diameter for `grains` at H = 2D/3 and ψ ≈ 0.6 (the `reduced` aspect).
+pub fn bench_container_diameter(grains: usize) -> f64 {
+    let v = std::f64::consts::PI / 6.0 * BENCH_DIAMETER.powi(3);
+    (grains as f64 * v / (0.6 * std::f64::consts::PI / 4.0 * 2.0 / 3.0)).cbrt()
+}
+
+/// Builds (or loads from the cache) a settled bed of `grains` spheres.
+pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simulation, bool)> {
+    let cache = PathBuf::from("target/kphi-bench").join(format!("bed-{grains}.ckpt"));
+    if let Ok((_, payload)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
+        let mut sim = Simulation::load_state(&mut StateReader::new(&payload))?;
+        sim.contact.rolling_model = rolling;
+        return Ok((sim, true));
+    }
+    let d = BENCH_DIAMETER;
+    let diameter = bench_container_diameter(grains);
+    let numerics = NumericsParams { dt: BENCH_DT, skin: 0.15 * d, gravity: [0.0, 0.0, -9.81], max_overlap_fraction: 0.3, max_speed: 50.0 };
+    let mut sim = Simulation::new(contact(RollingModel::OwnSpin), numerics);
+    sim.add_wall(Wall::plane([0.0; 3], [0.0, 0.0, 1.0], WallMaterial::Container));
+    sim.add_wall(Wall { shape: WallShape::CylinderInner { axis_xy: [0.0, 0.0], radius: 0.5 * diameter }, material: WallMaterial::Container });
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let spacing = 1.1 * d;
+    let reach = 0.5 * diameter - 0.6 * d;
+    let across = (reach / spacing) as i64;
+    let mut layer = 0;
+    while sim.particles.len() < grains {
+        for iy in -across..=across {
+            for ix in -across..=across {
+                let x = ix as f64 * spacing + rng.gen_range(-0.04..0.04) * d;
+                let y = iy as f64 * spacing + rng.gen_range(-0.04..0.04) * d;
+                if (x * x + y * y).sqrt() <= reach && sim.particles.len() < grains {
+                    sim.add_sphere([x, y, 0.6 * d + layer as f64 * spacing], [0.0; 3], 0.5 * d);
+                }
+            }
+        }
+        layer += 1;
+    }
+    // Settle: at least 0.3 s, then until the kinetic energy is 1e-6 of its peak (cap 1.5 s).
+    let mut peak = 0.0f64;
+    for step in 0..(1.5 / BENCH_DT) as u64 {
+        sim.step().map_err(|e| anyhow::anyhow!("settling the bench bed: {e}"))?;
+        if step % 100 == 0 {
+            let k = sim.particles.kinetic_energy();
+            peak = peak.max(k);
+            if step as f64 * BENCH_DT > 0.3 && k < 1e-6 * peak {
+                break;
+            }
+        }
+    }
+    let mut w = StateWriter::default();
+    sim.save_state(&mut w);
+    checkpoint::write_file(&cache, "bench-bed", crate::dem::MODEL_VERSION, &w.bytes)?;
+    sim.contact.rolling_model = rolling;
+    Ok((sim, false))
+}
+
+pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str) -> anyhow::Result<i32> {
+    let model = match rolling {
+        "own-spin" => RollingModel::OwnSpin,
+        "relative-cdt" => RollingModel::RelativeCdt,
+        other => {
+            eprintln!("error: --rolling {other}: allowed own-spin, relative-cdt");
+            return Ok(2);
+        }
+    };
+    if grains < 10 || steps == 0 || threads == 0 {
+        eprintln!("error: --grains must be ≥ 10, --steps ≥ 1, --threads ≥ 1");
+        return Ok(2);
+    }
+    println!("bench: {grains} grains, {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s");
+    let build = Instant::now();
+    let (mut sim, cached) = settled_bed(grains, model)?;
+    println!(
+        "settled bed: container Ø{:.1} mm, {} ({:.1} s)",
+        bench_container_diameter(grains) * 1e3,
+        if cached { "from cache" } else { "prepared and cached" },
+        build.elapsed().as_secs_f64()
+    );
+    sim.set_threads(threads);
+    // Warm-up: fill the caches and the neighbour list.
+    for _ in 0..20 {
+        sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let builds_before = sim.neighbours.builds;
+    let start = Instant::now();
+    for _ in 0..steps {
+        sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let n = sim.particles.len();
+    println!("wall_seconds={seconds:.3}");
+    println!("contacts_per_grain={:.2}", sim.diagnostics.contacts_last_step as f64 / n as f64);
+    println!("neighbour_pairs_per_grain={:.2}", sim.neighbours.len() as f64 / n as f64);
+    println!("neighbour_rebuilds={}", sim.neighbours.builds - builds_before);
+    println!("memory_per_grain_bytes={:.0}", sim.memory_bytes() as f64 / n as f64);
+    println!("particle_steps_per_s={:.0}", n as f64 * steps as f64 / seconds);
+    Ok(0)
+}

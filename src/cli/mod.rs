@@ -1,0 +1,434 @@
+//! The command line: clap definitions, dispatch, tables and progress display.
+//!
+//! Exit codes: 0 all done, 1 some job failed, 2 usage, input or setup error (nothing written),
+//! 130 interrupted (running jobs checkpointed and requeued). Only this module prints.
+
+mod bench;
+mod progress;
+mod table;
+
+use crate::db::Db;
+use crate::pipeline::DemExecutor;
+use crate::sched::{DatabaseClock, Scheduler, SchedulerOptions};
+use crate::sweep::{self, ExpandOptions};
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+#[derive(Parser)]
+#[command(name = "kphi", version, about = "DEM penetration sweeps (Feng, Blumenfeld & Liu 2019) on an embedded kernel, kept in SQLite")]
+struct Cli {
+    /// The job database.
+    #[arg(long, global = true, default_value = "kphi.sqlite")]
+    db: PathBuf,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Format {
+    Table,
+    Csv,
+    Json,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Validate a sweep file and add its campaign and jobs to the database.
+    Submit {
+        file: PathBuf,
+        /// Accept a sweep larger than its max_jobs.
+        #[arg(long)]
+        force: bool,
+        /// Validate and expand only; write nothing.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// Run queued jobs; with a sweep file, submit it first and run that campaign.
+    Run {
+        file: Option<PathBuf>,
+        #[command(flatten)]
+        run: RunArgs,
+        #[arg(long)]
+        force: bool,
+    },
+    /// Reap stale leases and run what is queued (jobs restart from their checkpoints).
+    Resume {
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Counts by state per campaign, failed jobs, time spent and estimated remaining.
+    Status {
+        #[arg(long)]
+        campaign: Option<String>,
+    },
+    /// Run one SQL statement on the database, opened read-only.
+    Query {
+        sql: String,
+        #[arg(long, value_enum, default_value = "table")]
+        format: Format,
+    },
+    /// Write CSV files of FDR curves and fits.
+    Export {
+        #[arg(long)]
+        campaign: Option<String>,
+        #[arg(long, default_value = "export")]
+        out: PathBuf,
+    },
+    /// Cancel queued and running jobs of a campaign or a job.
+    Cancel {
+        #[arg(long)]
+        campaign: Option<String>,
+        /// A job key or a unique prefix.
+        job: Option<String>,
+    },
+    /// Requeue failed jobs.
+    Retry {
+        #[arg(long)]
+        failed: bool,
+        #[arg(long)]
+        cancelled: bool,
+        #[arg(long)]
+        campaign: Option<String>,
+    },
+    /// Show what went into a job key.
+    Explain { job: String },
+    /// Throughput of the kernel on a settled bed.
+    Bench {
+        #[arg(long, default_value_t = 10_000)]
+        grains: usize,
+        #[arg(long, default_value_t = 1000)]
+        steps: u64,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Rolling model: own-spin (paper eq 4) or relative-cdt (LIGGGHTS).
+        #[arg(long, default_value = "own-spin")]
+        rolling: String,
+    },
+}
+
+#[derive(clap::Args, Clone)]
+struct RunArgs {
+    #[arg(long)]
+    campaign: Option<String>,
+    /// Worker tasks (jobs side by side); default: the number of cores.
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Memory budget for running jobs, e.g. 8GiB (default 80 % of RAM).
+    #[arg(long)]
+    max_memory: Option<String>,
+    /// Seconds without heartbeat after which another run may reclaim a job.
+    #[arg(long, default_value_t = 60.0)]
+    grace: f64,
+}
+
+/// Usage or setup error: exit code 2.
+struct UsageError(String);
+
+fn parse_bytes(text: &str) -> Result<i64, UsageError> {
+    let t = text.trim();
+    let split = t.find(|c: char| !c.is_ascii_digit() && c != '.').unwrap_or(t.len());
+    let (number, unit) = t.split_at(split);
+    let value: f64 = number.parse().map_err(|_| UsageError(format!("--max-memory {text}: expected a size such as 8GiB or 500MB")))?;
+    let factor = match unit.trim() {
+        "" | "B" => 1.0,
+        "KB" | "kB" => 1e3,
+        "MB" => 1e6,
+        "GB" => 1e9,
+        "KiB" => 1024.0,
+        "MiB" => 1024.0 * 1024.0,
+        "GiB" => 1024.0 * 1024.0 * 1024.0,
+        other => return Err(UsageError(format!("--max-memory {text}: unknown unit '{other}' (use B, MB, GB, MiB, GiB)"))),
+    };
+    Ok((value * factor) as i64)
+}
+
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return code;
+        }
+    };
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            2
+        }
+    }
+}
+
+fn open_db(path: &Path) -> anyhow::Result<Db> {
+    Ok(Db::open(path)?)
+}
+
+fn checkpoint_dir(db: &Path) -> PathBuf {
+    let stem = db.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "kphi".into());
+    db.with_file_name(format!("{stem}-checkpoints"))
+}
+
+/// Cost (grains × steps) and memory estimates of a job.
+pub fn estimate_job(job: &sweep::ExpandedJob) -> (f64, i64) {
+    let scene = sweep::params::scene_from_params(&job.params);
+    (scene.estimated_grains() as f64 * scene.estimated_steps() as f64, scene.estimated_memory() as i64)
+}
+
+fn load_sweep(file: &Path, force: bool) -> Result<sweep::Sweep, UsageError> {
+    sweep::load(file, ExpandOptions { force }).map_err(|e| UsageError(e.to_string()))
+}
+
+fn submit(db_path: &Path, file: &Path, force: bool, dry_run: bool) -> anyhow::Result<Result<sweep::Sweep, UsageError>> {
+    let sweep = match load_sweep(file, force) {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(e)),
+    };
+    for w in &sweep.warnings {
+        eprintln!("warning: {w}");
+    }
+    if dry_run {
+        println!("{}: {} jobs ({} distinct); nothing written", sweep.name, sweep.jobs.len(), sweep.unique_job_count());
+        return Ok(Ok(sweep));
+    }
+    let mut db = open_db(db_path)?;
+    let now = db.now()?;
+    let summary = db.submit(&sweep, &estimate_job, now)?;
+    println!(
+        "campaign {}{}: {} new jobs, {} already in the database, {} new links",
+        sweep.name,
+        if summary.campaign_created { " (new)" } else { "" },
+        summary.new_jobs,
+        summary.existing_jobs,
+        summary.new_links
+    );
+    Ok(Ok(sweep))
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<i32> {
+    let db_path = cli.db.clone();
+    match cli.command {
+        Command::Submit { file, force, dry_run } => match submit(&db_path, &file, force, dry_run)? {
+            Ok(_) => Ok(0),
+            Err(UsageError(m)) => {
+                eprintln!("error: {m}");
+                Ok(2)
+            }
+        },
+        Command::Run { file, run, force } => {
+            let mut run = run;
+            if let Some(file) = file {
+                match submit(&db_path, &file, force, false)? {
+                    Ok(sweep) => run.campaign = Some(sweep.name),
+                    Err(UsageError(m)) => {
+                        eprintln!("error: {m}");
+                        return Ok(2);
+                    }
+                }
+            }
+            run_jobs(&db_path, &run)
+        }
+        Command::Resume { run } => run_jobs(&db_path, &run),
+        Command::Status { campaign } => status(&db_path, campaign.as_deref()),
+        Command::Query { sql, format } => {
+            let db = Db::open_read_only(&db_path)?;
+            match db.query(&sql) {
+                Ok(result) => {
+                    print!("{}", table::render(&result, format));
+                    Ok(0)
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    Ok(2)
+                }
+            }
+        }
+        Command::Export { campaign, out } => export(&db_path, campaign.as_deref(), &out),
+        Command::Cancel { campaign, job } => {
+            if campaign.is_none() && job.is_none() {
+                eprintln!("error: cancel needs --campaign NAME or a JOB key");
+                return Ok(2);
+            }
+            let mut db = open_db(&db_path)?;
+            let now = db.now()?;
+            let n = db.cancel(campaign.as_deref(), job.as_deref(), now)?;
+            println!("cancelled {n} job(s); running ones stop at their next heartbeat");
+            Ok(0)
+        }
+        Command::Retry { failed, cancelled, campaign } => {
+            if !failed && !cancelled {
+                eprintln!("error: retry needs --failed and/or --cancelled");
+                return Ok(2);
+            }
+            let mut db = open_db(&db_path)?;
+            let now = db.now()?;
+            let n = db.retry(campaign.as_deref(), cancelled, now)?;
+            println!("requeued {n} job(s)");
+            Ok(0)
+        }
+        Command::Explain { job } => {
+            let db = Db::open_read_only(&db_path)?;
+            let found = db.explain(&job)?;
+            match found.len() {
+                0 => {
+                    eprintln!("error: no job key starts with '{job}'");
+                    Ok(2)
+                }
+                1 => {
+                    let (key, json, model, state, links) = &found[0];
+                    let value: serde_json::Value = serde_json::from_str(json)?;
+                    println!("job {key} ({state})");
+                    println!("key = first 16 bytes of blake3 over this canonical JSON (sorted keys, SI units, kernel model {model}):");
+                    println!("{json}");
+                    println!("resolved parameters:");
+                    if let Some(params) = value.get("params").and_then(|p| p.as_object()) {
+                        for (k, v) in params {
+                            let doc = sweep::params::spec(k).map(|s| s.doc).unwrap_or("");
+                            println!("  {k:<34} {v:<24} {doc}");
+                        }
+                    }
+                    println!("linked from:");
+                    for l in links {
+                        println!("  {l}");
+                    }
+                    Ok(0)
+                }
+                _ => {
+                    eprintln!("error: '{job}' is ambiguous: {}", found.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", "));
+                    Ok(2)
+                }
+            }
+        }
+        Command::Bench { grains, steps, threads, rolling } => bench::run(grains, steps, threads, &rolling),
+    }
+}
+
+fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
+    let db = Db::open_read_only(db_path)?;
+    let rows = db.status(campaign)?;
+    if rows.is_empty() {
+        println!("no campaigns{}", campaign.map(|c| format!(" named {c}")).unwrap_or_default());
+        return Ok(0);
+    }
+    println!("{:<24} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>12}", "campaign", "queued", "running", "done", "failed", "cancelled", "spent", "remaining");
+    for s in &rows {
+        let remaining = match s.throughput {
+            Some(rate) if rate > 0.0 => progress::format_seconds(s.remaining_cost / rate),
+            _ => "unknown".into(),
+        };
+        println!(
+            "{:<24} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>12}",
+            s.campaign,
+            s.queued,
+            s.running,
+            s.done,
+            s.failed,
+            s.cancelled,
+            progress::format_seconds(s.spent_seconds),
+            remaining
+        );
+    }
+    let failed = db.failed_jobs(campaign)?;
+    if !failed.is_empty() {
+        println!("\nfailed jobs:");
+        for f in failed.iter().take(50) {
+            println!("  {} ({}, {} attempts): {}", &f.job_key[..12.min(f.job_key.len())], f.campaign, f.attempts, f.error);
+        }
+        if failed.len() > 50 {
+            println!("  … and {} more (kphi query \"SELECT job_key, last_error FROM jobs WHERE state = 'failed'\")", failed.len() - 50);
+        }
+    }
+    Ok(0)
+}
+
+fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow::Result<i32> {
+    let db = Db::open_read_only(db_path)?;
+    std::fs::create_dir_all(out)?;
+    let filter = campaign.map(|c| format!("WHERE job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = '{}')", c.replace('\'', "''"))).unwrap_or_default();
+    let curves = db.query(&format!("SELECT job_key, sample, depth_m, force_n, h, p, force_bottom_n, force_side_n, force_rim_n, force_lateral_n FROM fdr_samples {filter} ORDER BY job_key, sample"))?;
+    std::fs::write(out.join("fdr_samples.csv"), table::render(&curves, Format::Csv))?;
+    let fits = db.query(&format!("SELECT * FROM fits {filter} ORDER BY job_key, method"))?;
+    std::fs::write(out.join("fits.csv"), table::render(&fits, Format::Csv))?;
+    let links = db.query(&format!(
+        "SELECT campaign, job_key, study, parameter, value, replica FROM campaign_jobs {} ORDER BY campaign, study, job_key",
+        campaign.map(|c| format!("WHERE campaign = '{}'", c.replace('\'', "''"))).unwrap_or_default()
+    ))?;
+    std::fs::write(out.join("campaign_jobs.csv"), table::render(&links, Format::Csv))?;
+    println!("wrote {} FDR samples, {} fits to {}", curves.rows.len(), fits.rows.len(), out.display());
+    Ok(0)
+}
+
+fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
+    let db = open_db(db_path)?;
+    if let Some(c) = &args.campaign {
+        if !db.campaign_exists(c)? {
+            eprintln!("error: no campaign named {c} in {}", db_path.display());
+            return Ok(2);
+        }
+    }
+    let total = db.status(args.campaign.as_deref())?;
+    let mut options = SchedulerOptions::new(checkpoint_dir(db_path));
+    if let Some(w) = args.workers {
+        if w == 0 {
+            eprintln!("error: --workers must be at least 1");
+            return Ok(2);
+        }
+        options.workers = w;
+    }
+    if let Some(m) = &args.max_memory {
+        match parse_bytes(m) {
+            Ok(b) => options.max_memory = b,
+            Err(UsageError(msg)) => {
+                eprintln!("error: {msg}");
+                return Ok(2);
+            }
+        }
+    }
+    options.grace_seconds = args.grace;
+    options.campaign = args.campaign.clone();
+    std::fs::create_dir_all(&options.checkpoint_dir)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build()?;
+    let db = Arc::new(Mutex::new(db));
+    let (sender, receiver) = tokio::sync::mpsc::unbounded_channel();
+    let scheduler = Scheduler::new(db.clone(), Arc::new(DemExecutor::default()), Arc::new(DatabaseClock), options, sender);
+    let shutdown = scheduler.shutdown_flag();
+    let todo: i64 = total.iter().map(|s| s.queued + s.running).sum();
+    let done_before: i64 = total.iter().map(|s| s.done).sum();
+    let remaining_cost: f64 = total.iter().map(|s| s.remaining_cost).sum();
+    let summary = runtime.block_on(async move {
+        let display = tokio::spawn(progress::display(receiver, todo, done_before, remaining_cost));
+        let flag = shutdown.clone();
+        tokio::spawn(async move {
+            let ctrl_c = tokio::signal::ctrl_c();
+            #[cfg(unix)]
+            {
+                let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            #[cfg(not(unix))]
+            let _ = ctrl_c.await;
+            eprintln!("\ninterrupt: checkpointing running jobs and returning them to the queue…");
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        });
+        let result = scheduler.run().await;
+        drop(scheduler);
+        let _ = display.await;
+        result
+    })?;
+    runtime.shutdown_timeout(std::time::Duration::from_secs(2));
+    println!(
+        "finished: {} done, {} failed, {} interrupted, {} lost, {} stale reaped",
+        summary.done, summary.failed, summary.interrupted, summary.lost, summary.reaped
+    );
+    if summary.unclaimable > 0 {
+        eprintln!("warning: {} queued job(s) could not be started (memory budget, or held by another process)", summary.unclaimable);
+    }
+    if summary.interrupted > 0 {
+        return Ok(130);
+    }
+    Ok(if summary.failed > 0 { 1 } else { 0 })
+}

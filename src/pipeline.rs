@@ -1,0 +1,191 @@
+//! The real job executor: parameters → scene → DEM kernel (under `spawn_blocking`, polling a
+//! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
+//! Checkpoints are written by the kernel's scene runner and registered in the database here.
+
+use crate::analysis::fdr_fit::fit_steady_state;
+use crate::db::{FdrRow, FitRow, ResultRecord};
+use crate::dem::penetration::{JobResult, Phase, RunControl, RunFailure, RunStatus, SceneRun};
+use crate::dem::scene::{SceneDescription, GRAVITY};
+use crate::sched::{Event, ExecContext, ExecFuture, ExecOutcome, Executor, JobProgress, JobTicket};
+use crate::sweep::params::{params_from_json, scene_from_params};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// How often (wall time) a running job checkpoints, besides phase ends and cancellation.
+pub const CHECKPOINT_INTERVAL: Duration = Duration::from_secs(180);
+
+pub struct DemExecutor {
+    pub checkpoint_interval: Duration,
+}
+
+impl Default for DemExecutor {
+    fn default() -> Self {
+        DemExecutor { checkpoint_interval: CHECKPOINT_INTERVAL }
+    }
+}
+
+/// Converts a finished run into the stored record: p̃ = F/(ρ_g ψ_core g π R³), h̃ = h/R.
+pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_seconds: f64) -> ResultRecord {
+    let radius = scene.intruder_radius();
+    let psi = result.bed.measurement.psi_core;
+    let scale = scene.material.density * psi * GRAVITY * std::f64::consts::PI * radius.powi(3);
+    let fdr: Vec<FdrRow> = result
+        .fdr
+        .iter()
+        .map(|s| FdrRow {
+            depth_m: s.depth,
+            force_n: s.force,
+            h: s.depth / radius,
+            p: s.force / scale,
+            force_bottom_n: s.force_bottom,
+            force_side_n: s.force_side,
+            force_rim_n: s.force_rim,
+            force_lateral_n: s.force_lateral,
+            steps: s.steps as i64,
+        })
+        .collect();
+    let h: Vec<f64> = fdr.iter().map(|r| r.h).collect();
+    let p: Vec<f64> = fdr.iter().map(|r| r.p).collect();
+    let mut fits = Vec::new();
+    if let Some(fit) = fit_steady_state(&h, &p, None) {
+        let dh = scene.fdr_interval / radius;
+        fits.push(FitRow {
+            method: "auto".into(),
+            k_phi: Some(fit.line.slope),
+            k_phi_stderr: Some(fit.line.slope_stderr),
+            k_phi_stderr_naive: Some(fit.line.slope_stderr_naive),
+            p0: Some(fit.line.intercept),
+            r2: Some(fit.line.r2),
+            h_a: fit.regimes.h_a,
+            h_b: fit.regimes.h_b,
+            fit_h_min: Some(fit.h_min),
+            fit_h_max: Some(fit.h_max),
+            n_points: Some(fit.line.n as i64),
+            correlation_length: Some(fit.line.tau_int * dh),
+            psi_used: Some(psi),
+            ..Default::default()
+        });
+    }
+    let seconds = |phase: Phase| result.timings.iter().filter(|(p, _)| *p == phase).map(|(_, t)| t.wall_seconds).sum::<f64>();
+    ResultRecord {
+        grains: result.bed.measurement.grains as i64,
+        surface_height_m: result.bed.measurement.surface_height,
+        surface_footprint_m: result.bed.measurement.surface_height_footprint,
+        intruder_start_m: result.bed.intruder_start,
+        immersion_d: result.bed.immersion,
+        psi_global: result.bed.measurement.psi_global,
+        psi_core: psi,
+        settle_converged: result.bed.settle_converged,
+        kinetic_ratio: result.bed.kinetic_final / result.bed.kinetic_reference.max(f64::MIN_POSITIVE),
+        adjustments: result.bed.adjustments as i64,
+        steps: result.steps as i64,
+        particle_steps: result.particle_steps as i64,
+        wall_seconds,
+        pour_seconds: seconds(Phase::Pour),
+        settle_seconds: seconds(Phase::Settle),
+        penetrate_seconds: seconds(Phase::Penetrate) + seconds(Phase::Lower),
+        max_overlap_fraction: result.max_overlap_fraction,
+        max_stiffness_number: result.max_stiffness_number,
+        warnings: result.warnings.clone(),
+        fdr,
+        fits,
+    }
+}
+
+impl Executor for DemExecutor {
+    fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture {
+        let interval = self.checkpoint_interval;
+        Box::pin(async move {
+            let blocking = tokio::task::spawn_blocking(move || run_blocking(ticket, context, interval));
+            match blocking.await {
+                Ok(outcome) => outcome,
+                Err(e) if e.is_panic() => ExecOutcome::Failed { error: format!("kernel panicked: {e}"), deterministic: false },
+                Err(e) => ExecOutcome::Failed { error: format!("kernel task failed: {e}"), deterministic: false },
+            }
+        })
+    }
+}
+
+fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> ExecOutcome {
+    let params = match params_from_json(&ticket.params_json) {
+        Ok(p) => p,
+        Err(e) => return ExecOutcome::Failed { error: e, deterministic: true },
+    };
+    let scene = scene_from_params(&params);
+    let started = std::time::Instant::now();
+    let mut note = None;
+    let mut resumed_step = None;
+    let mut run = match &ticket.resume_from {
+        Some(path) => match SceneRun::load(path) {
+            Ok(run) if run.scene == scene => {
+                resumed_step = Some(run.sim.step_count as i64);
+                run
+            }
+            Ok(_) => {
+                note = Some("checkpoint parameters differ from the job's; restarted from scratch".to_string());
+                SceneRun::new(scene.clone())
+            }
+            Err(e) => {
+                note = Some(format!("{e}; restarted from scratch"));
+                SceneRun::new(scene.clone())
+            }
+        },
+        None => SceneRun::new(scene.clone()),
+    };
+    {
+        let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
+        let _ = db.note_attempt(&ticket.job_key, ticket.attempt, resumed_step, note.as_deref());
+    }
+    let events = context.events.clone();
+    let key = ticket.job_key.clone();
+    let mut progress = |p: &crate::dem::penetration::Progress| {
+        let _ = events.send(Event::Progress {
+            job_key: key.clone(),
+            progress: JobProgress {
+                phase: p.phase.name().to_string(),
+                phase_fraction: p.phase_fraction,
+                depth: p.depth,
+                target_depth: p.target_depth,
+                grains: p.grains,
+                particle_steps_per_second: p.particle_steps_per_second,
+            },
+        });
+    };
+    let mut control = RunControl {
+        cancel: &context.cancel,
+        threads: &context.threads,
+        progress: &mut progress,
+        checkpoint: Some((&ticket.checkpoint_path, interval)),
+        stop_after_steps: None,
+        on_checkpoint: None,
+    };
+    let db = context.db.clone();
+    let clock = context.clock.clone();
+    let key = ticket.job_key.clone();
+    let path_text = ticket.checkpoint_path.display().to_string();
+    let mut register = move |phase: &str, step: u64| {
+        let mut db = db.lock().unwrap_or_else(|p| p.into_inner());
+        if let Ok(now) = clock.now(&db) {
+            let _ = db.record_checkpoint(&key, &path_text, phase, step as i64, now);
+        }
+    };
+    control.on_checkpoint = Some(&mut register);
+    let outcome = run.run(&mut control);
+    let wall = started.elapsed().as_secs_f64();
+    match outcome {
+        Ok(RunStatus::Finished(result)) => {
+            let record = record_from_result(&scene, &result, wall);
+            let _ = std::fs::remove_file(&ticket.checkpoint_path);
+            ExecOutcome::Done(Box::new(record))
+        }
+        Ok(RunStatus::Interrupted) => {
+            if context.cancel.load(Ordering::Relaxed) {
+                ExecOutcome::Interrupted
+            } else {
+                ExecOutcome::Failed { error: "run stopped without being cancelled".into(), deterministic: false }
+            }
+        }
+        Err(failure @ RunFailure::Checkpoint(_)) => ExecOutcome::Failed { error: failure.to_string(), deterministic: failure.is_deterministic() },
+        Err(failure) => ExecOutcome::Failed { error: failure.to_string(), deterministic: failure.is_deterministic() },
+    }
+}

@@ -1,0 +1,458 @@
+//! The local scheduler: tokio worker tasks that claim jobs from the database under a lease,
+//! heartbeat it, run each job through an [`Executor`], and commit the result at most once.
+//!
+//! Invariants:
+//! - every "now" comes from the injected [`Clock`] (the database clock in production), so lease
+//!   logic is testable with a manual clock;
+//! - a claim increments the job's attempt number; heartbeats, completion, failure and
+//!   interruption are all fenced by it, so a worker whose lease was reaped discards its result;
+//! - attempt outcomes are `done`, `failed`, `interrupted` and `lost`; only `failed` (non
+//!   deterministic) and `lost` count towards the retry limit; a deterministic numerical failure
+//!   fails the job at once;
+//! - cancellation sets each running job's flag; executors checkpoint and return `Interrupted`,
+//!   and the job goes back to `queued`.
+//!
+//! This module holds no SQL and prints nothing: it calls `db` methods and emits [`Event`]s.
+
+use crate::db::{Claim, Db, DbError, ResultRecord};
+use std::future::Future;
+use std::path::PathBuf;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Source of "now" (unix seconds) for leases.
+pub trait Clock: Send + Sync {
+    fn now(&self, db: &Db) -> Result<f64, DbError>;
+}
+
+/// Production clock: the database's own, read once per transaction.
+pub struct DatabaseClock;
+impl Clock for DatabaseClock {
+    fn now(&self, db: &Db) -> Result<f64, DbError> {
+        db.now()
+    }
+}
+
+/// A clock tests move by hand.
+#[derive(Clone, Default)]
+pub struct ManualClock(pub Arc<Mutex<f64>>);
+impl ManualClock {
+    pub fn new(start: f64) -> Self {
+        ManualClock(Arc::new(Mutex::new(start)))
+    }
+    pub fn advance(&self, seconds: f64) {
+        *self.0.lock().unwrap() += seconds;
+    }
+    pub fn set(&self, t: f64) {
+        *self.0.lock().unwrap() = t;
+    }
+}
+impl Clock for ManualClock {
+    fn now(&self, _db: &Db) -> Result<f64, DbError> {
+        Ok(*self.0.lock().unwrap())
+    }
+}
+
+/// What a worker hands an executor.
+#[derive(Clone, Debug)]
+pub struct JobTicket {
+    pub job_key: String,
+    pub attempt: i64,
+    pub params_json: String,
+    /// Where this job's checkpoints go.
+    pub checkpoint_path: PathBuf,
+    /// A checkpoint of this job from an earlier attempt, if one is recorded.
+    pub resume_from: Option<PathBuf>,
+}
+
+/// Progress of one running job.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JobProgress {
+    pub phase: String,
+    pub phase_fraction: f64,
+    pub depth: f64,
+    pub target_depth: f64,
+    pub grains: usize,
+    pub particle_steps_per_second: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    JobStarted { job_key: String, attempt: i64, estimated_cost: f64, threads: usize },
+    Progress { job_key: String, progress: JobProgress },
+    JobFinished { job_key: String, outcome: String, detail: String, wall_seconds: f64 },
+    Log(String),
+}
+
+/// Everything an executor gets besides the ticket.
+#[derive(Clone)]
+pub struct ExecContext {
+    pub cancel: Arc<AtomicBool>,
+    /// Rayon threads the job should use now; may change while it runs.
+    pub threads: Arc<AtomicUsize>,
+    pub events: tokio::sync::mpsc::UnboundedSender<Event>,
+    pub db: Arc<Mutex<Db>>,
+    pub clock: Arc<dyn Clock>,
+}
+
+#[derive(Debug)]
+pub enum ExecOutcome {
+    Done(Box<ResultRecord>),
+    Failed { error: String, deterministic: bool },
+    Interrupted,
+}
+
+pub type ExecFuture = Pin<Box<dyn Future<Output = ExecOutcome> + Send>>;
+
+/// Runs one job. The real one drives the DEM kernel under `spawn_blocking`; tests use async
+/// fakes.
+pub trait Executor: Send + Sync + 'static {
+    fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture;
+}
+
+#[derive(Clone, Debug)]
+pub struct SchedulerOptions {
+    pub workers: usize,
+    pub campaign: Option<String>,
+    /// Cores shared by the running jobs' rayon pools.
+    pub cores: usize,
+    pub max_memory: i64,
+    pub heartbeat_interval: Duration,
+    /// A running job whose heartbeat is older than this is stale.
+    pub grace_seconds: f64,
+    pub max_counted_failures: i64,
+    /// How often an idle worker looks for claimable work.
+    pub poll_interval: Duration,
+    pub checkpoint_dir: PathBuf,
+    pub worker_name: String,
+}
+
+impl SchedulerOptions {
+    pub fn new(checkpoint_dir: PathBuf) -> Self {
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        SchedulerOptions {
+            workers: cores,
+            campaign: None,
+            cores,
+            max_memory: default_memory_budget(),
+            heartbeat_interval: Duration::from_secs(5),
+            grace_seconds: 60.0,
+            max_counted_failures: 3,
+            poll_interval: Duration::from_millis(500),
+            checkpoint_dir,
+            worker_name: format!("{}:{}", hostname(), std::process::id()),
+        }
+    }
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).unwrap_or_else(|_| "local".into())
+}
+
+/// 80 % of physical memory (from /proc/meminfo), or 4 GiB if unknown.
+pub fn default_memory_budget() -> i64 {
+    let total_kib = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<i64>().ok()));
+    total_kib.map(|k| k * 1024 / 10 * 8).unwrap_or(4 << 30)
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunSummary {
+    pub done: usize,
+    pub failed: usize,
+    pub interrupted: usize,
+    pub lost: usize,
+    pub reaped: usize,
+    /// Queued jobs no worker could take (e.g. over the memory budget).
+    pub unclaimable: i64,
+}
+
+/// Shares the cores between running jobs: one thread each while more jobs wait than there are
+/// cores, then an equal share as the queue drains. Pools change only at step boundaries.
+struct ThreadBudget {
+    cores: usize,
+    running: Mutex<Vec<(String, Arc<AtomicUsize>)>>,
+}
+
+impl ThreadBudget {
+    fn rebalance(&self, queued: i64) {
+        let running = self.running.lock().unwrap();
+        if running.is_empty() {
+            return;
+        }
+        let share = if queued as usize >= self.cores { 1 } else { (self.cores / running.len()).max(1) };
+        for (_, t) in running.iter() {
+            t.store(share, Ordering::Relaxed);
+        }
+    }
+}
+
+pub struct Scheduler {
+    db: Arc<Mutex<Db>>,
+    executor: Arc<dyn Executor>,
+    clock: Arc<dyn Clock>,
+    options: SchedulerOptions,
+    shutdown: Arc<AtomicBool>,
+    events: tokio::sync::mpsc::UnboundedSender<Event>,
+}
+
+async fn with_db<T: Send + 'static>(db: &Arc<Mutex<Db>>, f: impl FnOnce(&mut Db) -> T + Send + 'static) -> T {
+    let db = db.clone();
+    tokio::task::spawn_blocking(move || {
+        let mut guard = db.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        f(&mut guard)
+    })
+    .await
+    .expect("database task panicked")
+}
+
+impl Scheduler {
+    pub fn new(
+        db: Arc<Mutex<Db>>,
+        executor: Arc<dyn Executor>,
+        clock: Arc<dyn Clock>,
+        options: SchedulerOptions,
+        events: tokio::sync::mpsc::UnboundedSender<Event>,
+    ) -> Scheduler {
+        Scheduler { db, executor, clock, options, shutdown: Arc::new(AtomicBool::new(false)), events }
+    }
+
+    /// Setting this flag stops claiming and interrupts running jobs.
+    pub fn shutdown_flag(&self) -> Arc<AtomicBool> {
+        self.shutdown.clone()
+    }
+
+    /// Reaps stale leases, then runs workers until nothing claimable is left or shutdown.
+    pub async fn run(&self) -> Result<RunSummary, DbError> {
+        let summary = Arc::new(Mutex::new(RunSummary::default()));
+        let budget = Arc::new(ThreadBudget { cores: self.options.cores.max(1), running: Mutex::new(Vec::new()) });
+        let memory_in_use = Arc::new(Mutex::new(0i64));
+        let local_running = Arc::new(AtomicUsize::new(0));
+        let mut handles = Vec::new();
+        for index in 0..self.options.workers.max(1) {
+            let worker = Worker {
+                name: format!("{}/w{}", self.options.worker_name, index),
+                db: self.db.clone(),
+                executor: self.executor.clone(),
+                clock: self.clock.clone(),
+                options: self.options.clone(),
+                shutdown: self.shutdown.clone(),
+                events: self.events.clone(),
+                summary: summary.clone(),
+                budget: budget.clone(),
+                memory_in_use: memory_in_use.clone(),
+                local_running: local_running.clone(),
+            };
+            handles.push(tokio::spawn(async move { worker.run().await }));
+        }
+        let mut first_error = None;
+        for h in handles {
+            match h.await {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => first_error = first_error.or(Some(e)),
+                Err(join) => first_error = first_error.or(Some(DbError::Query(format!("worker task failed: {join}")))),
+            }
+        }
+        if let Some(e) = first_error {
+            return Err(e);
+        }
+        let result = summary.lock().unwrap().clone();
+        Ok(result)
+    }
+}
+
+struct Worker {
+    name: String,
+    db: Arc<Mutex<Db>>,
+    executor: Arc<dyn Executor>,
+    clock: Arc<dyn Clock>,
+    options: SchedulerOptions,
+    shutdown: Arc<AtomicBool>,
+    events: tokio::sync::mpsc::UnboundedSender<Event>,
+    summary: Arc<Mutex<RunSummary>>,
+    budget: Arc<ThreadBudget>,
+    memory_in_use: Arc<Mutex<i64>>,
+    local_running: Arc<AtomicUsize>,
+}
+
+impl Worker {
+    async fn run(self) -> Result<(), DbError> {
+        loop {
+            if self.shutdown.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            let clock = self.clock.clone();
+            let grace = self.options.grace_seconds;
+            let max_failures = self.options.max_counted_failures;
+            let name = self.name.clone();
+            let campaign = self.options.campaign.clone();
+            let free_memory = self.options.max_memory - *self.memory_in_use.lock().unwrap();
+            let (reaped, claim, queued) = with_db(&self.db, move |db| -> Result<_, DbError> {
+                let now = clock.now(db)?;
+                let reaped = db.reap_stale(now, grace, max_failures)?;
+                let claim = db.claim(&name, now, campaign.as_deref(), free_memory)?;
+                let queued = db.count_in_state("queued", campaign.as_deref())?;
+                Ok((reaped, claim, queued))
+            })
+            .await?;
+            if !reaped.is_empty() {
+                self.summary.lock().unwrap().reaped += reaped.len();
+                let _ = self.events.send(Event::Log(format!("reaped {} stale job(s): {}", reaped.len(), reaped.join(", "))));
+            }
+            let Some(claim) = claim else {
+                if queued == 0 {
+                    return Ok(());
+                }
+                if self.local_running.load(Ordering::SeqCst) == 0 {
+                    // Nothing of ours runs, yet queued jobs cannot be claimed: they exceed the
+                    // memory budget (or another process holds them). Wait one poll, then stop.
+                    tokio::time::sleep(self.options.poll_interval).await;
+                    if self.local_running.load(Ordering::SeqCst) == 0 {
+                        let mut s = self.summary.lock().unwrap();
+                        s.unclaimable = queued;
+                        return Ok(());
+                    }
+                }
+                tokio::time::sleep(self.options.poll_interval).await;
+                continue;
+            };
+            self.run_claim(claim, queued).await?;
+        }
+    }
+
+    async fn run_claim(&self, claim: Claim, queued: i64) -> Result<(), DbError> {
+        self.local_running.fetch_add(1, Ordering::SeqCst);
+        *self.memory_in_use.lock().unwrap() += claim.estimated_memory;
+        let cancel = Arc::new(AtomicBool::new(false));
+        let threads = Arc::new(AtomicUsize::new(1));
+        self.budget.running.lock().unwrap().push((claim.job_key.clone(), threads.clone()));
+        self.budget.rebalance(queued);
+        let checkpoint_path = self.options.checkpoint_dir.join(format!("{}.ckpt", claim.job_key));
+        let key = claim.job_key.clone();
+        let resume_from = with_db(&self.db, move |db| db.checkpoint_of(&key))
+            .await?
+            .and_then(|(path, version)| (version == crate::dem::MODEL_VERSION).then(|| PathBuf::from(path)))
+            .filter(|p| p.exists());
+        let ticket = JobTicket {
+            job_key: claim.job_key.clone(),
+            attempt: claim.attempt,
+            params_json: claim.params_json.clone(),
+            checkpoint_path,
+            resume_from,
+        };
+        let _ = self.events.send(Event::JobStarted {
+            job_key: claim.job_key.clone(),
+            attempt: claim.attempt,
+            estimated_cost: claim.estimated_cost,
+            threads: threads.load(Ordering::Relaxed),
+        });
+        let context = ExecContext {
+            cancel: cancel.clone(),
+            threads: threads.clone(),
+            events: self.events.clone(),
+            db: self.db.clone(),
+            clock: self.clock.clone(),
+        };
+        let started = Instant::now();
+        let mut execution = tokio::spawn(self.executor.execute(ticket, context));
+        let mut heartbeat = tokio::time::interval(self.options.heartbeat_interval);
+        heartbeat.tick().await;
+        let mut shutdown_poll = tokio::time::interval(Duration::from_millis(200));
+        let mut lease_lost = false;
+        let joined = loop {
+            tokio::select! {
+                result = &mut execution => break result,
+                _ = shutdown_poll.tick() => {
+                    if self.shutdown.load(Ordering::Relaxed) {
+                        cancel.store(true, Ordering::Relaxed);
+                    }
+                }
+                _ = heartbeat.tick() => {
+                    if self.shutdown.load(Ordering::Relaxed) {
+                        cancel.store(true, Ordering::Relaxed);
+                    }
+                    let clock = self.clock.clone();
+                    let key = claim.job_key.clone();
+                    let attempt = claim.attempt;
+                    let alive = with_db(&self.db, move |db| -> Result<bool, DbError> {
+                        let now = clock.now(db)?;
+                        db.heartbeat(&key, attempt, now)
+                    }).await?;
+                    if !alive && !lease_lost {
+                        lease_lost = true;
+                        cancel.store(true, Ordering::Relaxed);
+                        let _ = self.events.send(Event::Log(format!("lease of {} lost; its result will be discarded", claim.job_key)));
+                    }
+                }
+            }
+        };
+        let wall = started.elapsed().as_secs_f64();
+        let outcome = match joined {
+            Ok(outcome) => outcome,
+            Err(join_error) => ExecOutcome::Failed {
+                error: if join_error.is_panic() {
+                    format!("job panicked: {}", panic_message(join_error.into_panic()))
+                } else {
+                    "job task was cancelled".to_string()
+                },
+                deterministic: false,
+            },
+        };
+        let clock = self.clock.clone();
+        let options = self.options.clone();
+        let claim_for_db = claim.clone();
+        let (label, detail, committed) = with_db(&self.db, move |db| -> Result<(String, String, bool), DbError> {
+            let now = clock.now(db)?;
+            Ok(match outcome {
+                ExecOutcome::Done(record) => {
+                    let ok = db.complete(&claim_for_db, &record, now)?;
+                    ("done".into(), if ok { String::new() } else { "lease lost: result discarded".into() }, ok)
+                }
+                ExecOutcome::Failed { error, deterministic } => {
+                    let ok = db.fail(&claim_for_db, &error, deterministic, options.max_counted_failures, wall, now)?;
+                    ("failed".into(), error, ok)
+                }
+                ExecOutcome::Interrupted => {
+                    let ok = db.interrupt(&claim_for_db, wall, now)?;
+                    ("interrupted".into(), String::new(), ok)
+                }
+            })
+        })
+        .await?;
+        {
+            let mut s = self.summary.lock().unwrap();
+            match (label.as_str(), committed) {
+                (_, false) => s.lost += 1,
+                ("done", true) => s.done += 1,
+                ("failed", true) => s.failed += 1,
+                _ => s.interrupted += 1,
+            }
+        }
+        let _ = self.events.send(Event::JobFinished {
+            job_key: claim.job_key.clone(),
+            outcome: if committed { label } else { "lost".into() },
+            detail,
+            wall_seconds: wall,
+        });
+        self.budget.running.lock().unwrap().retain(|(k, _)| k != &claim.job_key);
+        *self.memory_in_use.lock().unwrap() -= claim.estimated_memory;
+        self.local_running.fetch_sub(1, Ordering::SeqCst);
+        let campaign = self.options.campaign.clone();
+        let queued = with_db(&self.db, move |db| db.count_in_state("queued", campaign.as_deref())).await?;
+        self.budget.rebalance(queued);
+        Ok(())
+    }
+}
+
+fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        s.to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "unknown panic".to_string()
+    }
+}
