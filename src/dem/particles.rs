@@ -81,6 +81,9 @@ impl Particles {
     pub fn kinetic_energy(&self) -> f64 {
         let mut total = 0.0;
         for i in 0..self.len() {
+            if !self.mass[i].is_finite() {
+                continue;
+            }
             let v = self.velocity[i];
             let w = self.angular_velocity[i];
             total += 0.5 * self.mass[i] * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
@@ -89,7 +92,8 @@ impl Particles {
         total
     }
 
+    /// Mass of the movable grains.
     pub fn total_mass(&self) -> f64 {
-        self.mass.iter().sum()
+        self.mass.iter().filter(|m| m.is_finite()).sum()
     }
 }

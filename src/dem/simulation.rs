@@ -190,7 +190,6 @@ impl Simulation {
     /// Adds a solid sphere; its force starts as its weight. Returns the index.
     pub fn add_sphere(&mut self, position: Vec3, velocity: Vec3, radius: f64) -> usize {
         let index = self.particles.push_sphere(position, velocity, radius, self.contact.material.density);
-        self.particles.force[index] = vec3::scale(self.numerics.gravity, self.particles.mass[index]);
         for w in 0..self.walls.len() {
             self.wall_history[w].push([0.0; 3]);
             self.wall_force[w].push([0.0; 3]);
@@ -200,6 +199,15 @@ impl Simulation {
         self.intruder_torque_from_grain.push([0.0; 3]);
         self.intruder_part.push(0);
         index
+    }
+
+    /// Makes grain `index` immovable (infinite mass and inertia, at rest): a fixed sphere for
+    /// tests and anchors. Gravity does not act on it; its partners see m* = their own mass.
+    pub fn fix_particle(&mut self, index: usize) {
+        self.particles.mass[index] = f64::INFINITY;
+        self.particles.inertia[index] = f64::INFINITY;
+        self.particles.velocity[index] = [0.0; 3];
+        self.particles.angular_velocity[index] = [0.0; 3];
     }
 
     /// Removes flagged grains (`keep[i] == false`), keeping histories of the rest.
@@ -281,6 +289,7 @@ impl Simulation {
             let velocities = DisjointSlice::new(&mut p.velocity);
             let spins = DisjointSlice::new(&mut p.angular_velocity);
             let (force, torque, mass, inertia, reference) = (&p.force, &p.torque, &p.mass, &p.inertia, &p.reference_position);
+            let gravity = k.gravity;
             let chunks = n.div_ceil(REDUCTION_CHUNK);
             let partial: Vec<(f64, f64, usize, usize)> = (0..chunks)
                 .into_par_iter()
@@ -294,8 +303,9 @@ impl Simulation {
                         let (x, v, w) = unsafe { (positions.get(i), velocities.get(i), spins.get(i)) };
                         let half_dt_over_m = 0.5 * dt / mass[i];
                         let half_dt_over_i = 0.5 * dt / inertia[i];
+                        let half_dt_gravity = if mass[i].is_finite() { 0.5 * dt } else { 0.0 };
                         for a in 0..3 {
-                            v[a] += half_dt_over_m * force[i][a];
+                            v[a] += half_dt_over_m * force[i][a] + half_dt_gravity * gravity[a];
                             w[a] += half_dt_over_i * torque[i][a];
                             x[a] += dt * v[a];
                         }
@@ -404,7 +414,7 @@ impl Simulation {
                         let effective_radius = p.radius[i] * p.radius[j] / reach;
                         let props = ContactProperties {
                             effective_radius,
-                            effective_mass: mi * mj / (mi + mj),
+                            effective_mass: 1.0 / (1.0 / mi + 1.0 / mj),
                             effective_youngs: k.youngs_gg,
                             effective_shear: k.shear_gg,
                             damping_beta_abs: k.beta_abs,
@@ -420,7 +430,7 @@ impl Simulation {
                             let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);
                             let w_t_len = vec3::norm(w_t);
                             let torque_rolling = if w_t_len > 0.0 {
-                                let inertia_eff = p.inertia[i] * p.inertia[j] / (p.inertia[i] + p.inertia[j]);
+                                let inertia_eff = 1.0 / (1.0 / p.inertia[i] + 1.0 / p.inertia[j]);
                                 let magnitude = (k.grain_grain.rolling * cf.elastic_normal_force * effective_radius)
                                     .min(inertia_eff * w_t_len / dt);
                                 vec3::scale(w_t, -magnitude / w_t_len)
@@ -476,7 +486,7 @@ impl Simulation {
                         // SAFETY: grain i is handled by exactly one chunk.
                         let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
                         let r = radius[i];
-                        let mut force = vec3::scale(k.gravity, mass[i]);
+                        let mut force = vec3::ZERO;
                         let mut torque = vec3::ZERO;
                         let mut rolling_capacity = 0.0;
                         let mut cdt_torque = vec3::ZERO;
@@ -541,10 +551,12 @@ impl Simulation {
                             vec3::add_assign(&mut force, f);
                             f
                         };
+                        // A fixed grain feels no boundary (its m* would be infinite).
+                        let movable = mass[i].is_finite();
                         for (wi, wall) in walls.iter().enumerate() {
                             let history = unsafe { wall_histories[wi].get(i) };
                             let wall_force = unsafe { wall_forces[wi].get(i) };
-                            match wall.contact(x, r) {
+                            match wall.contact(x, r).filter(|_| movable) {
                                 Some(contact) => {
                                     let surface = match wall.material {
                                         WallMaterial::Container => k.grain_wall,
@@ -561,7 +573,7 @@ impl Simulation {
                         if let Some(body) = intruder {
                             let history = unsafe { intruder_histories.get(i) };
                             let (f_out, t_out, part_out) = unsafe { (intruder_forces.get(i), intruder_torques.get(i), intruder_parts.get(i)) };
-                            match body.contact(x, r) {
+                            match body.contact(x, r).filter(|_| movable) {
                                 Some((contact, part)) => {
                                     let f = boundary(contact.normal, contact.overlap, body.velocity, k.grain_intruder, history, &mut stats);
                                     let contact_point = vec3::axpy(x, -(r - contact.overlap), contact.normal);
@@ -606,8 +618,9 @@ impl Simulation {
                         }
                         let half_dt_over_m = 0.5 * dt / mass[i];
                         let half_dt_over_i = 0.5 * dt / inertia[i];
+                        let half_dt_gravity = if mass[i].is_finite() { 0.5 * dt } else { 0.0 };
                         for a in 0..3 {
-                            v[a] += half_dt_over_m * force[a];
+                            v[a] += half_dt_over_m * force[a] + half_dt_gravity * k.gravity[a];
                             w[a] += half_dt_over_i * torque[a];
                         }
                     }
@@ -682,7 +695,9 @@ impl Simulation {
         let g = vec3::norm(self.numerics.gravity).max(1.0);
         let mut scale = 0.0;
         for i in 0..self.particles.len() {
-            scale += self.particles.mass[i] * g * 100.0 * self.particles.radius[i];
+            if self.particles.mass[i].is_finite() {
+                scale += self.particles.mass[i] * g * 100.0 * self.particles.radius[i];
+            }
         }
         scale.max(1e-300)
     }

@@ -1,0 +1,26 @@
+//! Helpers shared by the kernel verification tests.
+#![allow(dead_code)]
+
+use kphi::dem::*;
+
+pub fn material(shear_modulus: f64, restitution: f64) -> GrainMaterial {
+    GrainMaterial { density: 2500.0, shear_modulus, poisson_ratio: 0.3, restitution }
+}
+
+pub fn contact(material: GrainMaterial, friction: f64, rolling: f64) -> ContactParams {
+    let surface = SurfaceFriction { sliding: friction, rolling };
+    ContactParams { material, grain_grain: surface, grain_intruder: surface, grain_wall: surface, rolling_model: RollingModel::OwnSpin }
+}
+
+pub fn simulation(contact: ContactParams, dt: f64, gravity: [f64; 3], skin: f64) -> Simulation {
+    Simulation::new(contact, NumericsParams { dt, skin, gravity, max_overlap_fraction: 0.5, max_speed: 100.0 })
+}
+
+/// A floor at z = 0.
+pub fn floor() -> Wall {
+    Wall::plane([0.0; 3], [0.0, 0.0, 1.0], WallMaterial::Container)
+}
+
+pub fn relative_error(measured: f64, expected: f64) -> f64 {
+    (measured - expected).abs() / expected.abs()
+}
