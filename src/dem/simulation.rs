@@ -592,6 +592,7 @@ impl Simulation {
                         // Rolling resistance.
                         let inertia_over_dt = inertia[i] / dt;
                         match k.rolling_model {
+                            _ if !movable => {}
                             RollingModel::OwnSpin => {
                                 if rolling_capacity > 0.0 {
                                     // Torque that would bring the spin to rest by the next force evaluation.
