@@ -162,11 +162,12 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
     let db = context.db.clone();
     let clock = context.clock.clone();
     let key = ticket.job_key.clone();
+    let attempt = ticket.attempt;
     let path_text = ticket.checkpoint_path.display().to_string();
     let mut register = move |phase: &str, step: u64| {
         let mut db = db.lock().unwrap_or_else(|p| p.into_inner());
         if let Ok(now) = clock.now(&db) {
-            let _ = db.record_checkpoint(&key, &path_text, phase, step as i64, now);
+            let _ = db.record_checkpoint(&key, attempt, &path_text, phase, step as i64, now);
         }
     };
     control.on_checkpoint = Some(&mut register);
@@ -176,6 +177,9 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
         Ok(RunStatus::Finished(result)) => {
             let record = record_from_result(&scene, &result, wall);
             let _ = std::fs::remove_file(&ticket.checkpoint_path);
+            if let Some(old) = &ticket.resume_from {
+                let _ = std::fs::remove_file(old);
+            }
             ExecOutcome::Done(Box::new(record))
         }
         Ok(RunStatus::Interrupted) => {

@@ -106,6 +106,11 @@ pub struct Regimes {
     pub h_b: Option<f64>,
 }
 
+/// Search bounds of the hinges: the paper finds h̃_A ≈ 0.16 and h̃_B ≈ 0.6–0.7; a late hinge
+/// is more likely the floor or the container than the end of stagnant-zone growth.
+pub const MAX_H_A: f64 = 0.6;
+pub const MAX_H_B: f64 = 1.5;
+
 /// Solves the small normal equations of a linear least-squares problem; returns the SSE.
 fn least_squares_sse(rows: &[[f64; 4]], y: &[f64]) -> Option<(f64, [f64; 4])> {
     let mut ata = nalgebra::Matrix4::<f64>::zeros();
@@ -138,11 +143,17 @@ pub fn detect_regimes(h: &[f64], p: &[f64]) -> Regimes {
     let min_points = 4usize;
     let mut best: Option<(f64, f64, f64, [f64; 4])> = None;
     for (ia, &ha) in candidates.iter().enumerate() {
+        if ha > MAX_H_A {
+            break;
+        }
         for &hb in &candidates[ia + 1..] {
+            if hb > MAX_H_B {
+                break;
+            }
             let left = h.iter().filter(|&&v| v < ha).count();
             let middle = h.iter().filter(|&&v| v >= ha && v < hb).count();
             let right = n - left - middle;
-            if left < min_points || middle < min_points || right < n / 5 {
+            if left < min_points || middle < min_points || right < (3 * n) / 10 {
                 continue;
             }
             let rows: Vec<[f64; 4]> = h.iter().map(|&v| [1.0, v, (v - ha).max(0.0), (v - hb).max(0.0)]).collect();

@@ -385,7 +385,13 @@ fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
             }
         }
     }
+    if !(args.grace > 0.0) {
+        eprintln!("error: --grace must be positive");
+        return Ok(2);
+    }
     options.grace_seconds = args.grace;
+    // Several heartbeats per grace period, so a live job is never mistaken for a stale one.
+    options.heartbeat_interval = std::time::Duration::from_secs_f64((args.grace / 4.0).min(5.0));
     options.campaign = args.campaign.clone();
     std::fs::create_dir_all(&options.checkpoint_dir)?;
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build()?;

@@ -496,8 +496,13 @@ impl Db {
             params![key, claim.attempt, now, record.wall_seconds, record.steps, record.particle_steps],
         )
         .map_err(&w)?;
+        let stale_checkpoint: Option<String> =
+            tx.query_row("SELECT path FROM checkpoints WHERE job_key = ?1", [key], |r| r.get(0)).optional().map_err(&w)?;
         tx.execute("DELETE FROM checkpoints WHERE job_key = ?1", [key]).map_err(&w)?;
         tx.commit().map_err(&w)?;
+        if let Some(p) = stale_checkpoint {
+            let _ = std::fs::remove_file(p);
+        }
         Ok(true)
     }
 
@@ -548,17 +553,21 @@ impl Db {
         Ok(fenced == 1)
     }
 
-    pub fn record_checkpoint(&mut self, job_key: &str, path: &str, phase: &str, step: i64, now: f64) -> Result<()> {
+    /// Records a checkpoint written by attempt `attempt`; ignored (false) if that attempt no
+    /// longer holds the job, so a worker that lost its lease cannot redirect a resume.
+    pub fn record_checkpoint(&mut self, job_key: &str, attempt: i64, path: &str, phase: &str, step: i64, now: f64) -> Result<bool> {
         let p = self.path.clone();
         let w = wrap(&p);
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
-        tx.execute(
-            "INSERT OR REPLACE INTO checkpoints (job_key, path, phase, step, model_version, written_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-            params![job_key, path, phase, step, crate::dem::MODEL_VERSION, now],
-        )
-        .map_err(&w)?;
+        let n = tx
+            .execute(
+                "INSERT OR REPLACE INTO checkpoints (job_key, path, phase, step, model_version, written_at)
+                 SELECT ?1, ?2, ?3, ?4, ?5, ?6 WHERE EXISTS (SELECT 1 FROM jobs WHERE job_key = ?1 AND attempts = ?7 AND state = 'running')",
+                params![job_key, path, phase, step, crate::dem::MODEL_VERSION, now, attempt],
+            )
+            .map_err(&w)?;
         tx.commit().map_err(&w)?;
-        Ok(())
+        Ok(n == 1)
     }
 
     /// The latest checkpoint of a job: (path, model version).

@@ -330,7 +330,8 @@ impl Worker {
         let threads = Arc::new(AtomicUsize::new(1));
         self.budget.running.lock().unwrap().push((claim.job_key.clone(), threads.clone()));
         self.budget.rebalance(queued);
-        let checkpoint_path = self.options.checkpoint_dir.join(format!("{}.ckpt", claim.job_key));
+        // One file per attempt: a worker that lost its lease never overwrites the live one's.
+        let checkpoint_path = self.options.checkpoint_dir.join(format!("{}-a{}.ckpt", claim.job_key, claim.attempt));
         let key = claim.job_key.clone();
         let resume_from = with_db(&self.db, move |db| db.checkpoint_of(&key))
             .await?

@@ -1,0 +1,87 @@
+//! The shipped binary end to end: submit and run `sweeps/smoke.toml` with the real kernel, read
+//! the fit back with `kphi query`; bad input exits 2 and writes nothing; two processes on one
+//! database, one frozen past the grace period, leave exactly one result.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn kphi() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_kphi"))
+}
+
+fn query(db: &std::path::Path, sql: &str) -> String {
+    let out = kphi().args(["--db", db.to_str().unwrap(), "query", "--format", "csv", sql]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn smoke_campaign_runs_end_to_end_and_its_fit_is_queryable() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("kphi.sqlite");
+    let db_arg = db.to_str().unwrap();
+    let out = kphi().args(["--db", db_arg, "run", "sweeps/smoke.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "stdout {} stderr {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let fit = query(&db, "SELECT method, k_phi, k_phi_stderr, r2 FROM fits");
+    let line = fit.lines().nth(1).expect("one fit row");
+    let fields: Vec<&str> = line.split(',').collect();
+    assert_eq!(fields[0], "auto");
+    let k: f64 = fields[1].parse().unwrap();
+    let err: f64 = fields[2].parse().unwrap();
+    // The smoke bed (R/d = 2) is for plumbing: its K_φ is noise-dominated, only finite.
+    assert!(k.is_finite() && err.is_finite() && err > 0.0, "K_φ {k} ± {err}");
+    let samples = query(&db, "SELECT COUNT(*) FROM fdr_samples");
+    assert!(samples.lines().nth(1).unwrap().parse::<i64>().unwrap() >= 30);
+    // status, explain and export work on the finished campaign
+    let status = kphi().args(["--db", db_arg, "status"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&status.stdout).contains("smoke"));
+    let key = query(&db, "SELECT job_key FROM jobs").lines().nth(1).unwrap().to_string();
+    let explain = kphi().args(["--db", db_arg, "explain", &key[..8]]).output().unwrap();
+    assert!(String::from_utf8_lossy(&explain.stdout).contains("grain.diameter"));
+    let export = kphi().args(["--db", db_arg, "export", "--out", dir.path().join("out").to_str().unwrap()]).output().unwrap();
+    assert!(export.status.success());
+    assert!(std::fs::read_to_string(dir.path().join("out/fdr_samples.csv")).unwrap().lines().count() > 30);
+    // submitting again adds nothing
+    let again = kphi().args(["--db", db_arg, "submit", "sweeps/smoke.toml"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&again.stdout).contains("0 new jobs"));
+}
+
+#[test]
+fn a_bad_sweep_exits_2_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("kphi.sqlite");
+    let out = kphi().args(["--db", db.to_str().unwrap(), "run", "tests/data/sweeps/bad/negative_friction.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("negative_friction.toml:5:"), "{stderr}");
+    assert!(!db.exists(), "no database may be created on bad input");
+}
+
+#[cfg(unix)]
+#[test]
+fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("kphi.sqlite");
+    let db_arg = db.to_str().unwrap().to_string();
+    let submit = kphi().args(["--db", &db_arg, "submit", "sweeps/smoke.toml"]).output().unwrap();
+    assert!(submit.status.success());
+    let mut first = kphi().args(["--db", &db_arg, "resume", "--grace", "2", "--workers", "1"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let start = Instant::now();
+    while !query(&db, "SELECT state FROM jobs").contains("running") {
+        assert!(start.elapsed() < Duration::from_secs(20), "first process never claimed the job");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let pid = first.id() as i32;
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs(3));
+    let second = kphi().args(["--db", &db_arg, "resume", "--grace", "2", "--workers", "1"]).output().unwrap();
+    assert_eq!(second.status.code(), Some(0), "{}", String::from_utf8_lossy(&second.stderr));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let status = first.wait().unwrap();
+    assert!(status.code().is_some());
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM results").lines().nth(1), Some("1"));
+    assert_eq!(query(&db, "SELECT attempt FROM results").lines().nth(1), Some("2"));
+    let outcomes = query(&db, "SELECT outcome FROM attempts ORDER BY attempt");
+    assert_eq!(outcomes.lines().skip(1).collect::<Vec<_>>(), ["lost", "done"]);
+    assert_eq!(query(&db, "SELECT state FROM jobs").lines().nth(1), Some("done"));
+}
