@@ -3,9 +3,16 @@
 //!
 //! **Error bar.** DEM force signals are strongly autocorrelated (force chains build and break
 //! over many samples), so the naive regression error underestimates the uncertainty. The slope
-//! estimator is β̂ − β = Σ wᵢ εᵢ with wᵢ = (xᵢ − x̄)/Sₓₓ, so Var β̂ = Σᵢⱼ wᵢ wⱼ C(i − j). C is
-//! estimated from the residuals (Newey–West/Bartlett weights) up to a window W chosen by Sokal's
-//! rule (smallest W ≥ 5 τ_int(W)), and scaled by n/(n − 2).
+//! estimator is β̂ − β = Σ wᵢ εᵢ with wᵢ = (xᵢ − x̄)/Sₓₓ, so Var β̂ = Σᵢⱼ wᵢ wⱼ C(i − j). Two
+//! estimates of C are used and the larger variance is reported:
+//! 1. non-parametric: residual autocovariances up to a window W chosen by Sokal's rule (smallest
+//!    W ≥ 5 τ_int(W)), flat kernel, × n/(n − 2) and × n_eff/(n_eff − 2), n_eff = n/(2τ_int);
+//! 2. AR(1): C(k) = s² ρᵏ with the lag-1 estimate bias-corrected for trend residuals,
+//!    ρ = ρ̂ + (1 + 4ρ̂)/n, s² inflated by (1 + 2τ/n), and the same n_eff factor.
+//!
+//! Short correlated series underestimate their own correlation; without these corrections the
+//! ±2σ̂ interval covers the true slope in only ~85 % of AR(1) trials at ρ = 0.85, n = 200
+//! (`tests/analysis_fdr_fit.rs` checks 90–98 %).
 //!
 //! **Regimes.** A continuous three-segment piecewise-linear model (hinges at h̃_A < h̃_B) is fitted
 //! by exhaustive search over candidate hinge pairs; each candidate is a 4-parameter linear least
@@ -86,17 +93,40 @@ pub fn integrated_autocorrelation(e: &[f64]) -> (f64, usize) {
     (tau.max(0.5), max_window)
 }
 
+/// Small-sample factor n_eff/(n_eff − 2) for n_eff = n/(2τ) (floored at 4 samples).
+fn effective_dof_factor(n: usize, tau: f64) -> f64 {
+    let n_eff = (n as f64 / (2.0 * tau)).max(4.0);
+    n_eff / (n_eff - 2.0)
+}
+
 fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f64, f64) {
     let n = x.len();
+    let nf = n as f64;
     let weights: Vec<f64> = x.iter().map(|v| (v - mean_x) / sxx).collect();
     let (tau, window) = integrated_autocorrelation(residuals);
-    let mut variance = weights.iter().map(|w| w * w).sum::<f64>() * autocovariance(residuals, 0);
+    let c0 = autocovariance(residuals, 0);
+    let mut flat = weights.iter().map(|w| w * w).sum::<f64>() * c0;
     for k in 1..=window {
-        let bartlett = 1.0 - k as f64 / (window as f64 + 1.0);
         let cross: f64 = (0..n - k).map(|i| weights[i] * weights[i + k]).sum();
-        variance += 2.0 * bartlett * autocovariance(residuals, k) * cross;
+        flat += 2.0 * autocovariance(residuals, k) * cross;
     }
-    (variance * n as f64 / (n as f64 - 2.0), tau)
+    let flat = flat * nf / (nf - 2.0) * effective_dof_factor(n, tau);
+
+    let rho_hat = if c0 > 0.0 { autocovariance(residuals, 1) / c0 } else { 0.0 };
+    let rho = (rho_hat + (1.0 + 4.0 * rho_hat) / nf).clamp(0.0, 0.995);
+    let tau_ar = 0.5 * (1.0 + rho) / (1.0 - rho);
+    // Σᵢⱼ wᵢ wⱼ ρ^|i−j| in O(n) with forward and backward filters.
+    let mut forward = vec![0.0; n];
+    let mut backward = vec![0.0; n];
+    for i in 0..n {
+        forward[i] = weights[i] + if i > 0 { rho * forward[i - 1] } else { 0.0 };
+    }
+    for i in (0..n).rev() {
+        backward[i] = weights[i] + if i + 1 < n { rho * backward[i + 1] } else { 0.0 };
+    }
+    let quadratic: f64 = (0..n).map(|i| weights[i] * (forward[i] + backward[i] - weights[i])).sum();
+    let ar1 = quadratic * c0 * nf / (nf - 2.0) * (1.0 + 2.0 * tau_ar / nf) * effective_dof_factor(n, tau_ar);
+    (flat.max(ar1), tau.max(tau_ar))
 }
 
 /// Detected regime boundaries (None = not detected).

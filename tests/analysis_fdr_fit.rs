@@ -1,0 +1,85 @@
+//! The steady-state fit on synthetic FDRs with known K_φ, h̃_A, h̃_B and correlated (AR(1))
+//! noise: recovery within the stated errors, and coverage of the ±2σ̂ interval.
+
+use kphi::analysis::fdr_fit::{detect_regimes, fit_line, fit_steady_state};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    // Box–Muller.
+    let u1: f64 = rng.gen_range(f64::MIN_POSITIVE..1.0);
+    let u2: f64 = rng.gen_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// AR(1) noise with lag-1 correlation `rho` and marginal standard deviation `sigma`.
+fn ar1(rng: &mut ChaCha8Rng, n: usize, rho: f64, sigma: f64) -> Vec<f64> {
+    let mut out = Vec::with_capacity(n);
+    let mut x = sigma * normal(rng);
+    for _ in 0..n {
+        out.push(x);
+        x = rho * x + sigma * (1.0 - rho * rho).sqrt() * normal(rng);
+    }
+    out
+}
+
+/// Three regimes: steep compression, slow SZ growth, steady slope `k`, continuous.
+fn three_regime_curve(h: &[f64], h_a: f64, h_b: f64, k_a: f64, k_b: f64, k: f64) -> Vec<f64> {
+    h.iter()
+        .map(|&x| {
+            if x < h_a {
+                k_a * x
+            } else if x < h_b {
+                k_a * h_a + k_b * (x - h_a)
+            } else {
+                k_a * h_a + k_b * (h_b - h_a) + k * (x - h_b)
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn regimes_and_slope_are_recovered_from_a_noisy_three_regime_curve() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let n = 300;
+    let h: Vec<f64> = (0..n).map(|i| (i as f64 + 0.5) * 2.5 / n as f64).collect();
+    let (h_a, h_b, k) = (0.16, 0.61, 23.0);
+    let clean = three_regime_curve(&h, h_a, h_b, 60.0, 5.0, k);
+    let noise = ar1(&mut rng, n, 0.8, 0.4);
+    let p: Vec<f64> = clean.iter().zip(&noise).map(|(a, b)| a + b).collect();
+    let regimes = detect_regimes(&h, &p);
+    let (found_a, found_b) = (regimes.h_a.expect("h_A detected"), regimes.h_b.expect("h_B detected"));
+    assert!((found_a - h_a).abs() < 0.06, "h_A {found_a}");
+    assert!((found_b - h_b).abs() < 0.06, "h_B {found_b}");
+    let fit = fit_steady_state(&h, &p, None).unwrap();
+    assert!((fit.line.slope - k).abs() < 2.0 * fit.line.slope_stderr, "K {} ± {}", fit.line.slope, fit.line.slope_stderr);
+    assert!(fit.line.slope_stderr > fit.line.slope_stderr_naive, "correlated noise must widen the error");
+    // A straight line has no regimes to find.
+    let line: Vec<f64> = h.iter().zip(ar1(&mut rng, n, 0.8, 0.4)).map(|(x, e)| 23.0 * x + e).collect();
+    assert_eq!(detect_regimes(&h, &line), Default::default());
+    // A user-chosen range is honoured.
+    let ranged = fit_steady_state(&h, &p, Some((1.0, 2.0))).unwrap();
+    assert_eq!((ranged.h_min, ranged.h_max), (1.0, 2.0));
+}
+
+#[test]
+fn two_sigma_interval_covers_the_true_slope_at_the_nominal_rate() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let trials = 400;
+    let n = 200;
+    let k = 23.0;
+    let h: Vec<f64> = (0..n).map(|i| 0.8 + 1.7 * i as f64 / n as f64).collect();
+    let (mut covered, mut covered_naive) = (0, 0);
+    for _ in 0..trials {
+        let noise = ar1(&mut rng, n, 0.85, 0.5);
+        let p: Vec<f64> = h.iter().zip(&noise).map(|(x, e)| k * x + 4.0 + e).collect();
+        let fit = fit_line(&h, &p).unwrap();
+        covered += ((fit.slope - k).abs() <= 2.0 * fit.slope_stderr) as usize;
+        covered_naive += ((fit.slope - k).abs() <= 2.0 * fit.slope_stderr_naive) as usize;
+    }
+    let rate = covered as f64 / trials as f64;
+    let naive = covered_naive as f64 / trials as f64;
+    println!("±2σ̂ coverage: {rate:.3} (naive regression error: {naive:.3})");
+    assert!((0.90..=0.98).contains(&rate), "coverage {rate}");
+    assert!(naive < 0.85, "the naive error should fail by design, covered {naive}");
+}
