@@ -91,7 +91,7 @@ fn penetration_is_bitwise_identical_for_1_2_and_4_threads() {
         for _ in 0..8 {
             advance(&mut run, 100, threads, None);
             sliding += run.sim.diagnostics.sliding_last_step;
-            rim += run.sim.intruder_contacts().1.iter().filter(|&&p| p == IntruderPart::Rim as u8).count();
+            rim += run.sim.intruder_load.contacts_per_part[2];
         }
         assert!(run.sim.neighbours.builds - builds >= 2, "need ≥ 2 rebuilds, got {}", run.sim.neighbours.builds - builds);
         assert!(sliding > 0 && rim > 0, "sliding {sliding}, rim contacts {rim}");

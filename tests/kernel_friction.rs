@@ -239,14 +239,7 @@ fn rolling_on_a_fixed_sphere_uses_the_contact_to_centre_lever() {
 fn tangential_spring_loads_at_8_g_star_a_up_to_the_coulomb_plateau() {
     let mat = material(1.0e6, 1.0);
     let overlap = 1e-5;
-    let props = ContactProperties {
-        effective_radius: R,
-        effective_mass: sphere_mass(),
-        effective_youngs: mat.effective_youngs_grain_rigid(),
-        effective_shear: mat.effective_shear_grain_rigid(),
-        damping_beta_abs: 0.0,
-        friction: 0.4,
-    };
+    let props = ContactProperties::new(R, sphere_mass(), mat.effective_youngs_grain_rigid(), mat.effective_shear_grain_rigid(), 0.0, 0.4);
     let normal = [0.0, 0.0, 1.0];
     let slope = 8.0 * props.effective_shear * (R * overlap).sqrt();
     let f_n = 4.0 / 3.0 * props.effective_youngs * (R * overlap).sqrt() * overlap;
@@ -281,14 +274,14 @@ fn tangential_spring_loads_at_8_g_star_a_up_to_the_coulomb_plateau() {
 #[test]
 fn tangential_force_is_objective_under_rigid_rotation() {
     let mat = material(1.0e6, 0.8);
-    let props = ContactProperties {
-        effective_radius: R / 2.0,
-        effective_mass: sphere_mass() / 2.0,
-        effective_youngs: mat.effective_youngs_grain_grain(),
-        effective_shear: mat.effective_shear_grain_grain(),
-        damping_beta_abs: mat.damping_beta().abs(),
-        friction: 0.5,
-    };
+    let props = ContactProperties::new(
+        R / 2.0,
+        sphere_mass() / 2.0,
+        mat.effective_youngs_grain_grain(),
+        mat.effective_shear_grain_grain(),
+        mat.damping_beta().abs(),
+        0.5,
+    );
     let steps = 10_000;
     let dt = 1e-5;
     let omega_magnitude = 2.0 * std::f64::consts::PI / (steps as f64 * dt);

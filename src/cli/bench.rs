@@ -33,9 +33,11 @@ pub fn bench_container_diameter(grains: usize) -> f64 {
 pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simulation, bool)> {
     let cache = PathBuf::from("target/kphi-bench").join(format!("bed-{grains}.ckpt"));
     if let Ok((_, payload)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
-        let mut sim = Simulation::load_state(&mut StateReader::new(&payload))?;
-        sim.contact.rolling_model = rolling;
-        return Ok((sim, true));
+        // A cache from an older build that no longer parses is simply rebuilt.
+        if let Ok(mut sim) = Simulation::load_state(&mut StateReader::new(&payload)) {
+            sim.contact.rolling_model = rolling;
+            return Ok((sim, true));
+        }
     }
     let d = BENCH_DIAMETER;
     let diameter = bench_container_diameter(grains);

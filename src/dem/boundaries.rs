@@ -162,4 +162,6 @@ pub struct IntruderLoad {
     pub rim_force: Vec3,
     pub top_force: Vec3,
     pub contacts: u32,
+    /// Contacts on the bottom, side, rim and top, in that order.
+    pub contacts_per_part: [u32; 4],
 }

@@ -269,7 +269,6 @@ impl Simulation {
                 WallMaterial::IntruderLike => 1,
             });
             w.vec3s(&self.wall_history[k]);
-            w.vec3s(&self.wall_force[k]);
         }
         w.bool(self.intruder.is_some());
         if let Some(b) = &self.intruder {
@@ -284,10 +283,9 @@ impl Simulation {
             w.u64(m.start_step);
         }
         w.vec3s(&self.intruder_history);
-        let (f, t, part) = self.intruder_arrays();
-        w.vec3s(f);
-        w.vec3s(t);
-        w.u8s(part);
+        for v in self.wall_totals_raw() {
+            w.vec3(v);
+        }
 
         let nl = &self.neighbours;
         w.u32s(&nl.pair_first);
@@ -310,6 +308,9 @@ impl Simulation {
             w.vec3(v);
         }
         w.u32(load.contacts);
+        for c in load.contacts_per_part {
+            w.u32(c);
+        }
     }
 
     /// Restores a state written by [`Simulation::save_state`].
@@ -356,7 +357,6 @@ impl Simulation {
             let material = if r.u8()? == 0 { WallMaterial::Container } else { WallMaterial::IntruderLike };
             sim.walls.push(Wall { shape, material });
             sim.wall_history.push(r.vec3s()?);
-            sim.wall_force.push(r.vec3s()?);
         }
         if r.bool()? {
             sim.intruder = Some(Intruder { bottom_centre: r.vec3()?, radius: r.f64()?, length: r.f64()?, velocity: r.vec3()? });
@@ -365,15 +365,11 @@ impl Simulation {
             sim.intruder_motion = Some(IntruderMotion { start: r.vec3()?, start_step: r.u64()? });
         }
         sim.intruder_history = r.vec3s()?;
-        {
-            let f = r.vec3s()?;
-            let t = r.vec3s()?;
-            let part = r.u8s()?;
-            let (fa, ta, pa) = sim.intruder_arrays_mut();
-            *fa = f;
-            *ta = t;
-            *pa = part;
+        let mut totals = [[0.0; 3]; super::simulation::MAX_WALLS];
+        for v in totals.iter_mut() {
+            *v = r.vec3()?;
         }
+        sim.set_wall_totals_raw(totals);
         sim.neighbours = NeighbourList {
             pair_first: r.u32s()?,
             pair_second: r.u32s()?,
@@ -404,7 +400,9 @@ impl Simulation {
             rim_force: v[4],
             top_force: v[5],
             contacts: r.u32()?,
+            contacts_per_part: [r.u32()?, r.u32()?, r.u32()?, r.u32()?],
         };
+        sim.after_load();
         Ok(sim)
     }
 }

@@ -33,16 +33,43 @@ pub const RESTITUTION_WITH_CLAMP: [(f64, f64); 4] =
 /// Constant 2√(5/6).
 pub const DAMPING_PREFACTOR: f64 = 1.825_741_858_350_553_8;
 
-/// Pair-independent inputs of one contact law evaluation.
+/// Inputs of one contact law evaluation. The damping prefactors fold the constants so that
+/// γ_n = `damping_normal` · √(m* a) and γ_t = `damping_tangential` · √(m* a): one square root
+/// serves both.
 #[derive(Clone, Copy, Debug)]
 pub struct ContactProperties {
     pub effective_radius: f64,
     pub effective_mass: f64,
     pub effective_youngs: f64,
     pub effective_shear: f64,
-    /// |β| (non-negative).
-    pub damping_beta_abs: f64,
+    /// 2√(5/6) |β| √(2 E*)
+    pub damping_normal: f64,
+    /// 2√(5/6) |β| √(8 G*)
+    pub damping_tangential: f64,
     pub friction: f64,
+}
+
+impl ContactProperties {
+    pub fn new(effective_radius: f64, effective_mass: f64, effective_youngs: f64, effective_shear: f64, damping_beta_abs: f64, friction: f64) -> Self {
+        let (normal, tangential) = damping_prefactors(effective_youngs, effective_shear, damping_beta_abs);
+        ContactProperties {
+            effective_radius,
+            effective_mass,
+            effective_youngs,
+            effective_shear,
+            damping_normal: normal,
+            damping_tangential: tangential,
+            friction,
+        }
+    }
+}
+
+/// (2√(5/6)|β|√(2E*), 2√(5/6)|β|√(8G*)).
+pub fn damping_prefactors(effective_youngs: f64, effective_shear: f64, damping_beta_abs: f64) -> (f64, f64) {
+    (
+        DAMPING_PREFACTOR * damping_beta_abs * (2.0 * effective_youngs).sqrt(),
+        DAMPING_PREFACTOR * damping_beta_abs * (8.0 * effective_shear).sqrt(),
+    )
 }
 
 /// Result of one contact evaluation: the force on grain i (the one the normal points to).
@@ -92,15 +119,9 @@ pub fn hertz_mindlin(
     let elastic_normal_force = 4.0 / 3.0 * props.effective_youngs * contact_radius * overlap;
     let normal_stiffness = 2.0 * props.effective_youngs * contact_radius;
     let tangential_stiffness = 8.0 * props.effective_shear * contact_radius;
-    let sqrt_contact_radius = contact_radius.sqrt();
-    let gamma_n = DAMPING_PREFACTOR
-        * props.damping_beta_abs
-        * (2.0 * props.effective_youngs * props.effective_mass).sqrt()
-        * sqrt_contact_radius;
-    let gamma_t = DAMPING_PREFACTOR
-        * props.damping_beta_abs
-        * (8.0 * props.effective_shear * props.effective_mass).sqrt()
-        * sqrt_contact_radius;
+    let root_mass_radius = (props.effective_mass * contact_radius).sqrt();
+    let gamma_n = props.damping_normal * root_mass_radius;
+    let gamma_t = props.damping_tangential * root_mass_radius;
 
     let normal_velocity = vec3::dot(relative_velocity, normal);
     let normal_force = (elastic_normal_force - gamma_n * normal_velocity).max(0.0);

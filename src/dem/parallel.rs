@@ -8,7 +8,7 @@
 use rayon::prelude::*;
 
 /// Chunk length of every deterministic reduction.
-pub const REDUCTION_CHUNK: usize = 1024;
+pub const REDUCTION_CHUNK: usize = 256;
 
 /// Sums `term(i)` over `0..n` in a thread-count–independent order.
 pub fn deterministic_sum<const K: usize, F>(n: usize, term: F) -> [f64; K]

@@ -13,10 +13,10 @@
 //! Every sum over grains is in a fixed order, so states are bitwise identical for any number
 //! of threads.
 
-use super::boundaries::{Intruder, IntruderLoad, IntruderPart, Wall, WallMaterial};
-use super::hertz_mindlin::{hertz_mindlin, rotate_history, ContactProperties};
+use super::boundaries::{Intruder, IntruderLoad, Wall, WallMaterial};
+use super::hertz_mindlin::{damping_prefactors, hertz_mindlin, rotate_history, ContactProperties};
 use super::neighbours::NeighbourList;
-use super::parallel::{deterministic_sum, DisjointSlice, REDUCTION_CHUNK};
+use super::parallel::{DisjointSlice, REDUCTION_CHUNK};
 use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
 use super::particles::Particles;
 use super::vec3::{self, Vec3};
@@ -81,6 +81,13 @@ pub struct IntruderMotion {
     pub start_step: u64,
 }
 
+/// Most walls a simulation may have (a closed box needs 6, the penetration scene 2).
+pub const MAX_WALLS: usize = 8;
+
+/// The stiffness diagnostic (dt·√(k/m*)) is sampled on every this-many steps: it costs several
+/// divisions per contact and only feeds a warning.
+const DIAGNOSTIC_INTERVAL: u64 = 8;
+
 pub struct Simulation {
     pub particles: Particles,
     pub contact: ContactParams,
@@ -88,23 +95,29 @@ pub struct Simulation {
     pub walls: Vec<Wall>,
     /// Tangential history per wall and grain.
     pub wall_history: Vec<Vec<Vec3>>,
-    /// Force on each grain from each wall, last step.
-    pub wall_force: Vec<Vec<Vec3>>,
     pub intruder: Option<Intruder>,
     pub intruder_motion: Option<IntruderMotion>,
     pub intruder_history: Vec<Vec3>,
-    intruder_force_on_grain: Vec<Vec3>,
-    intruder_torque_from_grain: Vec<Vec3>,
-    intruder_part: Vec<u8>,
     pub neighbours: NeighbourList,
     pair_output: Vec<PairOutput>,
     pair_rolling_torque: Vec<Vec3>,
     pub step_count: u64,
     pub intruder_load: IntruderLoad,
+    /// Force of each wall on the grains in the last step.
+    wall_totals: [Vec3; MAX_WALLS],
     pub diagnostics: Diagnostics,
     last_energy_check: f64,
+    /// All grains share radius, mass and inertia (finite): the pair pass uses constants.
+    uniform_grains: Option<UniformGrain>,
     pool: Option<rayon::ThreadPool>,
     threads: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct UniformGrain {
+    radius: f64,
+    mass: f64,
+    inertia: f64,
 }
 
 struct Precomputed {
@@ -114,11 +127,24 @@ struct Precomputed {
     shear_gg: f64,
     youngs_rigid: f64,
     shear_rigid: f64,
-    beta_abs: f64,
+    damping_gg: (f64, f64),
+    damping_rigid: (f64, f64),
     grain_grain: SurfaceFriction,
     grain_intruder: SurfaceFriction,
     grain_wall: SurfaceFriction,
     rolling_model: RollingModel,
+}
+
+/// Per-chunk sums of the gather pass, combined in chunk order.
+#[derive(Clone, Copy, Default)]
+struct GatherSums {
+    walls: [Vec3; MAX_WALLS],
+    intruder_force: Vec3,
+    intruder_torque: Vec3,
+    /// bottom, side, rim, top
+    parts: [Vec3; 4],
+    part_counts: [u32; 4],
+    stats: PassStats,
 }
 
 impl Simulation {
@@ -129,20 +155,18 @@ impl Simulation {
             numerics,
             walls: Vec::new(),
             wall_history: Vec::new(),
-            wall_force: Vec::new(),
             intruder: None,
             intruder_motion: None,
             intruder_history: Vec::new(),
-            intruder_force_on_grain: Vec::new(),
-            intruder_torque_from_grain: Vec::new(),
-            intruder_part: Vec::new(),
             neighbours: NeighbourList::default(),
             pair_output: Vec::new(),
             pair_rolling_torque: Vec::new(),
             step_count: 0,
             intruder_load: IntruderLoad::default(),
+            wall_totals: [[0.0; 3]; MAX_WALLS],
             diagnostics: Diagnostics::default(),
             last_energy_check: 0.0,
+            uniform_grains: None,
             pool: None,
             threads: 0,
         }
@@ -169,10 +193,11 @@ impl Simulation {
         self.step_count as f64 * self.numerics.dt
     }
 
+    /// Adds a wall (at most [`MAX_WALLS`]).
     pub fn add_wall(&mut self, wall: Wall) {
+        assert!(self.walls.len() < MAX_WALLS, "at most {MAX_WALLS} walls");
         self.walls.push(wall);
         self.wall_history.push(vec![[0.0; 3]; self.particles.len()]);
-        self.wall_force.push(vec![[0.0; 3]; self.particles.len()]);
     }
 
     pub fn set_intruder(&mut self, intruder: Intruder) {
@@ -182,22 +207,18 @@ impl Simulation {
     /// Starts moving the intruder at its current velocity from its current position.
     pub fn start_intruder_motion(&mut self) {
         if let Some(intruder) = &self.intruder {
-            self.intruder_motion =
-                Some(IntruderMotion { start: intruder.bottom_centre, start_step: self.step_count });
+            self.intruder_motion = Some(IntruderMotion { start: intruder.bottom_centre, start_step: self.step_count });
         }
     }
 
-    /// Adds a solid sphere; its force starts as its weight. Returns the index.
+    /// Adds a solid sphere. Returns the index.
     pub fn add_sphere(&mut self, position: Vec3, velocity: Vec3, radius: f64) -> usize {
         let index = self.particles.push_sphere(position, velocity, radius, self.contact.material.density);
         for w in 0..self.walls.len() {
             self.wall_history[w].push([0.0; 3]);
-            self.wall_force[w].push([0.0; 3]);
         }
         self.intruder_history.push([0.0; 3]);
-        self.intruder_force_on_grain.push([0.0; 3]);
-        self.intruder_torque_from_grain.push([0.0; 3]);
-        self.intruder_part.push(0);
+        self.refresh_uniformity();
         index
     }
 
@@ -208,6 +229,7 @@ impl Simulation {
         self.particles.inertia[index] = f64::INFINITY;
         self.particles.velocity[index] = [0.0; 3];
         self.particles.angular_velocity[index] = [0.0; 3];
+        self.refresh_uniformity();
     }
 
     /// Removes flagged grains (`keep[i] == false`), keeping histories of the rest.
@@ -233,24 +255,39 @@ impl Simulation {
         }
         for w in 0..self.walls.len() {
             filter(&mut self.wall_history[w], keep);
-            filter(&mut self.wall_force[w], keep);
         }
         filter(&mut self.intruder_history, keep);
-        filter(&mut self.intruder_force_on_grain, keep);
-        filter(&mut self.intruder_torque_from_grain, keep);
-        filter(&mut self.intruder_part, keep);
+        self.refresh_uniformity();
+    }
+
+    /// Whether all grains are identical (decides the pair pass's fast path).
+    fn refresh_uniformity(&mut self) {
+        let p = &self.particles;
+        self.uniform_grains = match p.len() {
+            0 => None,
+            _ => {
+                let first = UniformGrain { radius: p.radius[0], mass: p.mass[0], inertia: p.inertia[0] };
+                let same = first.mass.is_finite()
+                    && (0..p.len()).all(|i| p.radius[i] == first.radius && p.mass[i] == first.mass && p.inertia[i] == first.inertia);
+                same.then_some(first)
+            }
+        };
     }
 
     fn precomputed(&self) -> Precomputed {
         let m = &self.contact.material;
+        let beta = m.damping_beta().abs();
+        let (youngs_gg, shear_gg) = (m.effective_youngs_grain_grain(), m.effective_shear_grain_grain());
+        let (youngs_rigid, shear_rigid) = (m.effective_youngs_grain_rigid(), m.effective_shear_grain_rigid());
         Precomputed {
             dt: self.numerics.dt,
             gravity: self.numerics.gravity,
-            youngs_gg: m.effective_youngs_grain_grain(),
-            shear_gg: m.effective_shear_grain_grain(),
-            youngs_rigid: m.effective_youngs_grain_rigid(),
-            shear_rigid: m.effective_shear_grain_rigid(),
-            beta_abs: m.damping_beta().abs(),
+            youngs_gg,
+            shear_gg,
+            youngs_rigid,
+            shear_rigid,
+            damping_gg: damping_prefactors(youngs_gg, shear_gg, beta),
+            damping_rigid: damping_prefactors(youngs_rigid, shear_rigid, beta),
             grain_grain: self.contact.grain_grain,
             grain_intruder: self.contact.grain_intruder,
             grain_wall: self.contact.grain_wall,
@@ -283,72 +320,12 @@ impl Simulation {
         let n = self.particles.len();
 
         // 1. Half kick + drift.
-        let (max_displacement2, worst_speed2, worst_speed_index, non_finite) = {
-            let p = &mut self.particles;
-            let positions = DisjointSlice::new(&mut p.position);
-            let velocities = DisjointSlice::new(&mut p.velocity);
-            let spins = DisjointSlice::new(&mut p.angular_velocity);
-            let (force, torque, mass, inertia, reference) = (&p.force, &p.torque, &p.mass, &p.inertia, &p.reference_position);
-            let gravity = k.gravity;
-            let chunks = n.div_ceil(REDUCTION_CHUNK);
-            let partial: Vec<(f64, f64, usize, usize)> = (0..chunks)
-                .into_par_iter()
-                .map(|c| {
-                    let mut max_d2 = 0.0f64;
-                    let mut max_v2 = 0.0f64;
-                    let mut max_v_index = usize::MAX;
-                    let mut bad = usize::MAX;
-                    for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
-                        // SAFETY: index i belongs to this chunk only.
-                        let (x, v, w) = unsafe { (positions.get(i), velocities.get(i), spins.get(i)) };
-                        let half_dt_over_m = 0.5 * dt / mass[i];
-                        let half_dt_over_i = 0.5 * dt / inertia[i];
-                        let half_dt_gravity = if mass[i].is_finite() { 0.5 * dt } else { 0.0 };
-                        for a in 0..3 {
-                            v[a] += half_dt_over_m * force[i][a] + half_dt_gravity * gravity[a];
-                            w[a] += half_dt_over_i * torque[i][a];
-                            x[a] += dt * v[a];
-                        }
-                        let d = vec3::sub(*x, reference[i]);
-                        let d2 = vec3::norm2(d);
-                        let v2 = vec3::norm2(*v);
-                        if !(x[0].is_finite() && x[1].is_finite() && x[2].is_finite() && v2.is_finite() && vec3::norm2(*w).is_finite()) {
-                            bad = bad.min(i);
-                        }
-                        // NaN reference (fresh grain) compares false: force a rebuild.
-                        if d2.is_nan() {
-                            max_d2 = f64::INFINITY;
-                        } else if d2 > max_d2 {
-                            max_d2 = d2;
-                        }
-                        if v2 > max_v2 {
-                            max_v2 = v2;
-                            max_v_index = i;
-                        }
-                    }
-                    (max_d2, max_v2, max_v_index, bad)
-                })
-                .collect();
-            let mut result = (0.0f64, 0.0f64, usize::MAX, usize::MAX);
-            for (d2, v2, vi, bad) in partial {
-                result.0 = result.0.max(d2);
-                if v2 > result.1 {
-                    result.1 = v2;
-                    result.2 = vi;
-                }
-                result.3 = result.3.min(bad);
-            }
-            result
-        };
+        let (max_displacement2, worst_speed2, worst_speed_index, non_finite) = self.kick_and_drift(&k);
         if non_finite != usize::MAX {
             return Err(KernelAbort::NonFinite { step, particle_id: self.particles.id[non_finite] });
         }
         if worst_speed2 > self.numerics.max_speed * self.numerics.max_speed {
-            return Err(KernelAbort::Speed {
-                step,
-                particle_id: self.particles.id[worst_speed_index],
-                speed: worst_speed2.sqrt(),
-            });
+            return Err(KernelAbort::Speed { step, particle_id: self.particles.id[worst_speed_index], speed: worst_speed2.sqrt() });
         }
 
         // 2. The intruder follows its prescribed path.
@@ -367,302 +344,43 @@ impl Simulation {
         // 4. Pair pass.
         let n_pairs = self.neighbours.len();
         self.pair_output.resize(n_pairs, PairOutput::default());
-        let use_cdt = k.rolling_model == RollingModel::RelativeCdt;
-        if use_cdt {
+        let cdt = k.rolling_model == RollingModel::RelativeCdt;
+        if cdt {
             self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
         }
-        let pair_stats = {
-            let p = &self.particles;
-            let nl = &mut self.neighbours;
-            let (first, second) = (&nl.pair_first, &nl.pair_second);
-            let histories = DisjointSlice::new(&mut nl.history);
-            let outputs = DisjointSlice::new(&mut self.pair_output);
-            let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
-            let chunks = n_pairs.div_ceil(REDUCTION_CHUNK);
-            let partial: Vec<PassStats> = (0..chunks)
-                .into_par_iter()
-                .map(|c| {
-                    let mut stats = PassStats::default();
-                    for q in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n_pairs) {
-                        // SAFETY: each pair index is handled by exactly one chunk.
-                        let (history, out) = unsafe { (histories.get(q), outputs.get(q)) };
-                        let i = first[q] as usize;
-                        let j = second[q] as usize;
-                        let d = vec3::sub(p.position[i], p.position[j]);
-                        let reach = p.radius[i] + p.radius[j];
-                        let dist2 = vec3::norm2(d);
-                        if dist2 >= reach * reach {
-                            *history = vec3::ZERO;
-                            *out = PairOutput::default();
-                            if use_cdt {
-                                unsafe { *rolling.get(q) = vec3::ZERO };
-                            }
-                            continue;
-                        }
-                        let dist = dist2.sqrt();
-                        let overlap = reach - dist;
-                        let normal = vec3::scale(d, 1.0 / dist);
-                        let lever_i = p.radius[i] - 0.5 * overlap;
-                        let lever_j = p.radius[j] - 0.5 * overlap;
-                        let wi = p.angular_velocity[i];
-                        let wj = p.angular_velocity[j];
-                        let spin_sum = vec3::add(vec3::scale(wi, lever_i), vec3::scale(wj, lever_j));
-                        let relative = vec3::sub(vec3::sub(p.velocity[i], p.velocity[j]), vec3::cross(spin_sum, normal));
-                        let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
-                        rotate_history(history, normal, twist);
-                        let (mi, mj) = (p.mass[i], p.mass[j]);
-                        let effective_radius = p.radius[i] * p.radius[j] / reach;
-                        let props = ContactProperties {
-                            effective_radius,
-                            effective_mass: 1.0 / (1.0 / mi + 1.0 / mj),
-                            effective_youngs: k.youngs_gg,
-                            effective_shear: k.shear_gg,
-                            damping_beta_abs: k.beta_abs,
-                            friction: k.grain_grain.sliding,
-                        };
-                        let cf = hertz_mindlin(&props, normal, overlap, relative, history, dt);
-                        out.force = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
-                        out.moment = vec3::cross(normal, cf.tangential_force);
-                        out.elastic_normal_force = cf.elastic_normal_force;
-                        out.overlap = overlap;
-                        if use_cdt {
-                            let w_rel = vec3::sub(wi, wj);
-                            let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);
-                            let w_t_len = vec3::norm(w_t);
-                            let torque_rolling = if w_t_len > 0.0 {
-                                let inertia_eff = 1.0 / (1.0 / p.inertia[i] + 1.0 / p.inertia[j]);
-                                let magnitude = (k.grain_grain.rolling * cf.elastic_normal_force * effective_radius)
-                                    .min(inertia_eff * w_t_len / dt);
-                                vec3::scale(w_t, -magnitude / w_t_len)
-                            } else {
-                                vec3::ZERO
-                            };
-                            unsafe { *rolling.get(q) = torque_rolling };
-                        }
-                        let inv_m = 1.0 / mi + 1.0 / mj;
-                        stats.record(
-                            i,
-                            overlap / p.radius[i].min(p.radius[j]),
-                            dt * dt * cf.normal_stiffness * inv_m,
-                            dt * dt
-                                * cf.tangential_stiffness
-                                * (inv_m + lever_i * lever_i / p.inertia[i] + lever_j * lever_j / p.inertia[j]),
-                            cf.sliding,
-                        );
-                    }
-                    stats
-                })
-                .collect();
-            PassStats::combine(partial)
+        let diagnose = step % DIAGNOSTIC_INTERVAL == 0;
+        let pair_stats = match (self.uniform_grains, diagnose, cdt) {
+            (Some(u), false, false) => self.pair_pass::<true, false, false>(&k, Some(u)),
+            (Some(u), true, false) => self.pair_pass::<true, true, false>(&k, Some(u)),
+            (None, false, false) => self.pair_pass::<false, false, false>(&k, None),
+            (None, true, false) => self.pair_pass::<false, true, false>(&k, None),
+            (u, d, true) => {
+                if d {
+                    self.pair_pass::<false, true, true>(&k, u)
+                } else {
+                    self.pair_pass::<false, false, true>(&k, u)
+                }
+            }
         };
 
         // 5. Gather, boundaries, rolling, second half kick.
-        let wall_stats = {
-            let p = &mut self.particles;
-            let nl = &self.neighbours;
-            let outputs = &self.pair_output;
-            let rolling_pairs = &self.pair_rolling_torque;
-            let forces = DisjointSlice::new(&mut p.force);
-            let torques = DisjointSlice::new(&mut p.torque);
-            let velocities = DisjointSlice::new(&mut p.velocity);
-            let spins = DisjointSlice::new(&mut p.angular_velocity);
-            let (position, radius, mass, inertia) = (&p.position, &p.radius, &p.mass, &p.inertia);
-            let walls = &self.walls;
-            let wall_histories: Vec<DisjointSlice<Vec3>> =
-                self.wall_history.iter_mut().map(|h| DisjointSlice::new(h.as_mut_slice())).collect();
-            let wall_forces: Vec<DisjointSlice<Vec3>> =
-                self.wall_force.iter_mut().map(|h| DisjointSlice::new(h.as_mut_slice())).collect();
-            let intruder = self.intruder.as_ref();
-            let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
-            let intruder_forces = DisjointSlice::new(&mut self.intruder_force_on_grain);
-            let intruder_torques = DisjointSlice::new(&mut self.intruder_torque_from_grain);
-            let intruder_parts = DisjointSlice::new(&mut self.intruder_part);
-            let chunks = n.div_ceil(REDUCTION_CHUNK);
-            let partial: Vec<PassStats> = (0..chunks)
-                .into_par_iter()
-                .map(|c| {
-                    let mut stats = PassStats::default();
-                    for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
-                        // SAFETY: grain i is handled by exactly one chunk.
-                        let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
-                        let r = radius[i];
-                        let mut force = vec3::ZERO;
-                        let mut torque = vec3::ZERO;
-                        let mut rolling_capacity = 0.0;
-                        let mut cdt_torque = vec3::ZERO;
-                        for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
-                            let out = &outputs[q];
-                            if out.overlap > 0.0 {
-                                let lever = r - 0.5 * out.overlap;
-                                vec3::add_assign(&mut force, out.force);
-                                torque = vec3::axpy(torque, -lever, out.moment);
-                                rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
-                                if use_cdt {
-                                    vec3::add_assign(&mut cdt_torque, rolling_pairs[q]);
-                                }
-                            }
-                        }
-                        for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
-                            let q = nl.transposed_pairs[t] as usize;
-                            let out = &outputs[q];
-                            if out.overlap > 0.0 {
-                                let lever = r - 0.5 * out.overlap;
-                                vec3::sub_assign(&mut force, out.force);
-                                torque = vec3::axpy(torque, -lever, out.moment);
-                                rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
-                                if use_cdt {
-                                    vec3::sub_assign(&mut cdt_torque, rolling_pairs[q]);
-                                }
-                            }
-                        }
-                        let x = position[i];
-                        let rigid = |friction: f64| ContactProperties {
-                            effective_radius: r,
-                            effective_mass: mass[i],
-                            effective_youngs: k.youngs_rigid,
-                            effective_shear: k.shear_rigid,
-                            damping_beta_abs: k.beta_abs,
-                            friction,
-                        };
-                        // One boundary contact: returns the force on the grain.
-                        let mut boundary = |normal: Vec3, overlap: f64, surface_velocity: Vec3, surface: SurfaceFriction, history: &mut Vec3, stats: &mut PassStats| -> Vec3 {
-                            let lever = r - overlap;
-                            let contact_velocity = vec3::sub(vec3::sub(*v, vec3::scale(vec3::cross(*w, normal), lever)), surface_velocity);
-                            rotate_history(history, normal, 0.5 * vec3::dot(*w, normal) * dt);
-                            let cf = hertz_mindlin(&rigid(surface.sliding), normal, overlap, contact_velocity, history, dt);
-                            let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
-                            torque = vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
-                            rolling_capacity += surface.rolling * cf.elastic_normal_force * lever;
-                            if use_cdt {
-                                let w_t = vec3::axpy(*w, -vec3::dot(*w, normal), normal);
-                                let w_t_len = vec3::norm(w_t);
-                                if w_t_len > 0.0 {
-                                    let magnitude = (surface.rolling * cf.elastic_normal_force * r).min(inertia[i] * w_t_len / dt);
-                                    cdt_torque = vec3::axpy(cdt_torque, -magnitude / w_t_len, w_t);
-                                }
-                            }
-                            stats.record(
-                                i,
-                                overlap / r,
-                                dt * dt * cf.normal_stiffness / mass[i],
-                                dt * dt * cf.tangential_stiffness * (1.0 / mass[i] + lever * lever / inertia[i]),
-                                cf.sliding,
-                            );
-                            vec3::add_assign(&mut force, f);
-                            f
-                        };
-                        // A fixed grain feels no boundary (its m* would be infinite).
-                        let movable = mass[i].is_finite();
-                        for (wi, wall) in walls.iter().enumerate() {
-                            let history = unsafe { wall_histories[wi].get(i) };
-                            let wall_force = unsafe { wall_forces[wi].get(i) };
-                            match wall.contact(x, r).filter(|_| movable) {
-                                Some(contact) => {
-                                    let surface = match wall.material {
-                                        WallMaterial::Container => k.grain_wall,
-                                        WallMaterial::IntruderLike => k.grain_intruder,
-                                    };
-                                    *wall_force = boundary(contact.normal, contact.overlap, vec3::ZERO, surface, history, &mut stats);
-                                }
-                                None => {
-                                    *history = vec3::ZERO;
-                                    *wall_force = vec3::ZERO;
-                                }
-                            }
-                        }
-                        if let Some(body) = intruder {
-                            let history = unsafe { intruder_histories.get(i) };
-                            let (f_out, t_out, part_out) = unsafe { (intruder_forces.get(i), intruder_torques.get(i), intruder_parts.get(i)) };
-                            match body.contact(x, r).filter(|_| movable) {
-                                Some((contact, part)) => {
-                                    let f = boundary(contact.normal, contact.overlap, body.velocity, k.grain_intruder, history, &mut stats);
-                                    let contact_point = vec3::axpy(x, -(r - contact.overlap), contact.normal);
-                                    *f_out = f;
-                                    *t_out = vec3::cross(vec3::sub(contact_point, body.bottom_centre), vec3::scale(f, -1.0));
-                                    *part_out = part as u8;
-                                }
-                                None => {
-                                    *history = vec3::ZERO;
-                                    *f_out = vec3::ZERO;
-                                    *t_out = vec3::ZERO;
-                                    *part_out = IntruderPart::None as u8;
-                                }
-                            }
-                        }
-                        // Rolling resistance.
-                        let inertia_over_dt = inertia[i] / dt;
-                        match k.rolling_model {
-                            _ if !movable => {}
-                            RollingModel::OwnSpin => {
-                                if rolling_capacity > 0.0 {
-                                    // Torque that would bring the spin to rest by the next force evaluation.
-                                    let needed = vec3::scale(vec3::axpy(torque, inertia_over_dt, *w), -1.0);
-                                    let needed_len = vec3::norm(needed);
-                                    let spin = vec3::norm(*w);
-                                    let rolling_torque = if needed_len <= rolling_capacity {
-                                        needed
-                                    } else if spin > 0.0 {
-                                        let spin_dir = vec3::scale(*w, 1.0 / spin);
-                                        let limit = (inertia_over_dt * spin + vec3::dot(torque, spin_dir)).max(0.0);
-                                        vec3::scale(spin_dir, -rolling_capacity.min(limit))
-                                    } else {
-                                        vec3::scale(needed, rolling_capacity / needed_len)
-                                    };
-                                    vec3::add_assign(&mut torque, rolling_torque);
-                                }
-                            }
-                            RollingModel::RelativeCdt => vec3::add_assign(&mut torque, cdt_torque),
-                        }
-                        unsafe {
-                            *forces.get(i) = force;
-                            *torques.get(i) = torque;
-                        }
-                        let half_dt_over_m = 0.5 * dt / mass[i];
-                        let half_dt_over_i = 0.5 * dt / inertia[i];
-                        let half_dt_gravity = if mass[i].is_finite() { 0.5 * dt } else { 0.0 };
-                        for a in 0..3 {
-                            v[a] += half_dt_over_m * force[a] + half_dt_gravity * k.gravity[a];
-                            w[a] += half_dt_over_i * torque[a];
-                        }
-                    }
-                    stats
-                })
-                .collect();
-            PassStats::combine(partial)
-        };
+        let sums = if diagnose { self.gather::<true>(&k) } else { self.gather::<false>(&k) };
 
-        // 6. Reductions.
+        // 6. Totals.
+        self.wall_totals = sums.walls;
         if self.intruder.is_some() {
-            let forces = &self.intruder_force_on_grain;
-            let torques = &self.intruder_torque_from_grain;
-            let parts = &self.intruder_part;
-            let sums = deterministic_sum::<19, _>(n, |i| {
-                let part = parts[i];
-                let f = forces[i];
-                let mut t = [0.0; 19];
-                if part == 0 {
-                    return t;
-                }
-                let slot = 6 + 3 * (part as usize - 1);
-                for a in 0..3 {
-                    t[a] = -f[a];
-                    t[3 + a] = torques[i][a];
-                    t[slot + a] = -f[a];
-                }
-                t[18] = 1.0;
-                t
-            });
             self.intruder_load = IntruderLoad {
-                total_force: [sums[0], sums[1], sums[2]],
-                total_torque: [sums[3], sums[4], sums[5]],
-                bottom_force: [sums[6], sums[7], sums[8]],
-                side_force: [sums[9], sums[10], sums[11]],
-                rim_force: [sums[12], sums[13], sums[14]],
-                top_force: [sums[15], sums[16], sums[17]],
-                contacts: sums[18] as u32,
+                total_force: sums.intruder_force,
+                total_torque: sums.intruder_torque,
+                bottom_force: sums.parts[0],
+                side_force: sums.parts[1],
+                rim_force: sums.parts[2],
+                top_force: sums.parts[3],
+                contacts: sums.part_counts.iter().sum(),
+                contacts_per_part: sums.part_counts,
             };
         }
-        let stats = PassStats::combine(vec![pair_stats, wall_stats]);
+        let stats = PassStats::combine([pair_stats, sums.stats]);
         self.diagnostics.contacts_last_step = stats.contacts;
         self.diagnostics.sliding_last_step = stats.sliding;
         self.diagnostics.max_stiffness_number = self.diagnostics.max_stiffness_number.max(stats.max_stiffness2.sqrt());
@@ -679,19 +397,352 @@ impl Simulation {
             let kinetic = self.particles.kinetic_energy();
             let floor = self.weight_energy_scale();
             if kinetic > 100.0 * self.last_energy_check.max(floor) {
-                return Err(KernelAbort::EnergyJump {
-                    step: self.step_count,
-                    kinetic_before: self.last_energy_check,
-                    kinetic_after: kinetic,
-                });
+                return Err(KernelAbort::EnergyJump { step: self.step_count, kinetic_before: self.last_energy_check, kinetic_after: kinetic });
             }
             self.last_energy_check = kinetic;
         }
         Ok(())
     }
 
-    /// Energy scale of lifting every grain by 100 of its radii, or an elastic scale without
-    /// gravity: the kinetic-energy jump detector ignores anything below it.
+    /// First half kick and drift; returns (max displacement², max speed², its index, first
+    /// non-finite index or usize::MAX).
+    fn kick_and_drift(&mut self, k: &Precomputed) -> (f64, f64, usize, usize) {
+        let dt = k.dt;
+        let n = self.particles.len();
+        let p = &mut self.particles;
+        let positions = DisjointSlice::new(&mut p.position);
+        let velocities = DisjointSlice::new(&mut p.velocity);
+        let spins = DisjointSlice::new(&mut p.angular_velocity);
+        let (force, torque, mass, inertia, reference) = (&p.force, &p.torque, &p.mass, &p.inertia, &p.reference_position);
+        let gravity = k.gravity;
+        let chunks = n.div_ceil(REDUCTION_CHUNK);
+        let partial: Vec<(f64, f64, usize, usize)> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let mut max_d2 = 0.0f64;
+                let mut max_v2 = 0.0f64;
+                let mut max_v_index = usize::MAX;
+                let mut bad = usize::MAX;
+                for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
+                    // SAFETY: index i belongs to this chunk only.
+                    let (x, v, w) = unsafe { (positions.get(i), velocities.get(i), spins.get(i)) };
+                    let half_dt_over_m = 0.5 * dt / mass[i];
+                    let half_dt_over_i = 0.5 * dt / inertia[i];
+                    let half_dt_gravity = if mass[i].is_finite() { 0.5 * dt } else { 0.0 };
+                    for a in 0..3 {
+                        v[a] += half_dt_over_m * force[i][a] + half_dt_gravity * gravity[a];
+                        w[a] += half_dt_over_i * torque[i][a];
+                        x[a] += dt * v[a];
+                    }
+                    let d2 = vec3::norm2(vec3::sub(*x, reference[i]));
+                    let v2 = vec3::norm2(*v);
+                    if !(x[0].is_finite() && x[1].is_finite() && x[2].is_finite() && v2.is_finite() && vec3::norm2(*w).is_finite()) {
+                        bad = bad.min(i);
+                    }
+                    // A NaN reference (fresh grain) forces a rebuild.
+                    if d2.is_nan() {
+                        max_d2 = f64::INFINITY;
+                    } else if d2 > max_d2 {
+                        max_d2 = d2;
+                    }
+                    if v2 > max_v2 {
+                        max_v2 = v2;
+                        max_v_index = i;
+                    }
+                }
+                (max_d2, max_v2, max_v_index, bad)
+            })
+            .collect();
+        let mut result = (0.0f64, 0.0f64, usize::MAX, usize::MAX);
+        for (d2, v2, vi, bad) in partial {
+            result.0 = result.0.max(d2);
+            if v2 > result.1 {
+                result.1 = v2;
+                result.2 = vi;
+            }
+            result.3 = result.3.min(bad);
+        }
+        result
+    }
+
+    /// Contact force and history of every listed pair, one writer per pair.
+    fn pair_pass<const UNIFORM: bool, const DIAGNOSE: bool, const CDT: bool>(&mut self, k: &Precomputed, uniform: Option<UniformGrain>) -> PassStats {
+        let dt = k.dt;
+        let n_pairs = self.neighbours.len();
+        let p = &self.particles;
+        let nl = &mut self.neighbours;
+        let (first, second) = (&nl.pair_first, &nl.pair_second);
+        let histories = DisjointSlice::new(&mut nl.history);
+        let outputs = DisjointSlice::new(&mut self.pair_output);
+        let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
+        let u = uniform.unwrap_or(UniformGrain { radius: 0.0, mass: 0.0, inertia: 0.0 });
+        let uniform_reach = 2.0 * u.radius;
+        let uniform_props = ContactProperties {
+            effective_radius: 0.5 * u.radius,
+            effective_mass: 0.5 * u.mass,
+            effective_youngs: k.youngs_gg,
+            effective_shear: k.shear_gg,
+            damping_normal: k.damping_gg.0,
+            damping_tangential: k.damping_gg.1,
+            friction: k.grain_grain.sliding,
+        };
+        let uniform_inverse_radius = if u.radius > 0.0 { 1.0 / u.radius } else { 0.0 };
+        let chunks = n_pairs.div_ceil(REDUCTION_CHUNK);
+        let partial: Vec<PassStats> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let mut stats = PassStats::default();
+                for q in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n_pairs) {
+                    // SAFETY: each pair index is handled by exactly one chunk.
+                    let (history, out) = unsafe { (histories.get(q), outputs.get(q)) };
+                    let i = first[q] as usize;
+                    let j = second[q] as usize;
+                    let d = vec3::sub(p.position[i], p.position[j]);
+                    let reach = if UNIFORM { uniform_reach } else { p.radius[i] + p.radius[j] };
+                    let dist2 = vec3::norm2(d);
+                    if dist2 >= reach * reach {
+                        *history = vec3::ZERO;
+                        out.overlap = 0.0;
+                        continue;
+                    }
+                    let dist = dist2.sqrt();
+                    let overlap = reach - dist;
+                    let normal = vec3::scale(d, 1.0 / dist);
+                    let (ri, rj) = if UNIFORM { (u.radius, u.radius) } else { (p.radius[i], p.radius[j]) };
+                    let lever_i = ri - 0.5 * overlap;
+                    let lever_j = rj - 0.5 * overlap;
+                    let wi = p.angular_velocity[i];
+                    let wj = p.angular_velocity[j];
+                    let spin_sum = vec3::add(vec3::scale(wi, lever_i), vec3::scale(wj, lever_j));
+                    let relative = vec3::sub(vec3::sub(p.velocity[i], p.velocity[j]), vec3::cross(spin_sum, normal));
+                    let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
+                    rotate_history(history, normal, twist);
+                    let props = if UNIFORM {
+                        uniform_props
+                    } else {
+                        ContactProperties {
+                            effective_radius: ri * rj / reach,
+                            effective_mass: 1.0 / (1.0 / p.mass[i] + 1.0 / p.mass[j]),
+                            ..uniform_props
+                        }
+                    };
+                    let cf = hertz_mindlin(&props, normal, overlap, relative, history, dt);
+                    out.force = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
+                    out.moment = vec3::cross(normal, cf.tangential_force);
+                    out.elastic_normal_force = cf.elastic_normal_force;
+                    out.overlap = overlap;
+                    if CDT {
+                        let w_rel = vec3::sub(wi, wj);
+                        let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);
+                        let w_t_len = vec3::norm(w_t);
+                        let torque_rolling = if w_t_len > 0.0 {
+                            let inertia_eff = 1.0 / (1.0 / p.inertia[i] + 1.0 / p.inertia[j]);
+                            let magnitude = (k.grain_grain.rolling * cf.elastic_normal_force * props.effective_radius).min(inertia_eff * w_t_len / dt);
+                            vec3::scale(w_t, -magnitude / w_t_len)
+                        } else {
+                            vec3::ZERO
+                        };
+                        unsafe { *rolling.get(q) = torque_rolling };
+                    }
+                    let overlap_fraction = if UNIFORM { overlap * uniform_inverse_radius } else { overlap / ri.min(rj) };
+                    stats.count(i, overlap_fraction, cf.sliding);
+                    if DIAGNOSE {
+                        let inv_m = 1.0 / p.mass[i] + 1.0 / p.mass[j];
+                        stats.stiffness(
+                            dt * dt * cf.normal_stiffness * inv_m,
+                            dt * dt * cf.tangential_stiffness * (inv_m + lever_i * lever_i / p.inertia[i] + lever_j * lever_j / p.inertia[j]),
+                        );
+                    }
+                }
+                stats
+            })
+            .collect();
+        PassStats::combine(partial)
+    }
+
+    /// Per grain: its pair forces in CSR then transposed order, walls, intruder, rolling torque,
+    /// second half kick. Returns chunk-ordered boundary sums and diagnostics.
+    fn gather<const DIAGNOSE: bool>(&mut self, k: &Precomputed) -> GatherSums {
+        let dt = k.dt;
+        let n = self.particles.len();
+        let use_cdt = k.rolling_model == RollingModel::RelativeCdt;
+        let p = &mut self.particles;
+        let nl = &self.neighbours;
+        let outputs = &self.pair_output;
+        let rolling_pairs = &self.pair_rolling_torque;
+        let forces = DisjointSlice::new(&mut p.force);
+        let torques = DisjointSlice::new(&mut p.torque);
+        let velocities = DisjointSlice::new(&mut p.velocity);
+        let spins = DisjointSlice::new(&mut p.angular_velocity);
+        let (position, radius, mass, inertia) = (&p.position, &p.radius, &p.mass, &p.inertia);
+        let walls = &self.walls;
+        let wall_histories: Vec<DisjointSlice<Vec3>> = self.wall_history.iter_mut().map(|h| DisjointSlice::new(h.as_mut_slice())).collect();
+        let intruder = self.intruder.as_ref();
+        let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
+        let chunks = n.div_ceil(REDUCTION_CHUNK);
+        let partial: Vec<GatherSums> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let mut sums = GatherSums::default();
+                for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
+                    // SAFETY: grain i is handled by exactly one chunk.
+                    let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
+                    let r = radius[i];
+                    let mut force = vec3::ZERO;
+                    let mut torque = vec3::ZERO;
+                    let mut rolling_capacity = 0.0;
+                    let mut cdt_torque = vec3::ZERO;
+                    for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
+                        let out = &outputs[q];
+                        if out.overlap > 0.0 {
+                            let lever = r - 0.5 * out.overlap;
+                            vec3::add_assign(&mut force, out.force);
+                            torque = vec3::axpy(torque, -lever, out.moment);
+                            rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
+                            if use_cdt {
+                                vec3::add_assign(&mut cdt_torque, rolling_pairs[q]);
+                            }
+                        }
+                    }
+                    for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
+                        let q = nl.transposed_pairs[t] as usize;
+                        let out = &outputs[q];
+                        if out.overlap > 0.0 {
+                            let lever = r - 0.5 * out.overlap;
+                            vec3::sub_assign(&mut force, out.force);
+                            torque = vec3::axpy(torque, -lever, out.moment);
+                            rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
+                            if use_cdt {
+                                vec3::sub_assign(&mut cdt_torque, rolling_pairs[q]);
+                            }
+                        }
+                    }
+                    let x = position[i];
+                    // A fixed grain feels no boundary (its m* would be infinite).
+                    let movable = mass[i].is_finite();
+                    // One boundary contact: returns the force on the grain.
+                    let mut boundary = |normal: Vec3, overlap: f64, surface_velocity: Vec3, surface: SurfaceFriction, history: &mut Vec3, stats: &mut PassStats| -> Vec3 {
+                        let lever = r - overlap;
+                        let contact_velocity = vec3::sub(vec3::sub(*v, vec3::scale(vec3::cross(*w, normal), lever)), surface_velocity);
+                        rotate_history(history, normal, 0.5 * vec3::dot(*w, normal) * dt);
+                        let props = ContactProperties {
+                            effective_radius: r,
+                            effective_mass: mass[i],
+                            effective_youngs: k.youngs_rigid,
+                            effective_shear: k.shear_rigid,
+                            damping_normal: k.damping_rigid.0,
+                            damping_tangential: k.damping_rigid.1,
+                            friction: surface.sliding,
+                        };
+                        let cf = hertz_mindlin(&props, normal, overlap, contact_velocity, history, dt);
+                        let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
+                        torque = vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
+                        rolling_capacity += surface.rolling * cf.elastic_normal_force * lever;
+                        if use_cdt {
+                            let w_t = vec3::axpy(*w, -vec3::dot(*w, normal), normal);
+                            let w_t_len = vec3::norm(w_t);
+                            if w_t_len > 0.0 {
+                                let magnitude = (surface.rolling * cf.elastic_normal_force * r).min(inertia[i] * w_t_len / dt);
+                                cdt_torque = vec3::axpy(cdt_torque, -magnitude / w_t_len, w_t);
+                            }
+                        }
+                        stats.count(i, overlap / r, cf.sliding);
+                        if DIAGNOSE {
+                            stats.stiffness(
+                                dt * dt * cf.normal_stiffness / mass[i],
+                                dt * dt * cf.tangential_stiffness * (1.0 / mass[i] + lever * lever / inertia[i]),
+                            );
+                        }
+                        vec3::add_assign(&mut force, f);
+                        f
+                    };
+                    for (wi, wall) in walls.iter().enumerate() {
+                        let history = unsafe { wall_histories[wi].get(i) };
+                        match wall.contact(x, r).filter(|_| movable) {
+                            Some(contact) => {
+                                let surface = match wall.material {
+                                    WallMaterial::Container => k.grain_wall,
+                                    WallMaterial::IntruderLike => k.grain_intruder,
+                                };
+                                let f = boundary(contact.normal, contact.overlap, vec3::ZERO, surface, history, &mut sums.stats);
+                                vec3::add_assign(&mut sums.walls[wi], f);
+                            }
+                            None => *history = vec3::ZERO,
+                        }
+                    }
+                    if let Some(body) = intruder {
+                        let history = unsafe { intruder_histories.get(i) };
+                        match body.contact(x, r).filter(|_| movable) {
+                            Some((contact, part)) => {
+                                let f = boundary(contact.normal, contact.overlap, body.velocity, k.grain_intruder, history, &mut sums.stats);
+                                let contact_point = vec3::axpy(x, -(r - contact.overlap), contact.normal);
+                                let on_intruder = vec3::scale(f, -1.0);
+                                vec3::add_assign(&mut sums.intruder_force, on_intruder);
+                                vec3::add_assign(&mut sums.intruder_torque, vec3::cross(vec3::sub(contact_point, body.bottom_centre), on_intruder));
+                                let slot = part as usize - 1;
+                                vec3::add_assign(&mut sums.parts[slot], on_intruder);
+                                sums.part_counts[slot] += 1;
+                            }
+                            None => *history = vec3::ZERO,
+                        }
+                    }
+                    // Rolling resistance.
+                    let inertia_over_dt = inertia[i] / dt;
+                    match k.rolling_model {
+                        _ if !movable => {}
+                        RollingModel::OwnSpin => {
+                            if rolling_capacity > 0.0 {
+                                // Torque that would bring the spin to rest by the next force evaluation.
+                                let needed = vec3::scale(vec3::axpy(torque, inertia_over_dt, *w), -1.0);
+                                let needed_len = vec3::norm(needed);
+                                let spin = vec3::norm(*w);
+                                let rolling_torque = if needed_len <= rolling_capacity {
+                                    needed
+                                } else if spin > 0.0 {
+                                    let spin_dir = vec3::scale(*w, 1.0 / spin);
+                                    let limit = (inertia_over_dt * spin + vec3::dot(torque, spin_dir)).max(0.0);
+                                    vec3::scale(spin_dir, -rolling_capacity.min(limit))
+                                } else {
+                                    vec3::scale(needed, rolling_capacity / needed_len)
+                                };
+                                vec3::add_assign(&mut torque, rolling_torque);
+                            }
+                        }
+                        RollingModel::RelativeCdt => vec3::add_assign(&mut torque, cdt_torque),
+                    }
+                    unsafe {
+                        *forces.get(i) = force;
+                        *torques.get(i) = torque;
+                    }
+                    let half_dt_over_m = 0.5 * dt / mass[i];
+                    let half_dt_over_i = 0.5 * dt / inertia[i];
+                    let half_dt_gravity = if movable { 0.5 * dt } else { 0.0 };
+                    for a in 0..3 {
+                        v[a] += half_dt_over_m * force[a] + half_dt_gravity * k.gravity[a];
+                        w[a] += half_dt_over_i * torque[a];
+                    }
+                }
+                sums
+            })
+            .collect();
+        let mut total = GatherSums::default();
+        for s in partial {
+            for wi in 0..MAX_WALLS {
+                vec3::add_assign(&mut total.walls[wi], s.walls[wi]);
+            }
+            vec3::add_assign(&mut total.intruder_force, s.intruder_force);
+            vec3::add_assign(&mut total.intruder_torque, s.intruder_torque);
+            for part in 0..4 {
+                vec3::add_assign(&mut total.parts[part], s.parts[part]);
+                total.part_counts[part] += s.part_counts[part];
+            }
+            total.stats = PassStats::combine([total.stats, s.stats]);
+        }
+        total
+    }
+
+    /// Energy scale of lifting every grain by 100 of its radii: the kinetic-energy jump
+    /// detector ignores anything below it.
     fn weight_energy_scale(&self) -> f64 {
         let g = vec3::norm(self.numerics.gravity).max(1.0);
         let mut scale = 0.0;
@@ -721,59 +772,67 @@ impl Simulation {
             }
         }
         for i in 0..p.len() {
+            let rigid = |delta: f64| 8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt();
             for wall in &self.walls {
                 if let Some(c) = wall.contact(p.position[i], p.radius[i]) {
-                    let delta = c.overlap;
-                    total += 8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt();
+                    total += rigid(c.overlap);
                 }
             }
             if let Some(body) = &self.intruder {
                 if let Some((c, _)) = body.contact(p.position[i], p.radius[i]) {
-                    let delta = c.overlap;
-                    total += 8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt();
+                    total += rigid(c.overlap);
                 }
             }
         }
         total
     }
 
-    /// Sum of the forces each wall exerted on the grains in the last step, wall by wall.
+    /// Force each wall exerted on the grains in the last step, wall by wall.
     pub fn wall_force_totals(&self) -> Vec<Vec3> {
-        self.wall_force
-            .iter()
-            .map(|forces| {
-                let s = deterministic_sum::<3, _>(forces.len(), |i| forces[i]);
-                [s[0], s[1], s[2]]
-            })
-            .collect()
-    }
-
-    /// Per-grain force from the intruder in the last step (on the grain) and the part touched.
-    pub fn intruder_contacts(&self) -> (&[Vec3], &[u8]) {
-        (&self.intruder_force_on_grain, &self.intruder_part)
+        self.wall_totals[..self.walls.len()].to_vec()
     }
 
     /// Pair contact forces of the last step: (first, second, force on first, overlap).
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, f64)> + '_ {
         (0..self.neighbours.len().min(self.pair_output.len())).filter_map(move |q| {
             let out = &self.pair_output[q];
-            (out.overlap > 0.0).then(|| {
-                (self.neighbours.pair_first[q] as usize, self.neighbours.pair_second[q] as usize, out.force, out.overlap)
-            })
+            (out.overlap > 0.0).then(|| (self.neighbours.pair_first[q] as usize, self.neighbours.pair_second[q] as usize, out.force, out.overlap))
         })
     }
 
-    pub(crate) fn intruder_arrays_mut(&mut self) -> (&mut Vec<Vec3>, &mut Vec<Vec3>, &mut Vec<u8>) {
-        (&mut self.intruder_force_on_grain, &mut self.intruder_torque_from_grain, &mut self.intruder_part)
-    }
-    pub(crate) fn intruder_arrays(&self) -> (&[Vec3], &[Vec3], &[u8]) {
-        (&self.intruder_force_on_grain, &self.intruder_torque_from_grain, &self.intruder_part)
-    }
     pub(crate) fn energy_check_state(&self) -> f64 {
         self.last_energy_check
     }
     pub(crate) fn set_energy_check_state(&mut self, value: f64) {
         self.last_energy_check = value;
+    }
+    pub(crate) fn wall_totals_raw(&self) -> [Vec3; MAX_WALLS] {
+        self.wall_totals
+    }
+    pub(crate) fn set_wall_totals_raw(&mut self, totals: [Vec3; MAX_WALLS]) {
+        self.wall_totals = totals;
+    }
+    pub(crate) fn after_load(&mut self) {
+        self.refresh_uniformity();
+    }
+
+    /// Bytes held by the state arrays, neighbour list and per-pair buffers (capacities).
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let p = &self.particles;
+        let v3 = size_of::<Vec3>();
+        let mut total = p.id.capacity() * 4
+            + (p.position.capacity() + p.velocity.capacity() + p.angular_velocity.capacity() + p.force.capacity() + p.torque.capacity() + p.reference_position.capacity()) * v3
+            + (p.radius.capacity() + p.mass.capacity() + p.inertia.capacity()) * 8;
+        for w in 0..self.walls.len() {
+            total += self.wall_history[w].capacity() * v3;
+        }
+        total += self.intruder_history.capacity() * v3;
+        let nl = &self.neighbours;
+        total += (nl.pair_first.capacity() + nl.pair_second.capacity() + nl.row_start.capacity() + nl.transposed_start.capacity() + nl.transposed_pairs.capacity()) * 4
+            + nl.history.capacity() * v3;
+        total += self.pair_output.capacity() * size_of::<PairOutput>() + self.pair_rolling_torque.capacity() * v3;
+        total
     }
 }
 
@@ -794,16 +853,19 @@ impl Default for PassStats {
 
 impl PassStats {
     #[inline(always)]
-    fn record(&mut self, particle: usize, overlap_fraction: f64, normal2: f64, tangential2: f64, sliding: bool) {
+    fn count(&mut self, particle: usize, overlap_fraction: f64, sliding: bool) {
         if overlap_fraction > self.max_overlap_fraction {
             self.max_overlap_fraction = overlap_fraction;
             self.max_overlap_particle = particle;
         }
-        self.max_stiffness2 = self.max_stiffness2.max(normal2).max(tangential2);
         self.contacts += 1;
         self.sliding += sliding as u64;
     }
-    fn combine(parts: Vec<PassStats>) -> PassStats {
+    #[inline(always)]
+    fn stiffness(&mut self, normal2: f64, tangential2: f64) {
+        self.max_stiffness2 = self.max_stiffness2.max(normal2).max(tangential2);
+    }
+    fn combine(parts: impl IntoIterator<Item = PassStats>) -> PassStats {
         let mut total = PassStats::default();
         for p in parts {
             if p.max_overlap_fraction > total.max_overlap_fraction {
@@ -814,28 +876,6 @@ impl PassStats {
             total.contacts += p.contacts;
             total.sliding += p.sliding;
         }
-        total
-    }
-}
-
-impl Simulation {
-    /// Bytes held by the state arrays, neighbour list and per-pair buffers (capacities).
-    pub fn memory_bytes(&self) -> usize {
-        use std::mem::size_of;
-        let p = &self.particles;
-        let v3 = size_of::<Vec3>();
-        let mut total = p.id.capacity() * 4
-            + (p.position.capacity() + p.velocity.capacity() + p.angular_velocity.capacity() + p.force.capacity() + p.torque.capacity() + p.reference_position.capacity()) * v3
-            + (p.radius.capacity() + p.mass.capacity() + p.inertia.capacity()) * 8;
-        for w in 0..self.walls.len() {
-            total += (self.wall_history[w].capacity() + self.wall_force[w].capacity()) * v3;
-        }
-        total += (self.intruder_history.capacity() + self.intruder_force_on_grain.capacity() + self.intruder_torque_from_grain.capacity()) * v3
-            + self.intruder_part.capacity();
-        let nl = &self.neighbours;
-        total += (nl.pair_first.capacity() + nl.pair_second.capacity() + nl.row_start.capacity() + nl.transposed_start.capacity() + nl.transposed_pairs.capacity()) * 4
-            + nl.history.capacity() * v3;
-        total += self.pair_output.capacity() * size_of::<PairOutput>() + self.pair_rolling_torque.capacity() * v3;
         total
     }
 }
