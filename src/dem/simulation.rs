@@ -71,7 +71,6 @@ pub(crate) struct PairOutput {
     /// n × F_t (torques follow with each grain's lever).
     pub moment: Vec3,
     pub elastic_normal_force: f64,
-    pub overlap: f64,
 }
 
 /// The prescribed motion of the intruder: position = start + velocity·(step − start_step)·dt.
@@ -100,6 +99,9 @@ pub struct Simulation {
     pub intruder_history: Vec<Vec3>,
     pub neighbours: NeighbourList,
     pair_output: Vec<PairOutput>,
+    /// Overlap of each listed pair in the last step (0 when apart). Kept apart from the forces so
+    /// passes over non-touching pairs read 8 bytes, not a cache line.
+    pair_overlap: Vec<f64>,
     pair_rolling_torque: Vec<Vec3>,
     pub step_count: u64,
     pub intruder_load: IntruderLoad,
@@ -160,6 +162,7 @@ impl Simulation {
             intruder_history: Vec::new(),
             neighbours: NeighbourList::default(),
             pair_output: Vec::new(),
+            pair_overlap: Vec::new(),
             pair_rolling_torque: Vec::new(),
             step_count: 0,
             intruder_load: IntruderLoad::default(),
@@ -344,6 +347,7 @@ impl Simulation {
         // 4. Pair pass.
         let n_pairs = self.neighbours.len();
         self.pair_output.resize(n_pairs, PairOutput::default());
+        self.pair_overlap.resize(n_pairs, 0.0);
         let cdt = k.rolling_model == RollingModel::RelativeCdt;
         if cdt {
             self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
@@ -474,6 +478,7 @@ impl Simulation {
         let (first, second) = (&nl.pair_first, &nl.pair_second);
         let histories = DisjointSlice::new(&mut nl.history);
         let outputs = DisjointSlice::new(&mut self.pair_output);
+        let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
         let u = uniform.unwrap_or(UniformGrain { radius: 0.0, mass: 0.0, inertia: 0.0 });
         let uniform_reach = 2.0 * u.radius;
@@ -494,17 +499,20 @@ impl Simulation {
                 let mut stats = PassStats::default();
                 for q in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n_pairs) {
                     // SAFETY: each pair index is handled by exactly one chunk.
-                    let (history, out) = unsafe { (histories.get(q), outputs.get(q)) };
+                    let (history, pair_overlap) = unsafe { (histories.get(q), overlaps.get(q)) };
                     let i = first[q] as usize;
                     let j = second[q] as usize;
                     let d = vec3::sub(p.position[i], p.position[j]);
                     let reach = if UNIFORM { uniform_reach } else { p.radius[i] + p.radius[j] };
                     let dist2 = vec3::norm2(d);
                     if dist2 >= reach * reach {
-                        *history = vec3::ZERO;
-                        out.overlap = 0.0;
+                        *pair_overlap = 0.0;
+                        if history[0] != 0.0 || history[1] != 0.0 || history[2] != 0.0 {
+                            *history = vec3::ZERO;
+                        }
                         continue;
                     }
+                    let out = unsafe { outputs.get(q) };
                     let dist = dist2.sqrt();
                     let overlap = reach - dist;
                     let normal = vec3::scale(d, 1.0 / dist);
@@ -530,7 +538,7 @@ impl Simulation {
                     out.force = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
                     out.moment = vec3::cross(normal, cf.tangential_force);
                     out.elastic_normal_force = cf.elastic_normal_force;
-                    out.overlap = overlap;
+                    *pair_overlap = overlap;
                     if CDT {
                         let w_rel = vec3::sub(wi, wj);
                         let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);
@@ -569,6 +577,7 @@ impl Simulation {
         let p = &mut self.particles;
         let nl = &self.neighbours;
         let outputs = &self.pair_output;
+        let overlaps = &self.pair_overlap;
         let rolling_pairs = &self.pair_rolling_torque;
         let forces = DisjointSlice::new(&mut p.force);
         let torques = DisjointSlice::new(&mut p.torque);
@@ -593,9 +602,10 @@ impl Simulation {
                     let mut rolling_capacity = 0.0;
                     let mut cdt_torque = vec3::ZERO;
                     for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
-                        let out = &outputs[q];
-                        if out.overlap > 0.0 {
-                            let lever = r - 0.5 * out.overlap;
+                        let overlap = overlaps[q];
+                        if overlap > 0.0 {
+                            let out = &outputs[q];
+                            let lever = r - 0.5 * overlap;
                             vec3::add_assign(&mut force, out.force);
                             torque = vec3::axpy(torque, -lever, out.moment);
                             rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
@@ -606,9 +616,10 @@ impl Simulation {
                     }
                     for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
                         let q = nl.transposed_pairs[t] as usize;
-                        let out = &outputs[q];
-                        if out.overlap > 0.0 {
-                            let lever = r - 0.5 * out.overlap;
+                        let overlap = overlaps[q];
+                        if overlap > 0.0 {
+                            let out = &outputs[q];
+                            let lever = r - 0.5 * overlap;
                             vec3::sub_assign(&mut force, out.force);
                             torque = vec3::axpy(torque, -lever, out.moment);
                             rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
@@ -794,9 +805,9 @@ impl Simulation {
 
     /// Pair contact forces of the last step: (first, second, force on first, overlap).
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, f64)> + '_ {
-        (0..self.neighbours.len().min(self.pair_output.len())).filter_map(move |q| {
-            let out = &self.pair_output[q];
-            (out.overlap > 0.0).then(|| (self.neighbours.pair_first[q] as usize, self.neighbours.pair_second[q] as usize, out.force, out.overlap))
+        (0..self.neighbours.len().min(self.pair_overlap.len())).filter_map(move |q| {
+            let overlap = self.pair_overlap[q];
+            (overlap > 0.0).then(|| (self.neighbours.pair_first[q] as usize, self.neighbours.pair_second[q] as usize, self.pair_output[q].force, overlap))
         })
     }
 
@@ -831,7 +842,7 @@ impl Simulation {
         let nl = &self.neighbours;
         total += (nl.pair_first.capacity() + nl.pair_second.capacity() + nl.row_start.capacity() + nl.transposed_start.capacity() + nl.transposed_pairs.capacity()) * 4
             + nl.history.capacity() * v3;
-        total += self.pair_output.capacity() * size_of::<PairOutput>() + self.pair_rolling_torque.capacity() * v3;
+        total += self.pair_output.capacity() * size_of::<PairOutput>() + self.pair_overlap.capacity() * 8 + self.pair_rolling_torque.capacity() * v3;
         total
     }
 }
