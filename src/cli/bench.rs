@@ -81,7 +81,32 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
     Ok((sim, false))
 }
 
-pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str) -> anyhow::Result<i32> {
+/// Writes the bed as a LAMMPS/LIGGGHTS `atom_style granular` data file (positions, velocities).
+fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()> {
+    use std::fmt::Write;
+    let diameter = bench_container_diameter(sim.particles.len());
+    let top = sim.particles.position.iter().map(|p| p[2]).fold(0.0, f64::max) + 10.0 * BENCH_DIAMETER;
+    let mut out = String::new();
+    writeln!(out, "kphi bench bed: {} grains, d = {BENCH_DIAMETER} m, container diameter {diameter} m\n", sim.particles.len())?;
+    writeln!(out, "{} atoms\n1 atom types\n", sim.particles.len())?;
+    let half = 0.5 * diameter + BENCH_DIAMETER;
+    writeln!(out, "{} {} xlo xhi\n{} {} ylo yhi\n{} {} zlo zhi\n", -half, half, -half, half, -BENCH_DIAMETER, top)?;
+    writeln!(out, "Atoms\n")?;
+    for i in 0..sim.particles.len() {
+        let p = sim.particles.position[i];
+        writeln!(out, "{} 1 {} 2500 {:.17e} {:.17e} {:.17e}", i + 1, 2.0 * sim.particles.radius[i], p[0], p[1], p[2])?;
+    }
+    writeln!(out, "\nVelocities\n")?;
+    for i in 0..sim.particles.len() {
+        let v = sim.particles.velocity[i];
+        let w = sim.particles.angular_velocity[i];
+        writeln!(out, "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", i + 1, v[0], v[1], v[2], w[0], w[1], w[2])?;
+    }
+    std::fs::write(path, out)?;
+    Ok(())
+}
+
+pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str, export: Option<&std::path::Path>) -> anyhow::Result<i32> {
     let model = match rolling {
         "own-spin" => RollingModel::OwnSpin,
         "relative-cdt" => RollingModel::RelativeCdt,
@@ -103,6 +128,10 @@ pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str) -> anyhow::
         if cached { "from cache" } else { "prepared and cached" },
         build.elapsed().as_secs_f64()
     );
+    if let Some(path) = export {
+        export_lammps(&sim, path)?;
+        println!("bed written to {} (LIGGGHTS atom_style granular data file)", path.display());
+    }
     sim.set_threads(threads);
     // Warm-up: fill the caches and the neighbour list.
     for _ in 0..20 {

@@ -104,6 +104,9 @@ enum Command {
         /// Rolling model: own-spin (paper eq 4) or relative-cdt (LIGGGHTS).
         #[arg(long, default_value = "own-spin")]
         rolling: String,
+        /// Also write the settled bed as a LIGGGHTS data file (for benches/liggghts.sh).
+        #[arg(long)]
+        export_lammps: Option<PathBuf>,
     },
 }
 
@@ -300,7 +303,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                 }
             }
         }
-        Command::Bench { grains, steps, threads, rolling } => bench::run(grains, steps, threads, &rolling),
+        Command::Bench { grains, steps, threads, rolling, export_lammps } => bench::run(grains, steps, threads, &rolling, export_lammps.as_deref()),
     }
 }
 
