@@ -1,4 +1,6 @@
-//! From curves to physics: pure functions on FDR data (fits, regimes). Nothing here runs a
-//! simulation or touches the database.
+//! From curves to physics: pure functions on FDR data (fits, regimes) and the MALT theory curve.
+//! Nothing here runs a simulation or touches the database.
 
 pub mod fdr_fit;
+pub mod malt;
+pub mod quadrature;

@@ -93,6 +93,11 @@ enum Command {
     },
     /// Show what went into a job key.
     Explain { job: String },
+    /// The MALT theory curve K_φ(φ) (paper eqs 10–11) and its inverse.
+    Theory {
+        #[command(subcommand)]
+        what: TheoryCommand,
+    },
     /// Throughput of the kernel on a settled bed.
     Bench {
         #[arg(long, default_value_t = 10_000)]
@@ -107,6 +112,25 @@ enum Command {
         /// Also write the settled bed as a LIGGGHTS data file (for benches/liggghts.sh).
         #[arg(long)]
         export_lammps: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum TheoryCommand {
+    /// K_φ for an internal friction angle (prints K alone on the last line).
+    K {
+        #[arg(long)]
+        phi_deg: f64,
+    },
+    /// The friction angle in degrees for a steady-state gradient K (alone on the last line).
+    Phi {
+        #[arg(long)]
+        k: f64,
+    },
+    /// A table of K_φ over φ = 0°, step, …, 50°.
+    Curve {
+        #[arg(long, default_value_t = 5.0)]
+        step_deg: f64,
     },
 }
 
@@ -303,7 +327,49 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                 }
             }
         }
+        Command::Theory { what } => theory(what),
         Command::Bench { grains, steps, threads, rolling, export_lammps } => bench::run(grains, steps, threads, &rolling, export_lammps.as_deref()),
+    }
+}
+
+fn theory(what: TheoryCommand) -> anyhow::Result<i32> {
+    use crate::analysis::malt;
+    match what {
+        TheoryCommand::K { phi_deg } => match malt::k_of_phi_deg(phi_deg) {
+            Ok(k) => {
+                println!("K_phi(phi = {phi_deg} deg), MALT eqs 10-11 with lengths in units of R:");
+                println!("{k:.12}");
+                Ok(0)
+            }
+            Err(e) => {
+                eprintln!("error: --phi-deg {phi_deg}: {e}");
+                Ok(2)
+            }
+        },
+        TheoryCommand::Phi { k } => match malt::phi_of_k_deg(k) {
+            Ok(phi) => {
+                println!("phi (deg) for K_phi = {k}, inverse of MALT eqs 10-11:");
+                println!("{phi:.12}");
+                Ok(0)
+            }
+            Err(e) => {
+                eprintln!("error: --k {k}: {e}");
+                Ok(2)
+            }
+        },
+        TheoryCommand::Curve { step_deg } => {
+            if !(step_deg > 0.0 && step_deg <= malt::MAX_PHI_DEG) {
+                eprintln!("error: --step-deg {step_deg}: must be in (0, {}]", malt::MAX_PHI_DEG);
+                return Ok(2);
+            }
+            println!("phi_deg,k_phi");
+            let mut phi = 0.0;
+            while phi <= malt::MAX_PHI_DEG + 1e-9 {
+                println!("{phi},{:.12}", malt::k_of_phi_deg(phi.min(malt::MAX_PHI_DEG))?);
+                phi += step_deg;
+            }
+            Ok(0)
+        }
     }
 }
 
