@@ -85,6 +85,11 @@ fn penetration_is_bitwise_identical_for_1_2_and_4_threads() {
     let mut states = Vec::new();
     for threads in [1, 2, 4] {
         let mut run = SceneRun::load(&prepared_smoke_bed()).unwrap();
+        // Exercise the spatial re-sorting too: it runs on every 20th rebuild, so start the
+        // counter on a multiple of 20.
+        run.sim.numerics.spatial_sort_min_grains = 0;
+        run.sim.neighbours.builds = run.sim.neighbours.builds.div_ceil(20) * 20;
+        let sorts = run.sim.diagnostics.spatial_sorts;
         let builds = run.sim.neighbours.builds;
         let mut sliding = 0;
         let mut rim = 0;
@@ -95,6 +100,7 @@ fn penetration_is_bitwise_identical_for_1_2_and_4_threads() {
         }
         assert!(run.sim.neighbours.builds - builds >= 2, "need ≥ 2 rebuilds, got {}", run.sim.neighbours.builds - builds);
         assert!(sliding > 0 && rim > 0, "sliding {sliding}, rim contacts {rim}");
+        assert!(run.sim.diagnostics.spatial_sorts > sorts, "the grains were never re-sorted");
         states.push((state_bytes(&run.sim), run.fdr.clone()));
     }
     assert!(states[0] == states[1], "1 vs 2 threads differ");
@@ -122,6 +128,7 @@ fn checkpoint_child_process() {
 #[test]
 fn restart_from_checkpoint_in_a_new_process_is_bitwise_identical() {
     let mut run = SceneRun::load(&prepared_smoke_bed()).unwrap();
+    run.sim.numerics.spatial_sort_min_grains = 0;
     // Stop at a step that is not a rebuild step, mid FDR bin, with sliding contacts.
     advance(&mut run, 337, 1, None);
     let mut builds = run.sim.neighbours.builds;

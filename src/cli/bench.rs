@@ -41,7 +41,7 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
     }
     let d = BENCH_DIAMETER;
     let diameter = bench_container_diameter(grains);
-    let numerics = NumericsParams { dt: BENCH_DT, skin: 0.15 * d, gravity: [0.0, 0.0, -9.81], max_overlap_fraction: 0.3, max_speed: 50.0 };
+    let numerics = NumericsParams { dt: BENCH_DT, skin: 0.15 * d, gravity: [0.0, 0.0, -9.81], max_overlap_fraction: 0.3, max_speed: 50.0, spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS };
     let mut sim = Simulation::new(contact(RollingModel::OwnSpin), numerics);
     sim.add_wall(Wall::plane([0.0; 3], [0.0, 0.0, 1.0], WallMaterial::Container));
     sim.add_wall(Wall { shape: WallShape::CylinderInner { axis_xy: [0.0, 0.0], radius: 0.5 * diameter }, material: WallMaterial::Container });

@@ -236,6 +236,7 @@ impl Simulation {
         w.vec3(nu.gravity);
         w.f64(nu.max_overlap_fraction);
         w.f64(nu.max_speed);
+        w.u64(nu.spatial_sort_min_grains as u64);
 
         let p = &self.particles;
         w.u32s(&p.id);
@@ -302,6 +303,7 @@ impl Simulation {
         w.f64(d.max_stiffness_number);
         w.u64(d.contacts_last_step);
         w.u64(d.sliding_last_step);
+        w.u64(d.spatial_sorts);
         w.f64(self.energy_check_state());
         let load = &self.intruder_load;
         for v in [load.total_force, load.total_torque, load.bottom_force, load.side_force, load.rim_force, load.top_force] {
@@ -331,6 +333,7 @@ impl Simulation {
             gravity: r.vec3()?,
             max_overlap_fraction: r.f64()?,
             max_speed: r.f64()?,
+            spatial_sort_min_grains: r.u64()? as usize,
         };
         let mut sim = Simulation::new(
             ContactParams { material, grain_grain, grain_intruder, grain_wall, rolling_model },
@@ -385,6 +388,7 @@ impl Simulation {
             max_stiffness_number: r.f64()?,
             contacts_last_step: r.u64()?,
             sliding_last_step: r.u64()?,
+            spatial_sorts: r.u64()?,
         };
         let energy = r.f64()?;
         sim.set_energy_check_state(energy);

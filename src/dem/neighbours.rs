@@ -35,41 +35,10 @@ impl NeighbourList {
     /// Rebuilds the list for cut-off r_i + r_j + skin, carrying histories of surviving pairs.
     pub fn rebuild(&mut self, positions: &[Vec3], radii: &[f64], skin: f64) {
         let n = positions.len();
-        let largest_radius = radii.iter().cloned().fold(0.0, f64::max);
-        let mut cell_size = 2.0 * largest_radius + skin;
-        let mut low = [f64::INFINITY; 3];
-        let mut high = [f64::NEG_INFINITY; 3];
-        for p in positions {
-            for k in 0..3 {
-                low[k] = low[k].min(p[k]);
-                high[k] = high[k].max(p[k]);
-            }
-        }
-        if n == 0 {
-            low = [0.0; 3];
-            high = [0.0; 3];
-        }
-        // Keep the grid at most ~4 cells per particle even if a grain escaped far away.
-        let mut dims = [1usize; 3];
-        loop {
-            let mut total = 1usize;
-            for k in 0..3 {
-                dims[k] = (((high[k] - low[k]) / cell_size).floor() as usize + 1).max(1);
-                total = total.saturating_mul(dims[k]);
-            }
-            if total <= 4 * n.max(16) {
-                break;
-            }
-            cell_size *= 1.5;
-        }
-        let cell_of = |p: &Vec3| -> [usize; 3] {
-            let mut c = [0usize; 3];
-            for k in 0..3 {
-                c[k] = (((p[k] - low[k]) / cell_size) as usize).min(dims[k] - 1);
-            }
-            c
-        };
-        let linear = |c: [usize; 3]| (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+        let grid = Grid::new(positions, radii, skin);
+        let Grid { dims, .. } = grid;
+        let cell_of = |p: &Vec3| grid.cell_of(p);
+        let linear = |c: [usize; 3]| grid.linear(c);
         let n_cells = dims[0] * dims[1] * dims[2];
         let particle_cell: Vec<u32> = positions.par_iter().map(|p| linear(cell_of(p)) as u32).collect();
         let mut cell_start = vec![0u32; n_cells + 1];
@@ -161,6 +130,27 @@ impl NeighbourList {
         self.builds += 1;
     }
 
+    /// Renumbers pairs after the particles were reordered: `new_index[old] = new`. A pair whose
+    /// members swap order gets its history negated (it is the force on the first member), and
+    /// the pairs are re-sorted so the next rebuild can merge them.
+    pub fn permute(&mut self, new_index: &[u32]) {
+        let mut entries: Vec<(u32, u32, Vec3)> = (0..self.len())
+            .map(|p| {
+                let a = new_index[self.pair_first[p] as usize];
+                let b = new_index[self.pair_second[p] as usize];
+                let h = self.history[p];
+                if a < b { (a, b, h) } else { (b, a, [-h[0], -h[1], -h[2]]) }
+            })
+            .collect();
+        entries.sort_unstable_by_key(|e| (e.0, e.1));
+        self.pair_first = entries.iter().map(|e| e.0).collect();
+        self.pair_second = entries.iter().map(|e| e.1).collect();
+        self.history = entries.iter().map(|e| e.2).collect();
+        self.row_start.clear();
+        self.transposed_start.clear();
+        self.transposed_pairs.clear();
+    }
+
     /// Renumbers pairs after particles were removed (`new_index[i]` = None for removed ones).
     /// Keeps the order, so rows stay sorted; the caller rebuilds before the next force pass.
     pub fn remap(&mut self, new_index: &[Option<u32>]) {
@@ -183,4 +173,70 @@ impl NeighbourList {
         self.transposed_start.clear();
         self.transposed_pairs.clear();
     }
+}
+
+/// The linked-cell grid: cells of side ≥ 2 r_max + skin over the particles' bounding box, at
+/// most ~4 cells per particle even if a grain escaped far away.
+struct Grid {
+    low: Vec3,
+    cell_size: f64,
+    dims: [usize; 3],
+}
+
+impl Grid {
+    fn new(positions: &[Vec3], radii: &[f64], skin: f64) -> Grid {
+        let n = positions.len();
+        let largest_radius = radii.iter().cloned().fold(0.0, f64::max);
+        let mut cell_size = 2.0 * largest_radius + skin;
+        let mut low = [f64::INFINITY; 3];
+        let mut high = [f64::NEG_INFINITY; 3];
+        for p in positions {
+            for k in 0..3 {
+                low[k] = low[k].min(p[k]);
+                high[k] = high[k].max(p[k]);
+            }
+        }
+        if n == 0 {
+            low = [0.0; 3];
+            high = [0.0; 3];
+        }
+        let mut dims = [1usize; 3];
+        loop {
+            let mut total = 1usize;
+            for k in 0..3 {
+                dims[k] = (((high[k] - low[k]) / cell_size).floor() as usize + 1).max(1);
+                total = total.saturating_mul(dims[k]);
+            }
+            if total <= 4 * n.max(16) {
+                break;
+            }
+            cell_size *= 1.5;
+        }
+        Grid { low, cell_size, dims }
+    }
+    #[inline]
+    fn cell_of(&self, p: &Vec3) -> [usize; 3] {
+        let mut c = [0usize; 3];
+        for k in 0..3 {
+            c[k] = (((p[k] - self.low[k]) / self.cell_size) as usize).min(self.dims[k] - 1);
+        }
+        c
+    }
+    #[inline]
+    fn linear(&self, c: [usize; 3]) -> usize {
+        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
+    }
+}
+
+/// A cache-friendly order of the particles: by linked cell (z, then y, then x), ties by index.
+/// Returns `new_index[old]`. Depends only on the positions.
+pub fn spatial_order(positions: &[Vec3], radii: &[f64], skin: f64) -> Vec<u32> {
+    let grid = Grid::new(positions, radii, skin);
+    let mut keyed: Vec<(usize, u32)> = positions.iter().enumerate().map(|(i, p)| (grid.linear(grid.cell_of(p)), i as u32)).collect();
+    keyed.sort_unstable();
+    let mut new_index = vec![0u32; positions.len()];
+    for (new, &(_, old)) in keyed.iter().enumerate() {
+        new_index[old as usize] = new as u32;
+    }
+    new_index
 }

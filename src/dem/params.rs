@@ -91,6 +91,12 @@ pub struct NumericsParams {
     pub max_overlap_fraction: f64,
     /// A grain faster than this ends the run \[m/s\].
     pub max_speed: f64,
+    /// With at least this many grains, particles are re-sorted into linked-cell order at each
+    /// neighbour rebuild (cache locality); `usize::MAX` keeps insertion order.
+    pub spatial_sort_min_grains: usize,
 }
+
+/// Default of [`NumericsParams::spatial_sort_min_grains`].
+pub const DEFAULT_SPATIAL_SORT_MIN_GRAINS: usize = 4096;
 
 pub const DEFAULT_MAX_OVERLAP_FRACTION: f64 = 0.3;

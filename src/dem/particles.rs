@@ -70,6 +70,27 @@ impl Particles {
         }
     }
 
+    /// Reorders every array: the grain at old index i moves to `new_index[i]`.
+    pub fn permute(&mut self, new_index: &[u32]) {
+        fn apply<T: Copy>(values: &mut Vec<T>, new_index: &[u32]) {
+            let mut out = values.clone();
+            for (old, &new) in new_index.iter().enumerate() {
+                out[new as usize] = values[old];
+            }
+            *values = out;
+        }
+        apply(&mut self.id, new_index);
+        apply(&mut self.position, new_index);
+        apply(&mut self.velocity, new_index);
+        apply(&mut self.angular_velocity, new_index);
+        apply(&mut self.force, new_index);
+        apply(&mut self.torque, new_index);
+        apply(&mut self.radius, new_index);
+        apply(&mut self.mass, new_index);
+        apply(&mut self.inertia, new_index);
+        apply(&mut self.reference_position, new_index);
+    }
+
     pub fn smallest_radius(&self) -> f64 {
         self.radius.iter().cloned().fold(f64::INFINITY, f64::min)
     }

@@ -196,6 +196,7 @@ impl SceneRun {
             gravity: [0.0, 0.0, -GRAVITY],
             max_overlap_fraction: super::params::DEFAULT_MAX_OVERLAP_FRACTION,
             max_speed: 20.0 + 10.0 * scene.intruder_speed,
+            spatial_sort_min_grains: super::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
         };
         let mut sim = Simulation::new(contact, numerics);
         let container_radius = 0.5 * scene.container_diameter;

@@ -62,6 +62,8 @@ pub struct Diagnostics {
     pub max_stiffness_number: f64,
     pub contacts_last_step: u64,
     pub sliding_last_step: u64,
+    /// Spatial re-sorts of the grains so far.
+    pub spatial_sorts: u64,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -82,6 +84,9 @@ pub struct IntruderMotion {
 
 /// Most walls a simulation may have (a closed box needs 6, the penetration scene 2).
 pub const MAX_WALLS: usize = 8;
+
+/// Re-sort grains into cell order on every this-many neighbour rebuilds (when enabled).
+const SORT_EVERY_REBUILDS: u64 = 20;
 
 /// The stiffness diagnostic (dt·√(k/m*)) is sampled on every this-many steps: it costs several
 /// divisions per contact and only feeds a warning.
@@ -340,6 +345,11 @@ impl Simulation {
         // 3. Neighbour list.
         let half_skin = 0.5 * self.numerics.skin;
         if max_displacement2 > half_skin * half_skin || self.neighbours.row_start.len() != n + 1 {
+            // Order decays slowly as grains move; re-sorting at every rebuild costs more than it
+            // saves (measured: −8 % on the settled 38 000-grain bench bed).
+            if n >= self.numerics.spatial_sort_min_grains && self.neighbours.builds % SORT_EVERY_REBUILDS == 0 {
+                self.sort_spatially();
+            }
             self.neighbours.rebuild(&self.particles.position, &self.particles.radius, self.numerics.skin);
             self.particles.reference_position.clone_from(&self.particles.position);
         }
@@ -406,6 +416,28 @@ impl Simulation {
             self.last_energy_check = kinetic;
         }
         Ok(())
+    }
+
+    /// Reorders the grains into linked-cell order (only the order changes, never a value).
+    fn sort_spatially(&mut self) {
+        let new_index = super::neighbours::spatial_order(&self.particles.position, &self.particles.radius, self.numerics.skin);
+        if new_index.iter().enumerate().all(|(i, &k)| k as usize == i) {
+            return;
+        }
+        self.particles.permute(&new_index);
+        self.diagnostics.spatial_sorts += 1;
+        let reorder = |values: &mut Vec<Vec3>| {
+            let mut out = values.clone();
+            for (old, &new) in new_index.iter().enumerate() {
+                out[new as usize] = values[old];
+            }
+            *values = out;
+        };
+        for h in self.wall_history.iter_mut() {
+            reorder(h);
+        }
+        reorder(&mut self.intruder_history);
+        self.neighbours.permute(&new_index);
     }
 
     /// First half kick and drift; returns (max displacement², max speed², its index, first

@@ -13,7 +13,8 @@ pub fn contact(material: GrainMaterial, friction: f64, rolling: f64) -> ContactP
 }
 
 pub fn simulation(contact: ContactParams, dt: f64, gravity: [f64; 3], skin: f64) -> Simulation {
-    Simulation::new(contact, NumericsParams { dt, skin, gravity, max_overlap_fraction: 0.5, max_speed: 100.0 })
+    // Insertion order is kept so tests can address grains by index.
+    Simulation::new(contact, NumericsParams { dt, skin, gravity, max_overlap_fraction: 0.5, max_speed: 100.0, spatial_sort_min_grains: usize::MAX })
 }
 
 /// A floor at z = 0.
