@@ -298,7 +298,8 @@ impl Point {
     }
 }
 
-/// Physical consistency of one resolved point. Errors are fatal; warnings are returned.
+/// Physical consistency of one resolved point. Errors are fatal (and name the point);
+/// warnings are returned without the point, so the caller can count repeats.
 fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, SweepError> {
     let mut warnings = Vec::new();
     let d = point.num("grain.diameter");
@@ -320,7 +321,7 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
         ));
     }
     if big_d / d1 < 6.0 {
-        warnings.push(format!("D/D₁ = {:.2} < 6 (the paper uses 6.7): side walls may affect the FDR{context}", big_d / d1));
+        warnings.push(format!("D/D₁ = {:.2} < 6 (the paper uses 6.7): side walls may affect the FDR", big_d / d1));
     }
     if immersion + depth >= length - 2.0 * d {
         return Err(fail(
@@ -338,7 +339,7 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
     let apex = 1.63 * 0.5 * d1 + 5.0 * d;
     if final_clearance < apex {
         warnings.push(format!(
-            "the floor is {} below the final intruder bottom, closer than the stagnant cone (H̃_ss·R + 5 d = {}){context}",
+            "the floor is {} below the final intruder bottom, closer than the stagnant cone (H̃_ss·R + 5 d = {})",
             mm(final_clearance),
             mm(apex)
         ));
@@ -368,11 +369,11 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
         ));
     }
     if t_hertz / dt < 10.0 {
-        warnings.push(format!("a {impact:.2} m/s impact lasts only {:.1} steps (10 advised){context}", t_hertz / dt));
+        warnings.push(format!("a {impact:.2} m/s impact lasts only {:.1} steps (10 advised)", t_hertz / dt));
     }
     if scene.intruder_speed > scene.critical_speed() {
         warnings.push(format!(
-            "intruder speed {:.2} cm/s exceeds v_c = √(2gd)/10 = {:.2} cm/s{context}",
+            "intruder speed {:.2} cm/s exceeds v_c = √(2gd)/10 = {:.2} cm/s",
             scene.intruder_speed * 100.0,
             scene.critical_speed() * 100.0
         ));
@@ -504,7 +505,9 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
     }
 
     let mut jobs = Vec::new();
-    let mut warnings: Vec<String> = Vec::new();
+    // Warning text → (points it applies to, the first point), in first-seen order.
+    let mut warning_order: Vec<String> = Vec::new();
+    let mut warning_points: std::collections::HashMap<String, (usize, String)> = std::collections::HashMap::new();
     let mut checked: BTreeMap<String, ()> = BTreeMap::new();
     for study in &studies {
         let (preset, preset_span) = study
@@ -614,8 +617,12 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                         format!(" (study \"{}\", {} = {})", study.name, parameter, value.clone().unwrap_or_default())
                     };
                     for w in check_point(&ctx, &p, &context)? {
-                        if !warnings.contains(&w) {
-                            warnings.push(w);
+                        match warning_points.get_mut(&w) {
+                            Some(entry) => entry.0 += 1,
+                            None => {
+                                warning_points.insert(w.clone(), (1, context.trim().to_string()));
+                                warning_order.push(w);
+                            }
                         }
                     }
                 }
@@ -632,5 +639,12 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
             }
         }
     }
+    let warnings = warning_order
+        .into_iter()
+        .map(|w| {
+            let (count, first) = &warning_points[&w];
+            if *count == 1 { format!("{w} {first}") } else { format!("{w} {first} and {} more points", count - 1) }
+        })
+        .collect();
     Ok(Sweep { name, description, file: file.to_string(), text: text.to_string(), jobs, warnings })
 }
