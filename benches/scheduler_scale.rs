@@ -6,7 +6,7 @@
 //!
 //! Run: `cargo bench --bench scheduler_scale` (prints one `name=value` line per figure).
 
-use kphi::db::{Db, ResultRecord};
+use kphi::db::{BedRecord, Db, JobEstimate, ResultRecord};
 use kphi::sched::*;
 use kphi::sweep::{parse, ExpandOptions};
 use std::sync::{Arc, Mutex};
@@ -14,7 +14,13 @@ use std::time::{Duration, Instant};
 
 struct NoOp;
 impl Executor for NoOp {
-    fn execute(&self, _ticket: JobTicket, _context: ExecContext) -> ExecFuture {
+    fn execute(&self, ticket: JobTicket, _context: ExecContext) -> ExecFuture {
+        if ticket.kind == "bed" {
+            std::fs::create_dir_all(ticket.bed_output.parent().unwrap()).unwrap();
+            std::fs::write(&ticket.bed_output, b"").unwrap();
+            let path = ticket.bed_output.display().to_string();
+            return Box::pin(async move { ExecOutcome::BedDone(Box::new(BedRecord { path, ..Default::default() })) });
+        }
         Box::pin(async { ExecOutcome::Done(Box::new(ResultRecord::default())) })
     }
 }
@@ -29,9 +35,10 @@ fn sweep_text(name: &str, mu: usize, e: usize, replicas: usize) -> String {
     )
 }
 
-fn estimate(job: &kphi::sweep::ExpandedJob) -> (f64, i64) {
+fn estimate(job: &kphi::sweep::ExpandedJob) -> JobEstimate {
     let scene = kphi::sweep::params::scene_from_params(&job.params);
-    (scene.estimated_grains() as f64 * scene.estimated_steps() as f64, scene.estimated_memory() as i64)
+    let grains = scene.estimated_grains() as f64;
+    JobEstimate { cost: grains * scene.penetration_steps() as f64, bed_cost: grains * scene.preparation_steps() as f64, memory: scene.estimated_memory() as i64 }
 }
 
 fn main() {
@@ -82,7 +89,8 @@ fn main() {
         r
     });
     let seconds = t.elapsed().as_secs_f64();
-    assert_eq!(result.done, 2000);
+    // 2 000 penetration jobs and their 2 000 beds (one bed per job here: every point differs).
+    assert_eq!(result.done, 4000);
     println!("scheduler_jobs={}", result.done);
     println!("scheduler_overhead_ms_per_job={:.3}", 1000.0 * seconds / result.done as f64);
 }

@@ -11,7 +11,7 @@ fn main() {
     let th = AtomicUsize::new(threads);
     let t0 = std::time::Instant::now();
     let mut progress = |p: &Progress| println!("{:?} {:.3} depth {:.4} grains {} step {} rate {:.2e}", p.phase, p.phase_fraction, p.depth, p.grains, p.step, p.particle_steps_per_second);
-    let mut ctl = RunControl { cancel: &cancel, threads: &th, progress: &mut progress, checkpoint: None, stop_after_steps: None, on_checkpoint: None };
+    let mut ctl = RunControl { cancel: &cancel, threads: &th, progress: &mut progress, checkpoint: None, stop_after_steps: None, on_checkpoint: None, stop_at_preparation_end: false };
     match run.run(&mut ctl) {
         Ok(RunStatus::Finished(r)) => {
             println!("bed {:?}", r.bed);
@@ -21,6 +21,7 @@ fn main() {
             println!("wall {:.1}s pst {:.3e}/s maxov {:.3} stiff {:.3}", t0.elapsed().as_secs_f64(), r.particle_steps as f64 / t0.elapsed().as_secs_f64(), r.max_overlap_fraction, r.max_stiffness_number);
         }
         Ok(RunStatus::Interrupted) => println!("interrupted"),
+        Ok(RunStatus::BedReady(_)) => println!("bed ready"),
         Err(e) => println!("error {e}"),
     }
 }

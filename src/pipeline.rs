@@ -3,11 +3,11 @@
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
 use crate::analysis::fdr_fit::fit_steady_state;
-use crate::db::{FdrRow, FitRow, ResultRecord};
-use crate::dem::penetration::{JobResult, Phase, RunControl, RunFailure, RunStatus, SceneRun};
+use crate::db::{BedRecord, FdrRow, FitRow, ResultRecord};
+use crate::dem::penetration::{JobResult, Phase, RunControl, RunStatus, SceneRun};
 use crate::dem::scene::{SceneDescription, GRAVITY};
 use crate::sched::{Event, ExecContext, ExecFuture, ExecOutcome, Executor, JobProgress, JobTicket};
-use crate::sweep::params::{params_from_json, scene_from_params};
+use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -107,7 +107,8 @@ impl Executor for DemExecutor {
 }
 
 fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> ExecOutcome {
-    let params = match params_from_json(&ticket.params_json) {
+    let is_bed = ticket.kind == "bed";
+    let params = match if is_bed { bed_params_from_json(&ticket.params_json) } else { params_from_json(&ticket.params_json) } {
         Ok(p) => p,
         Err(e) => return ExecOutcome::Failed { error: e, deterministic: true },
     };
@@ -115,23 +116,39 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
     let started = std::time::Instant::now();
     let mut note = None;
     let mut resumed_step = None;
-    let mut run = match &ticket.resume_from {
+    let fresh = |note: &mut Option<String>| -> Result<SceneRun, String> {
+        match (&ticket.bed_path, is_bed) {
+            (Some(bed), false) => {
+                let mut run = SceneRun::load(bed).map_err(|e| format!("cannot load the prepared bed: {e}"))?;
+                run.adopt_scene(scene.clone())?;
+                *note = note.take().or(Some(format!("started from bed {}", bed.display())));
+                Ok(run)
+            }
+            _ => Ok(SceneRun::new(scene.clone())),
+        }
+    };
+    let started_run = match &ticket.resume_from {
         Some(path) => match SceneRun::load(path) {
             Ok(run) if run.scene == scene => {
                 resumed_step = Some(run.sim.step_count as i64);
-                run
+                Ok(run)
             }
             Ok(_) => {
-                note = Some("checkpoint parameters differ from the job's; restarted from scratch".to_string());
-                SceneRun::new(scene.clone())
+                note = Some("checkpoint parameters differ from the job's; restarted".to_string());
+                fresh(&mut note)
             }
             Err(e) => {
-                note = Some(format!("{e}; restarted from scratch"));
-                SceneRun::new(scene.clone())
+                note = Some(format!("{e}; restarted"));
+                fresh(&mut note)
             }
         },
-        None => SceneRun::new(scene.clone()),
+        None => fresh(&mut note),
     };
+    let mut run = match started_run {
+        Ok(r) => r,
+        Err(e) => return ExecOutcome::Failed { error: e, deterministic: false },
+    };
+    let particle_steps_before = run.particle_steps();
     {
         let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
         let _ = db.note_attempt(&ticket.job_key, ticket.attempt, resumed_step, note.as_deref());
@@ -158,6 +175,7 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
         checkpoint: Some((&ticket.checkpoint_path, interval)),
         stop_after_steps: None,
         on_checkpoint: None,
+        stop_at_preparation_end: is_bed,
     };
     let db = context.db.clone();
     let clock = context.clock.clone();
@@ -173,14 +191,47 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
     control.on_checkpoint = Some(&mut register);
     let outcome = run.run(&mut control);
     let wall = started.elapsed().as_secs_f64();
+    let remove_checkpoints = || {
+        let _ = std::fs::remove_file(&ticket.checkpoint_path);
+        if let Some(old) = &ticket.resume_from {
+            let _ = std::fs::remove_file(old);
+        }
+    };
     match outcome {
         Ok(RunStatus::Finished(result)) => {
-            let record = record_from_result(&scene, &result, wall);
-            let _ = std::fs::remove_file(&ticket.checkpoint_path);
+            let mut record = record_from_result(&scene, &result, wall);
+            record.particle_steps -= particle_steps_before as i64;
+            remove_checkpoints();
+            ExecOutcome::Done(Box::new(record))
+        }
+        Ok(RunStatus::BedReady(bed)) => {
+            // The checkpoint written at the end of preparation is the bed.
+            if let Some(parent) = ticket.bed_output.parent() {
+                let _ = std::fs::create_dir_all(parent);
+            }
+            if let Err(e) = std::fs::rename(&ticket.checkpoint_path, &ticket.bed_output) {
+                return ExecOutcome::Failed { error: format!("storing the bed at {}: {e}", ticket.bed_output.display()), deterministic: false };
+            }
             if let Some(old) = &ticket.resume_from {
                 let _ = std::fs::remove_file(old);
             }
-            ExecOutcome::Done(Box::new(record))
+            let m = &bed.measurement;
+            ExecOutcome::BedDone(Box::new(BedRecord {
+                path: ticket.bed_output.display().to_string(),
+                grains: m.grains as i64,
+                surface_height_m: m.surface_height,
+                intruder_start_m: bed.intruder_start,
+                immersion_d: bed.immersion,
+                psi_global: m.psi_global,
+                psi_core: m.psi_core,
+                settle_converged: bed.settle_converged,
+                kinetic_ratio: bed.kinetic_final / bed.kinetic_reference.max(f64::MIN_POSITIVE),
+                adjustments: bed.adjustments as i64,
+                steps: run.sim.step_count as i64,
+                particle_steps: (run.particle_steps() - particle_steps_before) as i64,
+                wall_seconds: wall,
+                warnings: run.warnings.clone(),
+            }))
         }
         Ok(RunStatus::Interrupted) => {
             if context.cancel.load(Ordering::Relaxed) {
@@ -189,7 +240,6 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
                 ExecOutcome::Failed { error: "run stopped without being cancelled".into(), deterministic: false }
             }
         }
-        Err(failure @ RunFailure::Checkpoint(_)) => ExecOutcome::Failed { error: failure.to_string(), deterministic: failure.is_deterministic() },
         Err(failure) => ExecOutcome::Failed { error: failure.to_string(), deterministic: failure.is_deterministic() },
     }
 }

@@ -35,7 +35,7 @@ fn smoke_campaign_runs_end_to_end_and_its_fit_is_queryable() {
     // status, explain and export work on the finished campaign
     let status = kphi().args(["--db", db_arg, "status"]).output().unwrap();
     assert!(String::from_utf8_lossy(&status.stdout).contains("smoke"));
-    let key = query(&db, "SELECT job_key FROM jobs").lines().nth(1).unwrap().to_string();
+    let key = query(&db, "SELECT job_key FROM jobs WHERE kind = 'penetration'").lines().nth(1).unwrap().to_string();
     let explain = kphi().args(["--db", db_arg, "explain", &key[..8]]).output().unwrap();
     assert!(String::from_utf8_lossy(&explain.stdout).contains("grain.diameter"));
     let export = kphi().args(["--db", db_arg, "export", "--out", dir.path().join("out").to_str().unwrap()]).output().unwrap();
@@ -67,7 +67,7 @@ fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
     assert!(submit.status.success());
     let mut first = kphi().args(["--db", &db_arg, "resume", "--grace", "2", "--workers", "1"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let start = Instant::now();
-    while !query(&db, "SELECT state FROM jobs").contains("running") {
+    while !query(&db, "SELECT state FROM jobs WHERE kind = 'bed'").contains("running") {
         assert!(start.elapsed() < Duration::from_secs(20), "first process never claimed the job");
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -79,9 +79,11 @@ fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
     unsafe { libc::kill(pid, libc::SIGCONT) };
     let status = first.wait().unwrap();
     assert!(status.code().is_some());
+    // The first process was frozen while preparing the bed: the second reaped it, prepared the
+    // bed again and ran the job; the first discarded its late bed.
     assert_eq!(query(&db, "SELECT COUNT(*) FROM results").lines().nth(1), Some("1"));
-    assert_eq!(query(&db, "SELECT attempt FROM results").lines().nth(1), Some("2"));
-    let outcomes = query(&db, "SELECT outcome FROM attempts ORDER BY attempt");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM beds").lines().nth(1), Some("1"));
+    let outcomes = query(&db, "SELECT outcome FROM attempts JOIN jobs USING (job_key) WHERE kind = 'bed' ORDER BY attempt");
     assert_eq!(outcomes.lines().skip(1).collect::<Vec<_>>(), ["lost", "done"]);
-    assert_eq!(query(&db, "SELECT state FROM jobs").lines().nth(1), Some("done"));
+    assert_eq!(query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'").lines().nth(1), Some("done"));
 }

@@ -25,6 +25,7 @@ fn advance(run: &mut SceneRun, steps: u64, threads: usize, checkpoint: Option<&P
         checkpoint: checkpoint.map(|p| (p, std::time::Duration::from_secs(3600))),
         stop_after_steps: Some(steps),
         on_checkpoint: None,
+        stop_at_preparation_end: false,
     };
     match run.run(&mut control).expect("run") {
         RunStatus::Finished(r) => Some(r),

@@ -2,7 +2,7 @@
 //! completion, retries, cancellation, panics, thread budget, memory budget, cost order. The
 //! executors here are async fakes; the shipped binary always runs the real kernel.
 
-use kphi::db::{Db, ResultRecord, MIGRATIONS};
+use kphi::db::{BedRecord, Db, JobEstimate, ResultRecord, MIGRATIONS};
 use kphi::sched::*;
 use kphi::sweep::{parse, ExpandOptions, Sweep};
 use std::collections::HashMap;
@@ -16,10 +16,10 @@ fn sweep(name: &str, values: &[f64]) -> Sweep {
     parse("t.toml", &text, ExpandOptions::default()).unwrap()
 }
 
-/// Cost grows with μ so the order of claims is known.
-fn estimate(job: &kphi::sweep::ExpandedJob) -> (f64, i64) {
+/// Cost grows with μ so the order of claims is known; beds are cheap.
+fn estimate(job: &kphi::sweep::ExpandedJob) -> JobEstimate {
     let mu = job.params["friction.grain_grain"].as_f64();
-    (1000.0 * mu, 1000)
+    JobEstimate { cost: 1000.0 * mu, bed_cost: 0.5, memory: 1000 }
 }
 
 fn temp_db() -> (tempfile::TempDir, std::path::PathBuf) {
@@ -67,6 +67,14 @@ fn record() -> ResultRecord {
 
 impl Executor for FakeExecutor {
     fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture {
+        if ticket.kind == "bed" {
+            // Beds succeed at once; the fake's file stands for the prepared bed.
+            std::fs::create_dir_all(ticket.bed_output.parent().unwrap()).unwrap();
+            std::fs::write(&ticket.bed_output, b"bed").unwrap();
+            let path = ticket.bed_output.display().to_string();
+            return Box::pin(async move { ExecOutcome::BedDone(Box::new(BedRecord { path, grains: 10, ..Default::default() })) });
+        }
+        assert!(ticket.bed_path.as_ref().is_some_and(|p| p.exists()), "a penetration job starts from its bed");
         let mu = mu_of(&ticket.params_json);
         self.started.lock().unwrap().push((mu.clone(), ticket.attempt, context.threads.load(Ordering::Relaxed)));
         let behaviour = {
@@ -114,7 +122,7 @@ fn scheduler(path: &std::path::Path, executor: Arc<FakeExecutor>, clock: ManualC
 
 fn states(path: &std::path::Path) -> Vec<(String, String, i64)> {
     let db = Db::open(path).unwrap();
-    let r = db.query("SELECT CAST(friction_gg AS TEXT), state, attempts FROM jobs ORDER BY friction_gg").unwrap();
+    let r = db.query("SELECT CAST(friction_gg AS TEXT), state, attempts FROM jobs WHERE kind = 'penetration' ORDER BY friction_gg").unwrap();
     r.rows
         .iter()
         .map(|row| {
@@ -131,7 +139,7 @@ fn states(path: &std::path::Path) -> Vec<(String, String, i64)> {
 fn outcomes(path: &std::path::Path, mu: f64) -> Vec<String> {
     let db = Db::open(path).unwrap();
     let r = db
-        .query(&format!("SELECT outcome FROM attempts a JOIN jobs j USING (job_key) WHERE j.friction_gg = {mu} ORDER BY attempt"))
+        .query(&format!("SELECT outcome FROM attempts a JOIN jobs j USING (job_key) WHERE j.friction_gg = {mu} AND j.kind = 'penetration' ORDER BY attempt"))
         .unwrap();
     r.rows.iter().map(|row| match &row[0] { rusqlite::types::Value::Text(t) => t.clone(), _ => String::new() }).collect()
 }
@@ -161,15 +169,15 @@ fn submitting_twice_adds_nothing_and_campaigns_share_jobs() {
     let mut db = Db::open(&path).unwrap();
     let a = sweep("a", &[0.1, 0.2]);
     let first = db.submit(&a, &estimate, 1.0).unwrap();
-    assert_eq!((first.new_jobs, first.new_links), (2, 2));
+    assert_eq!((first.new_jobs, first.new_beds, first.new_links), (2, 2, 2));
     let again = db.submit(&a, &estimate, 2.0).unwrap();
     assert_eq!((again.new_jobs, again.new_links, again.existing_jobs), (0, 0, 2));
     let b = sweep("b", &[0.2, 0.3]);
     let other = db.submit(&b, &estimate, 3.0).unwrap();
     assert_eq!((other.new_jobs, other.existing_jobs, other.new_links), (1, 1, 2));
-    let n = db.query("SELECT COUNT(*) FROM jobs").unwrap();
+    let n = db.query("SELECT COUNT(*) FROM jobs WHERE kind = 'penetration'").unwrap();
     assert_eq!(n.rows[0][0], rusqlite::types::Value::Integer(3));
-    let shared = db.query("SELECT COUNT(DISTINCT campaign) FROM campaign_jobs j JOIN jobs USING (job_key) WHERE friction_gg = 0.2").unwrap();
+    let shared = db.query("SELECT COUNT(DISTINCT campaign) FROM campaign_jobs j JOIN jobs USING (job_key) WHERE friction_gg = 0.2 AND kind = 'penetration'").unwrap();
     assert_eq!(shared.rows[0][0], rusqlite::types::Value::Integer(2));
 }
 
@@ -180,7 +188,7 @@ async fn runs_everything_longest_first_with_the_thread_budget() {
     let executor = FakeExecutor::with(&[]);
     let (s, _rx) = scheduler(&path, executor.clone(), ManualClock::new(100.0), options(dir.path(), 1));
     let summary = s.run().await.unwrap();
-    assert_eq!(summary.done, 4);
+    assert_eq!(summary.done, 8, "four beds and four jobs");
     let started = executor.started.lock().unwrap().clone();
     let order: Vec<&str> = started.iter().map(|(m, _, _)| m.as_str()).collect();
     assert_eq!(order, ["0.4", "0.3", "0.2", "0.1"], "largest estimated cost first");
@@ -208,9 +216,9 @@ async fn transient_failures_and_panics_retry_deterministic_failures_do_not() {
     assert_eq!(st[2], ("0.3".into(), "done".into(), 2), "a panicking job is recorded and retried");
     assert_eq!(st[3], ("0.4".into(), "failed".into(), 3), "three counted failures end it");
     assert_eq!(outcomes(&path, 0.3), ["failed", "done"]);
-    assert_eq!(summary.done, 2);
+    assert_eq!(summary.done, 2 + 4, "two jobs and four beds");
     let db = Db::open(&path).unwrap();
-    let e = db.query("SELECT error FROM attempts a JOIN jobs j USING (job_key) WHERE j.friction_gg = 0.3 AND attempt = 1").unwrap();
+    let e = db.query("SELECT error FROM attempts a JOIN jobs j USING (job_key) WHERE j.friction_gg = 0.3 AND attempt = 1 AND j.kind = 'penetration'").unwrap();
     assert!(format!("{:?}", e.rows[0][0]).contains("fake kernel panic"));
 }
 
@@ -233,6 +241,7 @@ async fn cancellation_interrupts_without_counting_a_failure() {
     assert_eq!(outcomes(&path, 0.1), ["interrupted"]);
     let db = Db::open(&path).unwrap();
     let r = db.query("SELECT SUM(counted_failures) FROM jobs").unwrap();
+    assert_eq!(Db::open(&path).unwrap().query("SELECT COUNT(*) FROM beds").unwrap().rows[0][0], rusqlite::types::Value::Integer(2));
     assert_eq!(r.rows[0][0], rusqlite::types::Value::Integer(0));
 }
 
@@ -241,21 +250,21 @@ async fn a_stale_lease_is_reaped_and_the_job_runs_again() {
     let (dir, path) = temp_db();
     let mut db = Db::open(&path).unwrap();
     db.submit(&sweep("s", &[0.1]), &estimate, 0.0).unwrap();
-    // A worker that died right after claiming, at t = 1000.
+    // A worker that died right after claiming, at t = 1000: the bed comes first.
     let dead = db.claim("dead-worker", 1000.0, None, i64::MAX).unwrap().unwrap();
-    assert_eq!(dead.attempt, 1);
+    assert_eq!((dead.kind.as_str(), dead.attempt), ("bed", 1));
     drop(db);
     let clock = ManualClock::new(1030.0);
     let (s, _rx) = scheduler(&path, FakeExecutor::with(&[]), clock.clone(), options(dir.path(), 1));
     // Within the grace period nothing is claimable: the run ends with the job untouched.
     let summary = s.run().await.unwrap();
     assert_eq!(summary.done, 0);
-    assert_eq!(states(&path)[0].1, "running");
+    assert_eq!(states(&path)[0].1, "queued", "the job waits for its bed");
     clock.set(1061.0);
     let summary = s.run().await.unwrap();
-    assert_eq!((summary.reaped, summary.done), (1, 1));
-    assert_eq!(outcomes(&path, 0.1), ["lost", "done"]);
-    let r = Db::open(&path).unwrap().query("SELECT attempts, counted_failures, state FROM jobs").unwrap();
+    assert_eq!((summary.reaped, summary.done), (1, 2), "the bed is reaped, then bed and job run");
+    assert_eq!(outcomes(&path, 0.1), ["done"]);
+    let r = Db::open(&path).unwrap().query("SELECT attempts, counted_failures, state FROM jobs WHERE kind = 'bed'").unwrap();
     assert_eq!(r.rows[0][0], rusqlite::types::Value::Integer(2));
     assert_eq!(r.rows[0][1], rusqlite::types::Value::Integer(1));
 }
@@ -273,14 +282,17 @@ async fn a_worker_that_lost_its_lease_discards_its_result() {
         // Wait until the job runs, freeze the clock past the grace period, and let a second
         // "process" (its own connection) reap and claim it.
         loop {
-            if let Some(Event::JobStarted { .. }) = rx.recv().await {
-                break;
+            if let Some(Event::JobStarted { kind, .. }) = rx.recv().await {
+                if kind == "penetration" {
+                    break;
+                }
             }
         }
         other_clock.advance(120.0);
         tokio::task::spawn_blocking(move || {
             let mut db = Db::open(&other_path).unwrap();
             let reaped = db.reap_stale(2120.0, 60.0, 3).unwrap();
+            // (the bed finished long before; only the penetration job is stale)
             assert_eq!(reaped.len(), 1);
             let claim = db.claim("rival", 2120.0, None, i64::MAX).unwrap().unwrap();
             assert_eq!(claim.attempt, 2);
@@ -292,7 +304,7 @@ async fn a_worker_that_lost_its_lease_discards_its_result() {
     let summary = s.run().await.unwrap();
     let rival_claim = rival.await.unwrap();
     assert_eq!(summary.lost, 1, "the first worker's result is discarded");
-    assert_eq!(summary.done, 0);
+    assert_eq!(summary.done, 1, "only the bed");
     let mut db = Db::open(&path).unwrap();
     assert!(db.complete(&rival_claim, &record(), 2130.0).unwrap());
     let rows = db.query("SELECT attempt FROM results").unwrap();
@@ -308,7 +320,7 @@ async fn a_job_over_the_memory_budget_is_never_started() {
     let executor = FakeExecutor::with(&[]);
     let (s, _rx) = scheduler(&path, executor.clone(), ManualClock::new(0.0), o);
     let summary = s.run().await.unwrap();
-    assert_eq!(summary.unclaimable, 1);
+    assert_eq!(summary.unclaimable, 2, "the bed and its job");
     assert!(executor.started.lock().unwrap().is_empty());
     assert_eq!(states(&path)[0].1, "queued");
 }

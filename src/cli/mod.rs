@@ -197,10 +197,15 @@ fn checkpoint_dir(db: &Path) -> PathBuf {
     db.with_file_name(format!("{stem}-checkpoints"))
 }
 
-/// Cost (grains × steps) and memory estimates of a job.
-pub fn estimate_job(job: &sweep::ExpandedJob) -> (f64, i64) {
+/// Cost (grains × steps) of a job and of its bed, and its memory estimate.
+pub fn estimate_job(job: &sweep::ExpandedJob) -> crate::db::JobEstimate {
     let scene = sweep::params::scene_from_params(&job.params);
-    (scene.estimated_grains() as f64 * scene.estimated_steps() as f64, scene.estimated_memory() as i64)
+    let grains = scene.estimated_grains() as f64;
+    crate::db::JobEstimate {
+        cost: grains * scene.penetration_steps() as f64,
+        bed_cost: grains * scene.preparation_steps() as f64,
+        memory: scene.estimated_memory() as i64,
+    }
 }
 
 fn load_sweep(file: &Path, force: bool) -> Result<sweep::Sweep, UsageError> {
@@ -223,10 +228,11 @@ fn submit(db_path: &Path, file: &Path, force: bool, dry_run: bool) -> anyhow::Re
     let now = db.now()?;
     let summary = db.submit(&sweep, &estimate_job, now)?;
     println!(
-        "campaign {}{}: {} new jobs, {} already in the database, {} new links",
+        "campaign {}{}: {} new jobs ({} new beds to prepare), {} already in the database, {} new links",
         sweep.name,
         if summary.campaign_created { " (new)" } else { "" },
         summary.new_jobs,
+        summary.new_beds,
         summary.existing_jobs,
         summary.new_links
     );
@@ -463,6 +469,7 @@ fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
     options.heartbeat_interval = std::time::Duration::from_secs_f64((args.grace / 4.0).min(5.0));
     options.campaign = args.campaign.clone();
     std::fs::create_dir_all(&options.checkpoint_dir)?;
+    std::fs::create_dir_all(&options.bed_dir)?;
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build()?;
     let db = Arc::new(Mutex::new(db));
     let (sender, receiver) = tokio::sync::mpsc::unbounded_channel();

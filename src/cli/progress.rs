@@ -43,16 +43,17 @@ pub async fn display(mut events: tokio::sync::mpsc::UnboundedReceiver<Event>, to
     let _ = done_before;
     while let Some(event) = events.recv().await {
         match event {
-            Event::JobStarted { job_key, attempt, estimated_cost, threads } => {
+            Event::JobStarted { job_key, kind, attempt, estimated_cost, threads } => {
+                let what = if kind == "bed" { "bed" } else { "job" };
                 costs.insert(job_key.clone(), estimated_cost);
                 if terminal {
                     let bar = multi.add(ProgressBar::new(1000));
                     bar.set_style(ProgressStyle::with_template("  {prefix} {bar:20} {msg}").unwrap().progress_chars("=> "));
                     bar.set_prefix(short(&job_key).to_string());
-                    bar.set_message(format!("starting (attempt {attempt}, {threads} thread(s))"));
+                    bar.set_message(format!("{what} starting (attempt {attempt}, {threads} thread(s))"));
                     bars.insert(job_key, bar);
                 } else {
-                    println!("start {} attempt {attempt} ({threads} thread(s))", short(&job_key));
+                    println!("start {what} {} attempt {attempt} ({threads} thread(s))", short(&job_key));
                 }
             }
             Event::Progress { job_key, progress } => {

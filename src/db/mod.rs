@@ -13,7 +13,10 @@ use rusqlite::{params, Connection, OpenFlags, OptionalExtension, TransactionBeha
 use std::path::{Path, PathBuf};
 
 /// The migrations, in order. Append only: never edit one that has shipped.
-pub const MIGRATIONS: &[(&str, &str)] = &[("0001_initial.sql", include_str!("../../migrations/0001_initial.sql"))];
+pub const MIGRATIONS: &[(&str, &str)] = &[
+    ("0001_initial.sql", include_str!("../../migrations/0001_initial.sql")),
+    ("0002_shared_beds.sql", include_str!("../../migrations/0002_shared_beds.sql")),
+];
 
 #[derive(Debug, thiserror::Error)]
 pub enum DbError {
@@ -36,6 +39,10 @@ pub struct Db {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Claim {
     pub job_key: String,
+    /// `penetration` or `bed`.
+    pub kind: String,
+    /// The bed a penetration job starts from.
+    pub bed_key: Option<String>,
     pub attempt: i64,
     pub params_json: String,
     pub estimated_cost: f64,
@@ -45,6 +52,7 @@ pub struct Claim {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SubmitSummary {
     pub new_jobs: usize,
+    pub new_beds: usize,
     pub existing_jobs: usize,
     pub new_links: usize,
     pub campaign_created: bool,
@@ -81,6 +89,36 @@ pub struct FitRow {
     pub phi_spread_deg: Option<f64>,
     pub k_theory: Option<f64>,
     pub psi_used: Option<f64>,
+}
+
+/// Estimates of one penetration job and its bed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct JobEstimate {
+    /// grains × penetration steps
+    pub cost: f64,
+    /// grains × preparation steps
+    pub bed_cost: f64,
+    /// bytes
+    pub memory: i64,
+}
+
+/// A prepared bed, stored when a bed job finishes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BedRecord {
+    pub path: String,
+    pub grains: i64,
+    pub surface_height_m: f64,
+    pub intruder_start_m: f64,
+    pub immersion_d: f64,
+    pub psi_global: f64,
+    pub psi_core: f64,
+    pub settle_converged: bool,
+    pub kinetic_ratio: f64,
+    pub adjustments: i64,
+    pub steps: i64,
+    pub particle_steps: i64,
+    pub wall_seconds: f64,
+    pub warnings: Vec<String>,
 }
 
 /// Everything stored when a job finishes.
@@ -244,7 +282,7 @@ impl Db {
 
     /// Adds a sweep's campaign, its new jobs and its links, in one transaction. Existing jobs
     /// are linked, never duplicated; submitting the same file twice adds nothing.
-    pub fn submit(&mut self, sweep: &Sweep, estimate: &dyn Fn(&ExpandedJob) -> (f64, i64), now: f64) -> Result<SubmitSummary> {
+    pub fn submit(&mut self, sweep: &Sweep, estimate: &dyn Fn(&ExpandedJob) -> JobEstimate, now: f64) -> Result<SubmitSummary> {
         let path = self.path.clone();
         let w = wrap(&path);
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
@@ -259,12 +297,15 @@ impl Db {
         {
             let mut insert_job = tx
                 .prepare(
-                    "INSERT OR IGNORE INTO jobs (job_key, params_json, model_version, preset, grain_shape, grain_diameter, grain_density,
+                    "INSERT OR IGNORE INTO jobs (job_key, kind, params_json, model_version, preset, grain_shape, grain_diameter, grain_density,
                         shear_modulus, poisson_ratio, restitution, friction_gg, friction_gi, friction_gw, rolling_friction,
                         container_diameter, intruder_diameter, intruder_speed, target_depth, dt_fraction, protocol, seed,
-                        estimated_cost, estimated_memory, created_at, updated_at)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?24)",
+                        estimated_cost, estimated_memory, priority, bed_key, created_at, updated_at)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?25, ?26, ?27, ?27)",
                 )
+                .map_err(&w)?;
+            let mut raise_bed_priority = tx
+                .prepare("UPDATE jobs SET priority = ?2 WHERE job_key = ?1 AND priority < ?2")
                 .map_err(&w)?;
             let mut insert_link = tx
                 .prepare(
@@ -276,41 +317,57 @@ impl Db {
                     Some(Value::Integer(s)) => *s as i64,
                     _ => 0,
                 };
-                let (cost, memory) = estimate(job);
-                let inserted = insert_job
-                    .execute(params![
-                        job.key,
-                        job.canonical_json,
-                        crate::dem::MODEL_VERSION,
-                        job.preset,
-                        text(job, "grain.shape"),
-                        number(job, "grain.diameter"),
-                        number(job, "grain.density"),
-                        number(job, "grain.shear_modulus"),
-                        number(job, "grain.poisson_ratio"),
-                        number(job, "grain.restitution"),
-                        number(job, "friction.grain_grain"),
-                        number(job, "friction.grain_intruder"),
-                        number(job, "friction.grain_wall"),
-                        number(job, "friction.rolling"),
-                        number(job, "container.diameter"),
-                        number(job, "intruder.diameter"),
-                        number(job, "intruder.speed"),
-                        number(job, "penetration.target_depth"),
-                        number(job, "numerics.dt_fraction"),
-                        text(job, "preparation.protocol"),
-                        seed,
-                        cost,
-                        memory,
-                        now
-                    ])
-                    .map_err(&w)?;
-                if inserted == 1 {
-                    summary.new_jobs += 1;
+                let e = estimate(job);
+                let bed_priority = e.bed_cost + e.cost;
+                for (key, kind, json, cost, priority, bed) in [
+                    (&job.bed_key, "bed", &job.bed_json, e.bed_cost, bed_priority, None),
+                    (&job.key, "penetration", &job.canonical_json, e.cost, e.cost, Some(&job.bed_key)),
+                ] {
+                    let penetration = kind == "penetration";
+                    let inserted = insert_job
+                        .execute(params![
+                            key,
+                            kind,
+                            json,
+                            crate::dem::MODEL_VERSION,
+                            job.preset,
+                            text(job, "grain.shape"),
+                            number(job, "grain.diameter"),
+                            number(job, "grain.density"),
+                            number(job, "grain.shear_modulus"),
+                            number(job, "grain.poisson_ratio"),
+                            number(job, "grain.restitution"),
+                            number(job, "friction.grain_grain"),
+                            number(job, "friction.grain_intruder"),
+                            number(job, "friction.grain_wall"),
+                            number(job, "friction.rolling"),
+                            number(job, "container.diameter"),
+                            number(job, "intruder.diameter"),
+                            if penetration { number(job, "intruder.speed") } else { None },
+                            if penetration { number(job, "penetration.target_depth") } else { None },
+                            number(job, "numerics.dt_fraction"),
+                            text(job, "preparation.protocol"),
+                            seed,
+                            cost,
+                            e.memory,
+                            priority,
+                            bed,
+                            now
+                        ])
+                        .map_err(&w)?;
+                    match (inserted, penetration) {
+                        (1, true) => summary.new_jobs += 1,
+                        (1, false) => summary.new_beds += 1,
+                        (_, false) => {
+                            raise_bed_priority.execute(params![key, priority]).map_err(&w)?;
+                        }
+                        _ => {}
+                    }
                 }
                 summary.new_links += insert_link
                     .execute(params![sweep.name, job.key, job.study, job.parameter, job.value, job.replica])
                     .map_err(&w)?;
+                insert_link.execute(params![sweep.name, job.bed_key, "(beds)", "", Option::<String>::None, 0]).map_err(&w)?;
             }
         }
         summary.existing_jobs = sweep.unique_job_count() - summary.new_jobs;
@@ -351,6 +408,7 @@ impl Db {
                 params![key, attempt, now],
             )
             .map_err(&w)?;
+            fail_dependants(&tx, key, now).map_err(&w)?;
         }
         tx.commit().map_err(&w)?;
         Ok(stale.into_iter().map(|(k, _)| k).collect())
@@ -362,18 +420,19 @@ impl Db {
         let path = self.path.clone();
         let w = wrap(&path);
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
-        let candidate: Option<(String, String, f64, i64)> = tx
+        let candidate: Option<(String, String, f64, i64, String, Option<String>)> = tx
             .query_row(
-                "SELECT job_key, params_json, estimated_cost, estimated_memory FROM jobs j
+                "SELECT job_key, params_json, estimated_cost, estimated_memory, kind, bed_key FROM jobs j
                  WHERE state = 'queued' AND estimated_memory <= ?2
                    AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.job_key = j.job_key AND c.campaign = ?1))
-                 ORDER BY estimated_cost DESC, job_key LIMIT 1",
+                   AND (j.bed_key IS NULL OR EXISTS (SELECT 1 FROM jobs b WHERE b.job_key = j.bed_key AND b.state = 'done'))
+                 ORDER BY priority DESC, job_key LIMIT 1",
                 params![campaign, memory_budget],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?)),
             )
             .optional()
             .map_err(&w)?;
-        let Some((job_key, params_json, estimated_cost, estimated_memory)) = candidate else {
+        let Some((job_key, params_json, estimated_cost, estimated_memory, kind, bed_key)) = candidate else {
             tx.commit().map_err(&w)?;
             return Ok(None);
         };
@@ -395,7 +454,7 @@ impl Db {
         )
         .map_err(&w)?;
         tx.commit().map_err(&w)?;
-        Ok(Some(Claim { job_key, attempt, params_json, estimated_cost, estimated_memory }))
+        Ok(Some(Claim { job_key, kind, bed_key, attempt, params_json, estimated_cost, estimated_memory }))
     }
 
     /// Renews a lease. False if the lease is no longer this attempt's (reaped, cancelled).
@@ -506,6 +565,76 @@ impl Db {
         Ok(true)
     }
 
+    /// Stores a prepared bed, fenced like [`Db::complete`].
+    pub fn complete_bed(&mut self, claim: &Claim, bed: &BedRecord, now: f64) -> Result<bool> {
+        let path = self.path.clone();
+        let w = wrap(&path);
+        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let fenced = tx
+            .execute(
+                "UPDATE jobs SET state = 'done', lease_owner = NULL, heartbeat_at = NULL, last_error = NULL, updated_at = ?3
+                 WHERE job_key = ?1 AND attempts = ?2 AND state = 'running' AND kind = 'bed'",
+                params![claim.job_key, claim.attempt, now],
+            )
+            .map_err(&w)?;
+        if fenced != 1 {
+            tx.rollback().map_err(&w)?;
+            return Ok(false);
+        }
+        tx.execute(
+            "INSERT OR REPLACE INTO beds (bed_key, path, grains, surface_height_m, intruder_start_m, immersion_d, psi_global, psi_core,
+                settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, warnings, created_at)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
+            params![
+                claim.job_key,
+                bed.path,
+                bed.grains,
+                bed.surface_height_m,
+                bed.intruder_start_m,
+                bed.immersion_d,
+                bed.psi_global,
+                bed.psi_core,
+                bed.settle_converged,
+                bed.kinetic_ratio,
+                bed.adjustments,
+                bed.steps,
+                bed.particle_steps,
+                bed.wall_seconds,
+                serde_json::to_string(&bed.warnings).unwrap(),
+                now
+            ],
+        )
+        .map_err(&w)?;
+        tx.execute(
+            "UPDATE attempts SET outcome = 'done', ended_at = ?3, wall_seconds = ?4, steps = ?5, particle_steps = ?6 WHERE job_key = ?1 AND attempt = ?2",
+            params![claim.job_key, claim.attempt, now, bed.wall_seconds, bed.steps, bed.particle_steps],
+        )
+        .map_err(&w)?;
+        tx.execute("DELETE FROM checkpoints WHERE job_key = ?1", [&claim.job_key]).map_err(&w)?;
+        tx.commit().map_err(&w)?;
+        Ok(true)
+    }
+
+    /// The stored bed file of a bed key.
+    pub fn bed_path(&self, bed_key: &str) -> Result<Option<String>> {
+        self.conn.query_row("SELECT path FROM beds WHERE bed_key = ?1", [bed_key], |r| r.get(0)).optional().map_err(self.err())
+    }
+
+    /// A bed whose file has gone missing is prepared again: back to `queued`.
+    pub fn requeue_bed(&mut self, bed_key: &str, now: f64) -> Result<()> {
+        let path = self.path.clone();
+        let w = wrap(&path);
+        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        tx.execute("DELETE FROM beds WHERE bed_key = ?1", [bed_key]).map_err(&w)?;
+        tx.execute(
+            "UPDATE jobs SET state = 'queued', last_error = 'bed file missing; preparing again', updated_at = ?2 WHERE job_key = ?1 AND state = 'done'",
+            params![bed_key, now],
+        )
+        .map_err(&w)?;
+        tx.commit().map_err(&w)?;
+        Ok(())
+    }
+
     /// Records a failed attempt. A deterministic failure fails the job at once; others requeue
     /// it until `max_counted_failures`. Fenced like [`Db::complete`].
     pub fn fail(&mut self, claim: &Claim, error: &str, deterministic: bool, max_counted_failures: i64, wall_seconds: f64, now: f64) -> Result<bool> {
@@ -527,6 +656,7 @@ impl Db {
                 params![claim.job_key, claim.attempt, now, error, wall_seconds],
             )
             .map_err(&w)?;
+            fail_dependants(&tx, &claim.job_key, now).map_err(&w)?;
         }
         tx.commit().map_err(&w)?;
         Ok(fenced == 1)
@@ -763,6 +893,16 @@ impl Db {
         tx.commit().map_err(&w)?;
         Ok(())
     }
+}
+
+/// When `bed_key` has just failed for good, its queued dependants fail with it.
+fn fail_dependants(tx: &rusqlite::Transaction, bed_key: &str, now: f64) -> rusqlite::Result<usize> {
+    tx.execute(
+        "UPDATE jobs SET state = 'failed', updated_at = ?2,
+            last_error = 'its bed ' || ?1 || ' failed: ' || COALESCE((SELECT last_error FROM jobs WHERE job_key = ?1), '')
+         WHERE bed_key = ?1 AND state = 'queued' AND EXISTS (SELECT 1 FROM jobs WHERE job_key = ?1 AND state = 'failed')",
+        params![bed_key, now],
+    )
 }
 
 fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Result<usize> {

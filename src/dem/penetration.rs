@@ -123,6 +123,8 @@ pub enum RunStatus {
     Finished(Box<JobResult>),
     /// Cancelled; the state was checkpointed if a path was given.
     Interrupted,
+    /// Preparation ended (`stop_at_preparation_end`); the bed was checkpointed.
+    BedReady(Box<BedSummary>),
 }
 
 /// A progress report, sent about once a second.
@@ -150,6 +152,8 @@ pub struct RunControl<'a> {
     pub stop_after_steps: Option<u64>,
     /// Called after every checkpoint written, with the phase and step.
     pub on_checkpoint: Option<&'a mut dyn FnMut(&str, u64)>,
+    /// Stop (with a checkpoint at the checkpoint path) when preparation ends: a shared bed.
+    pub stop_at_preparation_end: bool,
 }
 
 pub struct SceneRun {
@@ -238,6 +242,11 @@ impl SceneRun {
             timings: Vec::new(),
             particle_steps: 0,
         }
+    }
+
+    /// Particle-steps computed so far by this run (across restarts).
+    pub fn particle_steps(&self) -> u64 {
+        self.particle_steps
     }
 
     pub fn grains_target(&self) -> usize {
@@ -447,9 +456,13 @@ impl SceneRun {
                 }
             }
             Phase::Lower => {
-                let body = self.sim.intruder.as_ref().expect("lowering needs the intruder");
-                if body.bottom_centre[2] <= self.intruder_start {
-                    self.begin_penetration();
+                match &self.sim.intruder {
+                    None => self.place_intruder_for_insertion(),
+                    Some(body) => {
+                        if body.bottom_centre[2] <= self.intruder_start {
+                            self.begin_penetration();
+                        }
+                    }
                 }
             }
             Phase::Penetrate | Phase::Done => {}
@@ -493,18 +506,55 @@ impl SceneRun {
                 self.begin_penetration();
             }
             Protocol::Insert => {
+                // The intruder is placed at the first step of the Lower phase, from the job's own
+                // scene: a shared bed ends here and is independent of the intruder.
                 self.check_containment()?;
-                let start = m.surface_height - self.scene.immersion_target * d;
-                self.intruder_start = start;
-                self.sim.set_intruder(Intruder {
-                    bottom_centre: [0.0, 0.0, m.surface_height + 0.5 * d],
-                    radius: self.scene.intruder_radius(),
-                    length: self.scene.intruder_length,
-                    velocity: [0.0, 0.0, -0.25 * self.scene.intruder_speed],
-                });
-                self.sim.start_intruder_motion();
                 self.bed = Some(self.bed_summary(m, self.scene.immersion_target, kinetic));
                 self.phase = Phase::Lower;
+            }
+        }
+        Ok(())
+    }
+
+    /// Protocol `insert`: places the intruder half a grain above the settled surface, moving
+    /// down at a quarter of the penetration speed towards the start immersion.
+    fn place_intruder_for_insertion(&mut self) {
+        let d = self.scene.grain_diameter;
+        let m = self.measure();
+        self.intruder_start = m.surface_height - self.scene.immersion_target * d;
+        self.sim.set_intruder(Intruder {
+            bottom_centre: [0.0, 0.0, m.surface_height + 0.5 * d],
+            radius: self.scene.intruder_radius(),
+            length: self.scene.intruder_length,
+            velocity: [0.0, 0.0, -0.25 * self.scene.intruder_speed],
+        });
+        self.sim.start_intruder_motion();
+        if let Some(bed) = &mut self.bed {
+            bed.measurement = m;
+            bed.intruder_start = self.intruder_start;
+        }
+    }
+
+    /// Continues a prepared bed (a checkpoint taken when preparation ended) as the job
+    /// `scene`, which may differ from the bed's only in what does not shape the bed (speed,
+    /// target depth, FDR interval; and for protocol `insert` the intruder and its friction).
+    pub fn adopt_scene(&mut self, scene: SceneDescription) -> Result<(), String> {
+        let at_start = self.phase == Phase::Lower && self.sim.intruder.is_none()
+            || self.phase == Phase::Penetrate && self.sim.step_count == self.penetration_start_step;
+        if !at_start {
+            return Err(format!("the bed checkpoint is in phase {}, not at the end of preparation", self.phase.name()));
+        }
+        self.scene = scene;
+        self.sim.numerics.max_speed = 20.0 + 10.0 * self.scene.intruder_speed;
+        match self.phase {
+            Phase::Penetrate => {
+                self.sim.contact.grain_intruder.sliding = self.scene.friction_grain_intruder;
+                self.begin_penetration();
+            }
+            _ => {
+                self.sim.intruder = None;
+                self.sim.intruder_motion = None;
+                self.sim.contact.grain_intruder.sliding = self.scene.friction_grain_intruder;
             }
         }
         Ok(())
@@ -594,6 +644,10 @@ impl SceneRun {
             self.before_step()?;
             if self.phase != phase_before {
                 self.phase_ended(phase_before, &mut phase_clock, control)?;
+                if control.stop_at_preparation_end && matches!(self.phase, Phase::Penetrate | Phase::Lower) {
+                    let bed = self.bed.clone().ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
+                    return Ok(RunStatus::BedReady(Box::new(bed)));
+                }
             }
             self.sim.step().map_err(RunFailure::Kernel)?;
             self.record_step();

@@ -99,10 +99,14 @@ impl SceneDescription {
     pub fn penetration_steps(&self) -> u64 {
         (self.target_depth / (self.intruder_speed * self.dt())).ceil() as u64
     }
+    /// A rough step count of pouring and settling, for cost estimates.
+    pub fn preparation_steps(&self) -> u64 {
+        let preparation_time = 0.6 + 4.0 * (2.0 * self.bed_height / GRAVITY).sqrt();
+        (preparation_time / self.dt()) as u64
+    }
     /// A rough total step count (pouring + settling + penetration), for cost estimates.
     pub fn estimated_steps(&self) -> u64 {
-        let preparation_time = 0.6 + 4.0 * (2.0 * self.bed_height / GRAVITY).sqrt();
-        (preparation_time / self.dt()) as u64 + self.penetration_steps()
+        self.preparation_steps() + self.penetration_steps()
     }
     /// Rough peak memory of the job \[bytes\].
     pub fn estimated_memory(&self) -> u64 {

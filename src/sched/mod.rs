@@ -14,7 +14,7 @@
 //!
 //! This module holds no SQL and prints nothing: it calls `db` methods and emits [`Event`]s.
 
-use crate::db::{Claim, Db, DbError, ResultRecord};
+use crate::db::{BedRecord, Claim, Db, DbError, ResultRecord};
 use std::future::Future;
 use std::path::PathBuf;
 use std::pin::Pin;
@@ -59,12 +59,18 @@ impl Clock for ManualClock {
 #[derive(Clone, Debug)]
 pub struct JobTicket {
     pub job_key: String,
+    /// `penetration` or `bed`.
+    pub kind: String,
     pub attempt: i64,
     pub params_json: String,
     /// Where this job's checkpoints go.
     pub checkpoint_path: PathBuf,
     /// A checkpoint of this job from an earlier attempt, if one is recorded.
     pub resume_from: Option<PathBuf>,
+    /// For a penetration job: the prepared bed it starts from.
+    pub bed_path: Option<PathBuf>,
+    /// For a bed job: where to store the prepared bed.
+    pub bed_output: PathBuf,
 }
 
 /// Progress of one running job.
@@ -80,7 +86,7 @@ pub struct JobProgress {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Event {
-    JobStarted { job_key: String, attempt: i64, estimated_cost: f64, threads: usize },
+    JobStarted { job_key: String, kind: String, attempt: i64, estimated_cost: f64, threads: usize },
     Progress { job_key: String, progress: JobProgress },
     JobFinished { job_key: String, outcome: String, detail: String, wall_seconds: f64 },
     Log(String),
@@ -100,6 +106,7 @@ pub struct ExecContext {
 #[derive(Debug)]
 pub enum ExecOutcome {
     Done(Box<ResultRecord>),
+    BedDone(Box<BedRecord>),
     Failed { error: String, deterministic: bool },
     Interrupted,
 }
@@ -126,11 +133,17 @@ pub struct SchedulerOptions {
     /// How often an idle worker looks for claimable work.
     pub poll_interval: Duration,
     pub checkpoint_dir: PathBuf,
+    /// Where prepared beds are kept.
+    pub bed_dir: PathBuf,
     pub worker_name: String,
 }
 
 impl SchedulerOptions {
     pub fn new(checkpoint_dir: PathBuf) -> Self {
+        let bed_dir = checkpoint_dir.with_file_name(format!(
+            "{}-beds",
+            checkpoint_dir.file_name().map(|n| n.to_string_lossy().trim_end_matches("-checkpoints").to_string()).unwrap_or_else(|| "kphi".into())
+        ));
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         SchedulerOptions {
             workers: cores,
@@ -142,6 +155,7 @@ impl SchedulerOptions {
             max_counted_failures: 3,
             poll_interval: Duration::from_millis(500),
             checkpoint_dir,
+            bed_dir,
             worker_name: format!("{}:{}", hostname(), std::process::id()),
         }
     }
@@ -337,15 +351,42 @@ impl Worker {
             .await?
             .and_then(|(path, version)| (version == crate::dem::MODEL_VERSION).then(|| PathBuf::from(path)))
             .filter(|p| p.exists());
+        let bed_path = match &claim.bed_key {
+            Some(bed_key) => {
+                let key = bed_key.clone();
+                with_db(&self.db, move |db| db.bed_path(&key)).await?.map(PathBuf::from)
+            }
+            None => None,
+        };
+        if let (Some(bed_key), true) = (&claim.bed_key, bed_path.as_ref().is_none_or(|p| !p.exists())) {
+            // The bed file is gone: prepare it again and put this job back, uncounted.
+            let (clock, bed_key, claim_copy) = (self.clock.clone(), bed_key.clone(), claim.clone());
+            with_db(&self.db, move |db| -> Result<(), DbError> {
+                let now = clock.now(db)?;
+                db.requeue_bed(&bed_key, now)?;
+                db.interrupt(&claim_copy, 0.0, now)?;
+                Ok(())
+            })
+            .await?;
+            let _ = self.events.send(Event::Log(format!("bed of {} missing: it will be prepared again", claim.job_key)));
+            self.budget.running.lock().unwrap().retain(|(k, _)| k != &claim.job_key);
+            *self.memory_in_use.lock().unwrap() -= claim.estimated_memory;
+            self.local_running.fetch_sub(1, Ordering::SeqCst);
+            return Ok(());
+        }
         let ticket = JobTicket {
             job_key: claim.job_key.clone(),
+            kind: claim.kind.clone(),
             attempt: claim.attempt,
             params_json: claim.params_json.clone(),
             checkpoint_path,
             resume_from,
+            bed_path,
+            bed_output: self.options.bed_dir.join(format!("{}.bed", claim.job_key)),
         };
         let _ = self.events.send(Event::JobStarted {
             job_key: claim.job_key.clone(),
+            kind: claim.kind.clone(),
             attempt: claim.attempt,
             estimated_cost: claim.estimated_cost,
             threads: threads.load(Ordering::Relaxed),
@@ -411,6 +452,10 @@ impl Worker {
                 ExecOutcome::Done(record) => {
                     let ok = db.complete(&claim_for_db, &record, now)?;
                     ("done".into(), if ok { String::new() } else { "lease lost: result discarded".into() }, ok)
+                }
+                ExecOutcome::BedDone(bed) => {
+                    let ok = db.complete_bed(&claim_for_db, &bed, now)?;
+                    ("done".into(), if ok { "bed prepared".into() } else { "lease lost: bed discarded".into() }, ok)
                 }
                 ExecOutcome::Failed { error, deterministic } => {
                     let ok = db.fail(&claim_for_db, &error, deterministic, options.max_counted_failures, wall, now)?;

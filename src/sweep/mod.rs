@@ -53,6 +53,9 @@ pub struct ExpandedJob {
     pub parameter: String,
     pub value: Option<String>,
     pub replica: u32,
+    /// The prepared bed this job starts from (a job of kind `bed`), and its canonical JSON.
+    pub bed_key: String,
+    pub bed_json: String,
 }
 
 #[derive(Clone, Debug)]
@@ -92,6 +95,36 @@ pub fn canonical_identity(params: &Params) -> (String, String) {
     let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
     let hash = blake3::hash(json.as_bytes());
     (hex(&hash.as_bytes()[..16]), json)
+}
+
+/// Keys that do not shape the prepared bed: jobs differing only in these share one bed.
+pub const PENETRATION_ONLY_KEYS: [&str; 3] = ["intruder.speed", "penetration.target_depth", "penetration.fdr_interval"];
+/// With protocol `insert` the intruder is absent while the bed forms, so these do not shape it
+/// either (sharing across μ_gi is possible only then).
+pub const INSERT_INTRUDER_KEYS: [&str; 4] = ["intruder.diameter", "intruder.length", "friction.grain_intruder", "preparation.immersion"];
+
+/// The parameters that shape a job's bed.
+pub fn bed_params(params: &Params) -> Params {
+    let insert = matches!(params.get("preparation.protocol"), Some(Value::Text(p)) if p == "insert");
+    params
+        .iter()
+        .filter(|(k, _)| !PENETRATION_ONLY_KEYS.contains(k) && !(insert && INSERT_INTRUDER_KEYS.contains(k)))
+        .map(|(k, v)| (*k, v.clone()))
+        .collect()
+}
+
+/// Identity of a prepared bed: like a job's, over [`bed_params`], marked `"kind": "bed"`.
+pub fn bed_identity(params: &Params) -> (String, String) {
+    let mut map = serde_json::Map::new();
+    for (k, v) in &bed_params(params) {
+        map.insert((*k).to_string(), v.to_json());
+    }
+    let mut root = serde_json::Map::new();
+    root.insert("kind".into(), serde_json::Value::String("bed".into()));
+    root.insert("model_version".into(), serde_json::Value::String(crate::dem::MODEL_VERSION.into()));
+    root.insert("params".into(), serde_json::Value::Object(map));
+    let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
+    (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -610,6 +643,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                 let mut p = point.clone();
                 p.params.insert("seed", Value::Integer(replica_seed(base_seed, replica)));
                 let (key, canonical_json) = canonical_identity(&p.params);
+                let (bed_key, bed_json) = bed_identity(&p.params);
                 if checked.insert(key.clone(), ()).is_none() {
                     let context = if parameter.is_empty() {
                         format!(" (study \"{}\" baseline)", study.name)
@@ -635,6 +669,8 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     parameter: parameter.clone(),
                     value: value.clone(),
                     replica,
+                    bed_key,
+                    bed_json,
                 });
             }
         }

@@ -212,6 +212,28 @@ pub fn in_range(kind: &Kind, x: f64) -> bool {
     }
 }
 
+/// Stand-ins for the keys a bed's JSON leaves out (`sweep::bed_params`): they do not influence
+/// the preparation, only what comes after it, and a job replaces them with its own.
+const BED_PLACEHOLDERS: [(&str, f64); 7] = [
+    ("intruder.speed", 0.02),
+    ("penetration.target_depth", 0.01),
+    ("penetration.fdr_interval", 1e-4),
+    ("intruder.diameter", 0.01),
+    ("intruder.length", 0.05),
+    ("friction.grain_intruder", 0.3),
+    ("preparation.immersion", 2.5),
+];
+
+/// Like [`params_from_json`] for a bed's JSON, filling the keys that do not shape a bed.
+pub fn bed_params_from_json(json: &str) -> Result<Params, String> {
+    let mut root: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("bed parameters are not JSON: {e}"))?;
+    let object = root.get_mut("params").and_then(|p| p.as_object_mut()).ok_or("bed parameters lack a 'params' object")?;
+    for (k, v) in BED_PLACEHOLDERS {
+        object.entry(k.to_string()).or_insert(serde_json::json!(v));
+    }
+    params_from_json(&root.to_string())
+}
+
 /// Reads a resolved parameter set back from its canonical JSON (`{"model_version", "params"}`).
 pub fn params_from_json(json: &str) -> Result<Params, String> {
     let root: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("parameters are not JSON: {e}"))?;
