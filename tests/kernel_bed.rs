@@ -29,7 +29,7 @@ fn advance(run: &mut SceneRun, steps: u64, threads: usize, checkpoint: Option<&P
     };
     match run.run(&mut control).expect("run") {
         RunStatus::Finished(r) => Some(r),
-        RunStatus::Interrupted => None,
+        RunStatus::Interrupted | RunStatus::BedReady(_) => None,
     }
 }
 
