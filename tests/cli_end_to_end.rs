@@ -87,3 +87,36 @@ fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
     assert_eq!(outcomes.lines().skip(1).collect::<Vec<_>>(), ["lost", "done"]);
     assert_eq!(query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'").lines().nth(1), Some("done"));
 }
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_checkpoints_requeues_and_resume_continues_from_the_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("kphi.sqlite");
+    let db_arg = db.to_str().unwrap().to_string();
+    let mut child = kphi().args(["--db", &db_arg, "run", "sweeps/smoke.toml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let start = Instant::now();
+    // Wait until the penetration job itself runs (its bed comes first).
+    while !db.exists() || !query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'").contains("running") {
+        assert!(start.elapsed() < Duration::from_secs(60), "the job never started");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let stopping = Instant::now();
+    let status = child.wait().unwrap();
+    assert!(stopping.elapsed() < Duration::from_secs(10), "exit took {:?}", stopping.elapsed());
+    assert_eq!(status.code(), Some(130));
+    assert_eq!(query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'").lines().nth(1), Some("queued"));
+    assert_eq!(query(&db, "SELECT outcome FROM attempts JOIN jobs USING (job_key) WHERE kind = 'penetration'").lines().nth(1), Some("interrupted"));
+    let step: i64 = query(&db, "SELECT step FROM checkpoints").lines().nth(1).unwrap().parse().unwrap();
+    assert!(step > 0);
+    let resumed = kphi().args(["--db", &db_arg, "resume"]).output().unwrap();
+    assert_eq!(resumed.status.code(), Some(0), "{}", String::from_utf8_lossy(&resumed.stderr));
+    let attempt2 = query(&db, "SELECT outcome, resumed_from_step FROM attempts JOIN jobs USING (job_key) WHERE kind = 'penetration' AND attempt = 2");
+    let fields: Vec<&str> = attempt2.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(fields[0], "done");
+    assert_eq!(fields[1].parse::<i64>().unwrap(), step, "resumed from the checkpoint");
+    // The interrupted attempt does not count as a failure.
+    assert_eq!(query(&db, "SELECT counted_failures FROM jobs WHERE kind = 'penetration'").lines().nth(1), Some("0"));
+}

@@ -63,7 +63,8 @@ fn settled_bed_is_carried_by_floor_wall_and_intruder() {
     assert!(bed.settle_converged, "settling must reach KE < 1e-7 KE_ref");
     let psi = bed.measurement.psi_core;
     assert!((0.55..=0.64).contains(&psi), "ψ_core {psi} outside 0.55–0.64");
-    assert!((1.5..=3.5).contains(&bed.immersion));
+    // The grain count is adjusted until the surface is 2–3 d above the intruder bottom.
+    assert!((2.0..=3.0).contains(&bed.immersion), "immersion {} d", bed.immersion);
     let sim = &mut run.sim;
     sim.intruder.as_mut().unwrap().velocity = [0.0; 3];
     sim.intruder_motion = None;
