@@ -87,6 +87,8 @@ pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_sec
         max_overlap_fraction: result.max_overlap_fraction,
         max_stiffness_number: result.max_stiffness_number,
         warnings: result.warnings.clone(),
+        packing_target: (scene.packing_fraction_target > 0.0).then_some(scene.packing_fraction_target),
+        packing_tries: result.bed.packing_tries.clone(),
         fdr,
         fits,
     }
@@ -231,6 +233,8 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
                 particle_steps: (run.particle_steps() - particle_steps_before) as i64,
                 wall_seconds: wall,
                 warnings: run.warnings.clone(),
+                packing_target: (scene.packing_fraction_target > 0.0).then_some(scene.packing_fraction_target),
+                packing_tries: bed.packing_tries.clone(),
             }))
         }
         Ok(RunStatus::Interrupted) => {

@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 pub const MIGRATIONS: &[(&str, &str)] = &[
     ("0001_initial.sql", include_str!("../../migrations/0001_initial.sql")),
     ("0002_shared_beds.sql", include_str!("../../migrations/0002_shared_beds.sql")),
+    ("0003_packing_control.sql", include_str!("../../migrations/0003_packing_control.sql")),
 ];
 
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +120,9 @@ pub struct BedRecord {
     pub particle_steps: i64,
     pub wall_seconds: f64,
     pub warnings: Vec<String>,
+    pub packing_target: Option<f64>,
+    /// (μ_prep, ψ_core) of each preparation try.
+    pub packing_tries: Vec<(f64, f64)>,
 }
 
 /// Everything stored when a job finishes.
@@ -143,6 +147,8 @@ pub struct ResultRecord {
     pub max_overlap_fraction: f64,
     pub max_stiffness_number: f64,
     pub warnings: Vec<String>,
+    pub packing_target: Option<f64>,
+    pub packing_tries: Vec<(f64, f64)>,
     pub fdr: Vec<FdrRow>,
     pub fits: Vec<FitRow>,
 }
@@ -495,8 +501,8 @@ impl Db {
         tx.execute(
             "INSERT OR REPLACE INTO results (job_key, attempt, grains, surface_height_m, surface_footprint_m, intruder_start_m, immersion_d,
                 psi_global, psi_core, settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, pour_seconds,
-                settle_seconds, penetrate_seconds, max_overlap_fraction, max_stiffness_number, warnings)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21)",
+                settle_seconds, penetrate_seconds, max_overlap_fraction, max_stiffness_number, warnings, packing_target, packing_tries)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23)",
             params![
                 key,
                 claim.attempt,
@@ -518,7 +524,9 @@ impl Db {
                 record.penetrate_seconds,
                 record.max_overlap_fraction,
                 record.max_stiffness_number,
-                serde_json::to_string(&record.warnings).unwrap()
+                serde_json::to_string(&record.warnings).unwrap(),
+                record.packing_target,
+                serde_json::to_string(&record.packing_tries).unwrap()
             ],
         )
         .map_err(&w)?;
@@ -583,8 +591,8 @@ impl Db {
         }
         tx.execute(
             "INSERT OR REPLACE INTO beds (bed_key, path, grains, surface_height_m, intruder_start_m, immersion_d, psi_global, psi_core,
-                settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, warnings, created_at)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
+                settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, warnings, created_at, packing_target, packing_tries)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18)",
             params![
                 claim.job_key,
                 bed.path,
@@ -601,7 +609,9 @@ impl Db {
                 bed.particle_steps,
                 bed.wall_seconds,
                 serde_json::to_string(&bed.warnings).unwrap(),
-                now
+                now,
+                bed.packing_target,
+                serde_json::to_string(&bed.packing_tries).unwrap()
             ],
         )
         .map_err(&w)?;

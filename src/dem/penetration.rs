@@ -27,6 +27,22 @@ const LAYERS_PER_BATCH: usize = 3;
 const IMMERSION_ADJUST_BAND: (f64, f64) = (2.0, 3.0);
 const MAX_ADJUSTMENTS: u32 = 3;
 const SETTLE_CHECK_INTERVAL: u64 = 100;
+/// Preparations the μ_prep search may use, the two ends included.
+pub const MAX_PACKING_TRIES: usize = 6;
+/// The loose end of the μ_prep search (the dense end is μ_prep = 0).
+pub const PACKING_FRICTION_MAX: f64 = 1.0;
+
+/// State of the μ_prep search (protocol `friction-tuned`): pour and settle with μ_prep, restore
+/// the job's μ, settle again, measure ψ_core; the first two tries are the ends of
+/// [0, PACKING_FRICTION_MAX], then regula falsi inside the bracket.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PackingSearch {
+    /// 0: preparing with μ_prep; 1: re-settling with the job's μ; 2: accepted (or not controlled).
+    pub stage: u8,
+    pub mu_prep: f64,
+    /// (μ_prep, ψ_core) of every finished try.
+    pub tries: Vec<(f64, f64)>,
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Phase {
@@ -88,6 +104,8 @@ pub struct BedSummary {
     pub kinetic_final: f64,
     pub settle_converged: bool,
     pub adjustments: u32,
+    /// (μ_prep, ψ_core) of each preparation of the packing-fraction search (empty if none).
+    pub packing_tries: Vec<(f64, f64)>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -177,6 +195,7 @@ pub struct SceneRun {
     pub warnings: Vec<String>,
     timings: Vec<(Phase, PhaseTiming)>,
     particle_steps: u64,
+    pub packing: PackingSearch,
 }
 
 fn seed_bytes(seed: u64) -> [u8; 32] {
@@ -220,6 +239,12 @@ impl SceneRun {
         }
         let grains_target = scene.estimated_grains();
         let rng = ChaCha8Rng::from_seed(seed_bytes(scene.seed));
+        let packing = if scene.packing_fraction_target > 0.0 {
+            sim.contact.grain_grain.sliding = 0.0;
+            PackingSearch { stage: 0, mu_prep: 0.0, tries: Vec::new() }
+        } else {
+            PackingSearch { stage: 2, mu_prep: scene.friction_grain_grain, tries: Vec::new() }
+        };
         SceneRun {
             scene,
             sim,
@@ -241,6 +266,7 @@ impl SceneRun {
             warnings: Vec::new(),
             timings: Vec::new(),
             particle_steps: 0,
+            packing,
         }
     }
 
@@ -470,9 +496,84 @@ impl SceneRun {
         Ok(())
     }
 
+    /// The next μ_prep, or an error when the target cannot be reached.
+    fn next_packing_try(&self, target: f64) -> Result<f64, RunFailure> {
+        let tries = &self.packing.tries;
+        if tries.len() == 1 {
+            return Ok(PACKING_FRICTION_MAX);
+        }
+        let psi_dense = tries[0].1;
+        let psi_loose = tries[1].1;
+        let describe = || tries.iter().map(|(m, p)| format!("μ_prep {m:.4} → ψ {p:.4}")).collect::<Vec<_>>().join(", ");
+        if target > psi_dense + self.scene.packing_tolerance || target < psi_loose - self.scene.packing_tolerance {
+            return Err(RunFailure::Preparation(format!(
+                "packing fraction {target} is outside the reachable range [{psi_loose:.4}, {psi_dense:.4}] (μ_prep {PACKING_FRICTION_MAX} to 0; tries: {})",
+                describe()
+            )));
+        }
+        if tries.len() >= MAX_PACKING_TRIES {
+            let best = tries.iter().min_by(|a, b| (a.1 - target).abs().partial_cmp(&(b.1 - target).abs()).unwrap()).unwrap();
+            return Err(RunFailure::Preparation(format!(
+                "packing fraction {target} ± {} not reached in {MAX_PACKING_TRIES} preparations; closest ψ {:.4} at μ_prep {:.4} (tries: {})",
+                self.scene.packing_tolerance,
+                best.1,
+                best.0,
+                describe()
+            )));
+        }
+        // Tightest bracket: the loosest try denser than the target and the densest looser one.
+        // ψ(μ_prep) is steep near 0 and flat above ~0.5, roughly linear in s = √μ_prep: regula
+        // falsi in s, with a bisection step whenever the last two tries fell on the same side.
+        let above = tries.iter().filter(|t| t.1 > target).min_by(|a, b| a.1.partial_cmp(&b.1).unwrap()).copied().unwrap_or(tries[0]);
+        let below = tries.iter().filter(|t| t.1 < target).max_by(|a, b| a.1.partial_cmp(&b.1).unwrap()).copied().unwrap_or(tries[1]);
+        let (s_above, s_below) = (above.0.sqrt(), below.0.sqrt());
+        let n = tries.len();
+        let same_side = n >= 4 && (tries[n - 1].1 > target) == (tries[n - 2].1 > target);
+        let s = if same_side {
+            0.5 * (s_above + s_below)
+        } else {
+            let t = s_above + (target - above.1) * (s_below - s_above) / (below.1 - above.1);
+            if t.is_finite() { t } else { 0.5 * (s_above + s_below) }
+        };
+        let (lo, hi) = (s_above.min(s_below), s_above.max(s_below));
+        Ok(s.clamp(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo)).powi(2))
+    }
+
+    /// Starts a fresh preparation with pour friction `mu_prep`, keeping the search record,
+    /// warnings and cost accounting.
+    fn restart_preparation(&mut self, mu_prep: f64) {
+        let mut fresh = SceneRun::new(self.scene.clone());
+        fresh.sim.set_threads(self.sim.threads());
+        fresh.sim.contact.grain_grain.sliding = mu_prep;
+        fresh.packing = PackingSearch { stage: 0, mu_prep, tries: std::mem::take(&mut self.packing.tries) };
+        fresh.warnings = std::mem::take(&mut self.warnings);
+        fresh.timings = std::mem::take(&mut self.timings);
+        fresh.particle_steps = self.particle_steps;
+        *self = fresh;
+    }
+
     fn finish_settling(&mut self, kinetic: f64) -> Result<(), RunFailure> {
         let d = self.scene.grain_diameter;
         let m = self.measure();
+        if self.packing.stage == 0 {
+            // Poured and settled with μ_prep: restore the job's friction and settle again.
+            self.sim.contact.grain_grain.sliding = self.scene.friction_grain_grain;
+            self.packing.stage = 1;
+            self.settle_start_step = self.sim.step_count;
+            self.phase = Phase::Settle;
+            return Ok(());
+        }
+        if self.packing.stage == 1 {
+            let target = self.scene.packing_fraction_target;
+            self.packing.tries.push((self.packing.mu_prep, m.psi_core));
+            if (m.psi_core - target).abs() <= self.scene.packing_tolerance {
+                self.packing.stage = 2;
+            } else {
+                let next = self.next_packing_try(target)?;
+                self.restart_preparation(next);
+                return Ok(());
+            }
+        }
         match self.scene.protocol {
             Protocol::Paper => {
                 let immersion = (m.surface_height - self.intruder_start) / d;
@@ -569,6 +670,7 @@ impl SceneRun {
             kinetic_final: kinetic,
             settle_converged: self.settle_converged,
             adjustments: self.adjustments,
+            packing_tries: self.packing.tries.clone(),
         }
     }
 
@@ -784,6 +886,12 @@ impl SceneRun {
             w.f64(t.wall_seconds);
         }
         w.u64(self.particle_steps);
+        w.u8(self.packing.stage);
+        w.f64(self.packing.mu_prep);
+        write_pairs(&mut w, &self.packing.tries);
+        if let Some(b) = &self.bed {
+            write_pairs(&mut w, &b.packing_tries);
+        }
         checkpoint::write_file(path, "scene-run", super::MODEL_VERSION, &w.bytes)?;
         Ok(())
     }
@@ -824,6 +932,7 @@ impl SceneRun {
             warnings: Vec::new(),
             timings: Vec::new(),
             particle_steps: 0,
+            packing: PackingSearch::default(),
         };
         let n = r.u64()? as usize;
         for _ in 0..n {
@@ -856,6 +965,7 @@ impl SceneRun {
                 kinetic_final: r.f64()?,
                 settle_converged: r.bool()?,
                 adjustments: r.u32()?,
+                packing_tries: Vec::new(),
             });
         }
         let n = r.u64()? as usize;
@@ -868,8 +978,25 @@ impl SceneRun {
             run.timings.push((p, PhaseTiming { steps: r.u64()?, wall_seconds: r.f64()? }));
         }
         run.particle_steps = r.u64()?;
+        run.packing = PackingSearch { stage: r.u8()?, mu_prep: r.f64()?, tries: read_pairs(&mut r)? };
+        if let Some(b) = &mut run.bed {
+            b.packing_tries = read_pairs(&mut r)?;
+        }
         Ok(run)
     }
+}
+
+fn write_pairs(w: &mut StateWriter, pairs: &[(f64, f64)]) {
+    w.u64(pairs.len() as u64);
+    for (a, b) in pairs {
+        w.f64(*a);
+        w.f64(*b);
+    }
+}
+
+fn read_pairs(r: &mut StateReader) -> Result<Vec<(f64, f64)>, CheckpointError> {
+    let n = r.u64()? as usize;
+    (0..n).map(|_| Ok((r.f64()?, r.f64()?))).collect()
 }
 
 fn write_scene(w: &mut StateWriter, s: &SceneDescription) {
@@ -897,6 +1024,8 @@ fn write_scene(w: &mut StateWriter, s: &SceneDescription) {
         s.settle_energy_ratio,
         s.settle_time_cap,
         s.skin_fraction,
+        s.packing_fraction_target,
+        s.packing_tolerance,
     ] {
         w.f64(x);
     }
@@ -906,7 +1035,7 @@ fn write_scene(w: &mut StateWriter, s: &SceneDescription) {
 }
 
 fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> {
-    let mut v = [0.0; 23];
+    let mut v = [0.0; 25];
     for x in v.iter_mut() {
         *x = r.f64()?;
     }
@@ -936,6 +1065,8 @@ fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> 
         settle_energy_ratio: v[20],
         settle_time_cap: v[21],
         skin_fraction: v[22],
+        packing_fraction_target: v[23],
+        packing_tolerance: v[24],
         rolling_model: if r.u8()? == 1 { RollingModel::RelativeCdt } else { RollingModel::OwnSpin },
         protocol: if r.u8()? == 1 { Protocol::Insert } else { Protocol::Paper },
         seed: r.u64()?,

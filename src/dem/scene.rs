@@ -61,6 +61,12 @@ pub struct SceneDescription {
     pub settle_time_cap: f64,
     /// Verlet skin as a fraction of the grain diameter.
     pub skin_fraction: f64,
+    /// Target ψ_core of the bed (0 = not controlled): the pour friction μ_prep is searched
+    /// (protocol `friction-tuned`, see `penetration.rs`).
+    pub packing_fraction_target: f64,
+    /// Accepted |ψ_core − target| (0.002 from sweeps, the paper's spread; small beds whose core
+    /// holds only ~100 grains fluctuate by ±0.005 between preparations and need more).
+    pub packing_tolerance: f64,
 }
 
 impl SceneDescription {
@@ -115,6 +121,8 @@ impl SceneDescription {
 }
 
 pub const GRAVITY: f64 = 9.81;
+/// Packing-fraction tolerance of sweep jobs: the paper's spread of ψ between its runs.
+pub const PACKING_TOLERANCE: f64 = 0.002;
 /// Packing fraction used to choose the grain count before the immersion adjustment.
 pub const POURED_PACKING_ESTIMATE: f64 = 0.60;
 /// Planning figure for memory per grain (measured by `kphi bench`, rounded up).
@@ -151,6 +159,8 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
         settle_energy_ratio: 1e-7,
         settle_time_cap: 2.0,
         skin_fraction: 0.15,
+        packing_fraction_target: 0.0,
+        packing_tolerance: PACKING_TOLERANCE,
     };
     Some(match name {
         "paper-fig2" => base,

@@ -383,6 +383,10 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
             format!("the container ({}) must be at least 5 grain diameters taller than the bed ({}) to pour it", mm(point.num("container.height")), mm(h)),
         ));
     }
+    let packing = point.num("preparation.packing_fraction");
+    if packing != 0.0 && packing < 0.50 {
+        return Err(fail(&["preparation.packing_fraction"], "a packing-fraction target must be 0 (not controlled) or in [0.50, 0.66] for spheres".into()));
+    }
     if point.num("penetration.fdr_interval") > depth / 10.0 {
         return Err(fail(
             &["penetration.fdr_interval", "penetration.target_depth"],

@@ -55,6 +55,7 @@ pub const PARAMS: &[ParamSpec] = &[
     ParamSpec { key: "preparation.protocol", kind: Kind::Choice(&["paper", "insert"]), doc: "intruder standing during pouring (paper) or lowered after (insert)" },
     ParamSpec { key: "preparation.immersion", kind: number(Dimensionless, 1.5, 3.5, false, false), doc: "intruder bottom below the surface, in grain diameters" },
     ParamSpec { key: "preparation.settle_energy_ratio", kind: number(Dimensionless, 0.0, 1.0, true, true), doc: "settled when KE < ratio × KE after pouring" },
+    ParamSpec { key: "preparation.packing_fraction", kind: number(Dimensionless, 0.0, 0.66, false, false), doc: "target ψ_core of the bed, 0 = not controlled (else 0.50–0.66)" },
     ParamSpec { key: "preparation.settle_time_cap", kind: number(Time, 0.0, 100.0, true, false), doc: "simulated-time cap of each settling stage" },
     ParamSpec { key: "seed", kind: Kind::Integer { low: 0, high: u64::MAX }, doc: "seed of the ChaCha8 RNG that places the grains" },
 ];
@@ -134,6 +135,7 @@ pub fn params_from_scene(s: &SceneDescription) -> Params {
     n("preparation.immersion", s.immersion_target);
     n("preparation.settle_energy_ratio", s.settle_energy_ratio);
     n("preparation.settle_time_cap", s.settle_time_cap);
+    n("preparation.packing_fraction", s.packing_fraction_target);
     p.insert("grain.shape", Value::Text("sphere".into()));
     p.insert("friction.rolling_model", Value::Text(rolling_name(s.rolling_model).into()));
     p.insert("preparation.protocol", Value::Text(s.protocol.name().into()));
@@ -181,6 +183,8 @@ pub fn scene_from_params(p: &Params) -> SceneDescription {
         settle_energy_ratio: n("preparation.settle_energy_ratio"),
         settle_time_cap: n("preparation.settle_time_cap"),
         skin_fraction: n("numerics.skin_fraction"),
+        packing_fraction_target: n("preparation.packing_fraction"),
+        packing_tolerance: crate::dem::scene::PACKING_TOLERANCE,
     }
 }
 
