@@ -8,3 +8,4 @@ pub mod analysis;
 pub mod sched;
 pub mod pipeline;
 pub mod cli;
+pub mod vtk;

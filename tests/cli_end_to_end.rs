@@ -41,6 +41,27 @@ fn smoke_campaign_runs_end_to_end_and_its_fit_is_queryable() {
     let export = kphi().args(["--db", db_arg, "export", "--out", dir.path().join("out").to_str().unwrap()]).output().unwrap();
     assert!(export.status.success());
     assert!(std::fs::read_to_string(dir.path().join("out/fdr_samples.csv")).unwrap().lines().count() > 30);
+    // VTK snapshots, read back with a minimal legacy-VTK reader written here (not vtkio's).
+    let snap = dir.path().join("snap");
+    let out = kphi().args(["--db", db_arg, "snapshot", &key[..10], "--depths", "1 mm,3 mm", "--out", snap.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let files: Vec<String> = String::from_utf8_lossy(&out.stdout).lines().map(|s| s.to_string()).collect();
+    assert_eq!(files.len(), 2);
+    let grains: usize = query(&db, "SELECT grains FROM results").lines().nth(1).unwrap().parse().unwrap();
+    let text = std::fs::read_to_string(&files[0]).unwrap();
+    let tokens: Vec<&str> = text.split_whitespace().collect();
+    let find = |word: &str, name: &str| tokens.windows(2).position(|w| w[0] == word && w[1] == name).unwrap_or_else(|| panic!("{word} {name} missing"));
+    let at = tokens.iter().position(|t| *t == "POINTS").unwrap();
+    assert_eq!(tokens[at + 1].parse::<usize>().unwrap(), grains);
+    let coords: Vec<f64> = tokens[at + 3..at + 3 + 3 * grains].iter().map(|t| t.parse().unwrap()).collect();
+    assert!(coords.iter().all(|x| x.is_finite() && x.abs() < 0.1));
+    let radius_at = find("SCALARS", "radius") + 6;
+    let radii: Vec<f64> = tokens[radius_at..radius_at + grains].iter().map(|t| t.parse().unwrap()).collect();
+    assert!(radii.iter().all(|r| (r - 0.002).abs() < 1e-12), "smoke grains have r = 2 mm");
+    let force_at = find("VECTORS", "force") + 3;
+    assert!(tokens[force_at..force_at + 3 * grains].iter().all(|t| t.parse::<f64>().unwrap().is_finite()));
+    let intruder = std::fs::read_to_string(files[0].replace("-grains.vtk", "-intruder.vtk")).unwrap();
+    assert!(intruder.contains("POLYGONS 192 768"));
     // submitting again adds nothing
     let again = kphi().args(["--db", db_arg, "submit", "sweeps/smoke.toml"]).output().unwrap();
     assert!(String::from_utf8_lossy(&again.stdout).contains("0 new jobs"));

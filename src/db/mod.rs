@@ -858,6 +858,20 @@ impl Db {
         Ok(out)
     }
 
+    /// A penetration job by key prefix: (key, params_json, path of its prepared bed).
+    pub fn job_with_bed(&self, prefix: &str) -> Result<Vec<(String, String, Option<String>)>> {
+        let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.params_json, b.path FROM jobs j LEFT JOIN beds b ON b.bed_key = j.bed_key
+                 WHERE j.kind = 'penetration' AND j.job_key LIKE ?1 ORDER BY j.job_key LIMIT 5",
+            )
+            .map_err(self.err())?;
+        let rows = stmt.query_map([pattern], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?))).map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>().map_err(self.err())
+    }
+
     /// Cancels queued (and marks running) jobs of a campaign or a job-key prefix.
     pub fn cancel(&mut self, campaign: Option<&str>, job_prefix: Option<&str>, now: f64) -> Result<usize> {
         let path = self.path.clone();
