@@ -525,7 +525,12 @@ fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow::Result<
         campaign.map(|c| format!("WHERE campaign = '{}'", c.replace('\'', "''"))).unwrap_or_default()
     ))?;
     std::fs::write(out.join("campaign_jobs.csv"), table::render(&links, Format::Csv))?;
-    println!("wrote {} FDR samples, {} fits to {}", curves.rows.len(), fits.rows.len(), out.display());
+    let results = db.query(&format!(
+        "SELECT j.params_json, r.* FROM results r JOIN jobs j USING (job_key) {} ORDER BY r.job_key",
+        filter.replace("WHERE job_key", "WHERE r.job_key")
+    ))?;
+    std::fs::write(out.join("results.csv"), table::render(&results, Format::Csv))?;
+    println!("wrote {} FDR samples, {} fits, {} job results to {}", curves.rows.len(), fits.rows.len(), results.rows.len(), out.display());
     Ok(0)
 }
 
