@@ -65,7 +65,8 @@ fn main() {
     let status = db.status(None).unwrap();
     let failed = db.failed_jobs(None).unwrap();
     println!("status_seconds={:.4}", t.elapsed().as_secs_f64());
-    assert_eq!(status[0].queued as usize, points * 1000);
+    // every job has its own bed here (each point and seed differs)
+    assert_eq!(status[0].queued as usize, 2 * points * 1000);
     assert!(failed.is_empty());
     drop(db);
 

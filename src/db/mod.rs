@@ -17,6 +17,7 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     ("0001_initial.sql", include_str!("../../migrations/0001_initial.sql")),
     ("0002_shared_beds.sql", include_str!("../../migrations/0002_shared_beds.sql")),
     ("0003_packing_control.sql", include_str!("../../migrations/0003_packing_control.sql")),
+    ("0004_status_index.sql", include_str!("../../migrations/0004_status_index.sql")),
 ];
 
 #[derive(Debug, thiserror::Error)]
@@ -229,6 +230,9 @@ impl Db {
         }
         conn.pragma_update(None, "foreign_keys", "ON").map_err(&w)?;
         conn.pragma_update(None, "synchronous", "NORMAL").map_err(&w)?;
+        // Job keys are random hashes, so large submissions touch B-tree pages all over: a 64 MiB
+        // page cache keeps a 100 000-job campaign in memory.
+        conn.pragma_update(None, "cache_size", -65536).map_err(&w)?;
         let mut db = Db { conn, path: path.to_path_buf() };
         db.migrate()?;
         Ok(db)
@@ -242,6 +246,7 @@ impl Db {
         }
         let conn = Connection::open_with_flags(path, OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX).map_err(&w)?;
         conn.busy_timeout(std::time::Duration::from_secs(30)).map_err(&w)?;
+        conn.pragma_update(None, "cache_size", -65536).map_err(&w)?;
         Ok(Db { conn, path: path.to_path_buf() })
     }
 
@@ -731,51 +736,54 @@ impl Db {
         Ok(())
     }
 
-    /// Counts of jobs by state, per campaign (or for one campaign).
+    /// Counts of jobs by state, per campaign (or for one campaign): the campaign's links in key
+    /// order, joined to the covering index `jobs_status_cover` (never the large job rows).
     pub fn status(&self, campaign: Option<&str>) -> Result<Vec<CampaignStatus>> {
-        let mut stmt = self
+        let names: Vec<String> = {
+            let mut stmt = self.conn.prepare("SELECT name FROM campaigns WHERE ?1 IS NULL OR name = ?1 ORDER BY name").map_err(self.err())?;
+            let rows = stmt.query_map([campaign], |r| r.get(0)).map_err(self.err())?;
+            rows.collect::<std::result::Result<_, _>>().map_err(self.err())?
+        };
+        let mut counts = self
             .conn
             .prepare(
-                "SELECT c.campaign,
-                        SUM(j.state = 'queued'), SUM(j.state = 'running'), SUM(j.state = 'done'),
-                        SUM(j.state = 'failed'), SUM(j.state = 'cancelled'),
-                        SUM(CASE WHEN j.state IN ('queued', 'running') THEN j.estimated_cost ELSE 0 END)
-                 FROM (SELECT DISTINCT campaign, job_key FROM campaign_jobs WHERE ?1 IS NULL OR campaign = ?1) c
-                 JOIN jobs j ON j.job_key = c.job_key
-                 GROUP BY c.campaign ORDER BY c.campaign",
+                "SELECT SUM(state = 'queued'), SUM(state = 'running'), SUM(state = 'done'), SUM(state = 'failed'), SUM(state = 'cancelled'),
+                        SUM(CASE WHEN state IN ('queued', 'running') THEN estimated_cost ELSE 0 END)
+                 FROM (SELECT DISTINCT job_key FROM campaign_jobs WHERE campaign = ?1) c
+                 JOIN jobs j INDEXED BY jobs_status_cover ON j.job_key = c.job_key",
             )
-            .map_err(self.err())?;
-        let mut out: Vec<CampaignStatus> = stmt
-            .query_map([campaign], |r| {
-                Ok(CampaignStatus {
-                    campaign: r.get(0)?,
-                    queued: r.get(1)?,
-                    running: r.get(2)?,
-                    done: r.get(3)?,
-                    failed: r.get(4)?,
-                    cancelled: r.get(5)?,
-                    remaining_cost: r.get(6)?,
-                    ..Default::default()
-                })
-            })
-            .map_err(self.err())?
-            .collect::<std::result::Result<_, _>>()
             .map_err(self.err())?;
         let mut spent = self
             .conn
             .prepare(
                 "SELECT COALESCE(SUM(a.wall_seconds), 0), SUM(a.particle_steps), SUM(CASE WHEN a.particle_steps IS NOT NULL THEN a.wall_seconds END)
-                 FROM attempts a WHERE a.job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1)",
+                 FROM attempts a WHERE EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.campaign = ?1 AND c.job_key = a.job_key)",
             )
             .map_err(self.err())?;
-        for s in out.iter_mut() {
+        let mut out = Vec::new();
+        for name in names {
+            let mut s = counts
+                .query_row([&name], |r| {
+                    Ok(CampaignStatus {
+                        campaign: name.clone(),
+                        queued: r.get::<_, Option<i64>>(0)?.unwrap_or(0),
+                        running: r.get::<_, Option<i64>>(1)?.unwrap_or(0),
+                        done: r.get::<_, Option<i64>>(2)?.unwrap_or(0),
+                        failed: r.get::<_, Option<i64>>(3)?.unwrap_or(0),
+                        cancelled: r.get::<_, Option<i64>>(4)?.unwrap_or(0),
+                        remaining_cost: r.get::<_, Option<f64>>(5)?.unwrap_or(0.0),
+                        ..Default::default()
+                    })
+                })
+                .map_err(wrap(&self.path))?;
             let (seconds, psteps, timed): (f64, Option<f64>, Option<f64>) =
-                spent.query_row([&s.campaign], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?))).map_err(wrap(&self.path))?;
+                spent.query_row([&name], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?))).map_err(wrap(&self.path))?;
             s.spent_seconds = seconds;
             s.throughput = match (psteps, timed) {
                 (Some(p), Some(t)) if t > 0.0 => Some(p / t),
                 _ => None,
             };
+            out.push(s);
         }
         Ok(out)
     }
@@ -784,7 +792,7 @@ impl Db {
         let mut stmt = self
             .conn
             .prepare(
-                "SELECT DISTINCT j.job_key, c.campaign, COALESCE(j.last_error, ''), j.attempts FROM jobs j
+                "SELECT DISTINCT j.job_key, c.campaign, COALESCE(j.last_error, ''), j.attempts FROM jobs j INDEXED BY jobs_by_state
                  JOIN campaign_jobs c ON c.job_key = j.job_key
                  WHERE j.state = 'failed' AND (?1 IS NULL OR c.campaign = ?1) ORDER BY c.campaign, j.job_key",
             )

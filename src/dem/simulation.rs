@@ -358,6 +358,11 @@ impl Simulation {
         let n_pairs = self.neighbours.len();
         self.pair_output.resize(n_pairs, PairOutput::default());
         self.pair_overlap.resize(n_pairs, 0.0);
+        // Growth by doubling would leave up to 2× slack in the largest per-pair buffers.
+        if self.pair_output.capacity() > n_pairs + n_pairs / 8 + 64 {
+            self.pair_output.shrink_to(n_pairs + n_pairs / 16);
+            self.pair_overlap.shrink_to(n_pairs + n_pairs / 16);
+        }
         let cdt = k.rolling_model == RollingModel::RelativeCdt;
         if cdt {
             self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
