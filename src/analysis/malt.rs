@@ -88,7 +88,8 @@ pub fn k_of_phi_deg(phi_deg: f64) -> Result<f64, TheoryError> {
 /// |Δφ| ≤ 1e-12 rad.
 pub fn phi_of_k_deg(k: f64) -> Result<f64, TheoryError> {
     let max_phi = MAX_PHI_DEG.to_radians();
-    let k_max = k_of_phi(max_phi);
+    static K_MAX: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+    let k_max = *K_MAX.get_or_init(|| k_of_phi(max_phi));
     if !(1.0..=k_max).contains(&k) || !k.is_finite() {
         return Err(TheoryError::KOutOfRange { value: k, max: k_max });
     }

@@ -68,3 +68,32 @@ pub fn tanh_sinh<F: Fn(f64, f64) -> f64>(f: F, a: f64, b: f64, relative_toleranc
     }
     (estimate, error)
 }
+
+/// 24-point Gauss–Legendre nodes (positive half) and weights on [−1, 1]. The kernel keeps its
+/// own copy in `dem::measure` so that `dem` depends on nothing else in the crate.
+const GAUSS_24: [(f64, f64); 12] = [
+    (0.0640568928626056, 0.1279381953467522),
+    (0.1911188674736163, 0.1258374563468283),
+    (0.3150426796961634, 0.1216704729278034),
+    (0.4337935076260451, 0.1155056680537256),
+    (0.5454214713888396, 0.1074442701159656),
+    (0.6480936519369755, 0.0976186521041139),
+    (0.7401241915785544, 0.0861901615319533),
+    (0.8200019859739029, 0.0733464814110803),
+    (0.8864155270044011, 0.0592985849154368),
+    (0.9382745520027328, 0.0442774388174198),
+    (0.9747285559713095, 0.0285313886289337),
+    (0.9951872199970213, 0.0123412297999872),
+];
+
+/// ∫ₐᵇ f by 24-point Gauss–Legendre: exact for polynomials of degree 47, for smooth integrands
+/// on short intervals.
+pub fn gauss_legendre_24<F: Fn(f64) -> f64>(f: F, a: f64, b: f64) -> f64 {
+    let mid = 0.5 * (a + b);
+    let half = 0.5 * (b - a);
+    let mut total = 0.0;
+    for &(x, w) in &GAUSS_24 {
+        total += w * (f(mid - half * x) + f(mid + half * x));
+    }
+    total * half
+}
