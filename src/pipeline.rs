@@ -94,6 +94,41 @@ pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_sec
     }
 }
 
+/// Both readings of the unified fit (eqs 12–16), K free with H̃_ss from φ(K), started from the
+/// linear fit's slope; stored as methods `unified-printed` and `unified-plus-k` by
+/// `kphi analyse` (not at job completion: a fit takes seconds and can land in local minima on
+/// noisy small-scale curves, so it is an explicit, re-runnable step).
+pub fn unified_fits(h: &[f64], p: &[f64], k_guess: Option<f64>) -> Vec<FitRow> {
+    use crate::analysis::unified_fit::{fit_unified, Reading, Tie, UnifiedParams};
+    let Some(&p_first) = p.first() else { return Vec::new() };
+    let k = k_guess.filter(|k| *k > 1.5 && *k < 1500.0).unwrap_or(20.0);
+    let mut out = Vec::new();
+    for (reading, method) in [(Reading::Printed, "unified-printed"), (Reading::PlusK, "unified-plus-k")] {
+        let start = UnifiedParams { h_a: 0.16, h_b: 0.61, k_a: 3.0 * k, k, delta: 0.05, h_ss: 1.6, p_start: p_first, reading, clamped: false };
+        if let Some(fit) = fit_unified(h, p, reading, Tie::KFree, start) {
+            let q = fit.params;
+            out.push(FitRow {
+                method: method.into(),
+                k_phi: Some(q.k),
+                p0: Some(q.p_start),
+                r2: Some(fit.r2),
+                h_a: Some(q.h_a),
+                h_b: Some(q.h_b),
+                fit_h_min: h.first().copied(),
+                fit_h_max: h.last().copied(),
+                n_points: Some(h.len() as i64),
+                k_a: Some(q.k_a),
+                delta: Some(q.delta),
+                h_ss: Some(q.h_ss),
+                rms_residual: Some(fit.rms_residual),
+                phi_deg: crate::analysis::malt::phi_of_k_deg(q.k).ok(),
+                ..Default::default()
+            });
+        }
+    }
+    out
+}
+
 impl Executor for DemExecutor {
     fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture {
         let interval = self.checkpoint_interval;

@@ -48,14 +48,17 @@ fn fit_recovers_the_parameters_and_prefers_the_right_reading() {
     let h: Vec<f64> = column(&r, "h").into_iter().skip(1).collect();
     let p: Vec<f64> = column(&r, "p_asis").into_iter().skip(1).collect();
     let start = UnifiedParams { h_a: 0.2, h_b: 0.7, k_a: 30.0, k: 20.0, delta: 0.05, h_ss: 1.6, p_start: 0.5, reading: Reading::Printed, clamped: false };
+    let mut right_rms = f64::NAN;
     for tie in [Tie::KFree, Tie::Phi(26.928177572833192)] {
         let fit = fit_unified(&h, &p, Reading::Printed, tie, start).expect("fit");
+        if tie == Tie::KFree {
+            right_rms = fit.rms_residual;
+        }
         let q = fit.params;
         assert!((q.h_a - 0.16).abs() < 1e-4 && (q.h_b - 0.61).abs() < 1e-4, "{tie:?}: h_A {} h_B {}", q.h_a, q.h_b);
         assert!((q.k - 23.0).abs() < 1e-4 && (q.k_a - 40.0).abs() < 1e-3 && (q.delta - 0.02).abs() < 1e-4, "{tie:?}: {q:?}");
         assert!(fit.rms_residual < 1e-6, "{tie:?}: rms {}", fit.rms_residual);
     }
     let wrong = fit_unified(&h, &p, Reading::PlusK, Tie::KFree, start).expect("fit");
-    let right = fit_unified(&h, &p, Reading::Printed, Tie::KFree, start).unwrap();
-    assert!(wrong.rms_residual > 100.0 * right.rms_residual, "the +K reading must fit the printed curve worse");
+    assert!(wrong.rms_residual > 100.0 * right_rms, "the +K reading must fit the printed curve worse");
 }

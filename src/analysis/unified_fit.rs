@@ -112,7 +112,8 @@ pub struct UnifiedFit {
 /// How K and H̃_ss are tied during the fit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Tie {
-    /// K free; H̃_ss = tan(π/4 + φ/2) with φ = φ(K) from the MALT curve (no stress φ needed).
+    /// K free; H̃_ss = tan(π/4 + φ/2) with φ = φ(K) from the MALT curve (tabulated inverse, to
+    /// 1e-4°; no stress φ needed).
     KFree,
     /// K = K(φ) and H̃_ss = tan(π/4 + φ/2) for a given φ (degrees), e.g. from the stress field.
     Phi(f64),
@@ -139,7 +140,7 @@ pub fn fit_unified(h: &[f64], p: &[f64], reading: Reading, tie: Tie, start: Unif
     let h_ss_for = |k: f64| -> Option<f64> {
         Some(match tie {
             Tie::Phi(phi) => h_ss_of_phi_deg(phi),
-            Tie::KFree => h_ss_of_phi_deg(malt::phi_of_k_deg(k.clamp(1.0, 1800.0)).ok()?),
+            Tie::KFree => h_ss_of_phi_deg(malt::phi_of_k_deg_fast(k.clamp(1.0, 1800.0)).ok()?),
         })
     };
     let h_ss_now = std::cell::Cell::new(h_ss_for(k_fixed.unwrap_or(start.k))?);

@@ -104,6 +104,12 @@ enum Command {
         #[arg(long, default_value = "snapshots")]
         out: PathBuf,
     },
+    /// Recompute the fits of finished jobs from their stored FDR (no re-run): the linear
+    /// steady-state fit and both readings of the unified fit.
+    Analyse {
+        #[arg(long)]
+        campaign: Option<String>,
+    },
     /// The MALT theory curve K_φ(φ) (paper eqs 10–11) and its inverse.
     Theory {
         #[command(subcommand)]
@@ -345,6 +351,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             }
         }
         Command::Theory { what } => theory(what),
+        Command::Analyse { campaign } => analyse(&db_path, campaign.as_deref()),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
         Command::Bench { grains, steps, threads, rolling, export_lammps } => bench::run(grains, steps, threads, &rolling, export_lammps.as_deref()),
     }
@@ -429,6 +436,42 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
             crate::vtk::write_intruder(&out.join(format!("{tag}-intruder.vtk")), intruder, 48, &format!("kphi job {key} intruder"))?;
         }
         println!("{}", grains.display());
+    }
+    Ok(0)
+}
+
+fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
+    let mut db = open_db(db_path)?;
+    let curves = db.finished_curves(campaign)?;
+    println!("{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}", "job", "method", "K_phi", "h_A", "h_B", "rms residual", "R^2");
+    for (key, h, p) in curves {
+        let linear = crate::analysis::fdr_fit::fit_steady_state(&h, &p, None);
+        let mut rows = Vec::new();
+        if let Some(fit) = &linear {
+            let old = db.query(&format!("SELECT psi_used FROM fits WHERE job_key = '{key}' AND method = 'auto'"))?;
+            let psi = old.rows.first().and_then(|r| match r[0] { rusqlite::types::Value::Real(x) => Some(x), _ => None });
+            rows.push(crate::db::FitRow {
+                method: "auto".into(),
+                k_phi: Some(fit.line.slope),
+                k_phi_stderr: Some(fit.line.slope_stderr),
+                k_phi_stderr_naive: Some(fit.line.slope_stderr_naive),
+                p0: Some(fit.line.intercept),
+                r2: Some(fit.line.r2),
+                h_a: fit.regimes.h_a,
+                h_b: fit.regimes.h_b,
+                fit_h_min: Some(fit.h_min),
+                fit_h_max: Some(fit.h_max),
+                n_points: Some(fit.line.n as i64),
+                psi_used: psi,
+                ..Default::default()
+            });
+        }
+        rows.extend(crate::pipeline::unified_fits(&h, &p, linear.as_ref().map(|f| f.line.slope)));
+        for row in rows {
+            let fmt = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+            println!("{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}", &key[..12], row.method.replace("unified-", "u-"), fmt(row.k_phi), fmt(row.h_a), fmt(row.h_b), fmt(row.rms_residual), fmt(row.r2));
+            db.store_fit(&key, &row)?;
+        }
     }
     Ok(0)
 }

@@ -18,6 +18,7 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     ("0002_shared_beds.sql", include_str!("../../migrations/0002_shared_beds.sql")),
     ("0003_packing_control.sql", include_str!("../../migrations/0003_packing_control.sql")),
     ("0004_status_index.sql", include_str!("../../migrations/0004_status_index.sql")),
+    ("0005_unified_fit.sql", include_str!("../../migrations/0005_unified_fit.sql")),
 ];
 
 #[derive(Debug, thiserror::Error)]
@@ -91,6 +92,10 @@ pub struct FitRow {
     pub phi_spread_deg: Option<f64>,
     pub k_theory: Option<f64>,
     pub psi_used: Option<f64>,
+    pub k_a: Option<f64>,
+    pub delta: Option<f64>,
+    pub h_ss: Option<f64>,
+    pub rms_residual: Option<f64>,
 }
 
 /// Estimates of one penetration job and its bed.
@@ -915,6 +920,30 @@ impl Db {
         Ok(n)
     }
 
+    /// Finished penetration jobs (of a campaign) with their FDR (h̃, p̃) and stored ψ.
+    pub fn finished_curves(&self, campaign: Option<&str>) -> Result<Vec<(String, Vec<f64>, Vec<f64>)>> {
+        let mut jobs = self
+            .conn
+            .prepare(
+                "SELECT job_key FROM jobs j WHERE kind = 'penetration' AND state = 'done'
+                 AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.campaign = ?1 AND c.job_key = j.job_key)) ORDER BY job_key",
+            )
+            .map_err(self.err())?;
+        let keys: Vec<String> = jobs.query_map([campaign], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
+        let mut samples = self.conn.prepare("SELECT h, p FROM fdr_samples WHERE job_key = ?1 ORDER BY sample").map_err(self.err())?;
+        let mut out = Vec::new();
+        for key in keys {
+            let rows: Vec<(f64, f64)> = samples
+                .query_map([&key], |r| Ok((r.get(0)?, r.get(1)?)))
+                .map_err(wrap(&self.path))?
+                .collect::<std::result::Result<_, _>>()
+                .map_err(wrap(&self.path))?;
+            let (h, p) = rows.into_iter().unzip();
+            out.push((key, h, p));
+        }
+        Ok(out)
+    }
+
     /// Replaces stored fits of one method (used when re-analysing without re-running).
     pub fn store_fit(&mut self, job_key: &str, fit: &FitRow) -> Result<()> {
         let path = self.path.clone();
@@ -940,8 +969,8 @@ fn fail_dependants(tx: &rusqlite::Transaction, bed_key: &str, now: f64) -> rusql
 fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Result<usize> {
     tx.execute(
         "INSERT INTO fits (job_key, method, k_phi, k_phi_stderr, k_phi_stderr_naive, p0, r2, h_a, h_b, fit_h_min, fit_h_max, n_points,
-            correlation_length, phi_deg, phi_spread_deg, k_theory, psi_used)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17)",
+            correlation_length, phi_deg, phi_spread_deg, k_theory, psi_used, k_a, delta, h_ss, rms_residual)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21)",
         params![
             key,
             f.method,
@@ -959,7 +988,11 @@ fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Re
             f.phi_deg,
             f.phi_spread_deg,
             f.k_theory,
-            f.psi_used
+            f.psi_used,
+            f.k_a,
+            f.delta,
+            f.h_ss,
+            f.rms_residual
         ],
     )
 }
