@@ -19,15 +19,24 @@ impl Executor for NoOp {
             std::fs::create_dir_all(ticket.bed_output.parent().unwrap()).unwrap();
             std::fs::write(&ticket.bed_output, b"").unwrap();
             let path = ticket.bed_output.display().to_string();
-            return Box::pin(async move { ExecOutcome::BedDone(Box::new(BedRecord { path, ..Default::default() })) });
+            return Box::pin(async move {
+                ExecOutcome::BedDone(Box::new(BedRecord {
+                    path,
+                    ..Default::default()
+                }))
+            });
         }
         Box::pin(async { ExecOutcome::Done(Box::new(ResultRecord::default())) })
     }
 }
 
 fn sweep_text(name: &str, mu: usize, e: usize, replicas: usize) -> String {
-    let mus: Vec<String> = (0..mu).map(|i| format!("{:.3}", 0.01 + 0.01 * i as f64)).collect();
-    let es: Vec<String> = (0..e).map(|i| format!("{:.3}", 0.5 + 0.004 * i as f64)).collect();
+    let mus: Vec<String> = (0..mu)
+        .map(|i| format!("{:.3}", 0.01 + 0.01 * i as f64))
+        .collect();
+    let es: Vec<String> = (0..e)
+        .map(|i| format!("{:.3}", 0.5 + 0.004 * i as f64))
+        .collect();
     format!(
         "name = \"{name}\"\nreplicas = {replicas}\n[base]\npreset = \"quick\"\n[[study]]\nname = \"grid\"\nmode = \"grid\"\n[study.vary]\n\"friction.grain_grain\" = [{}]\n\"grain.restitution\" = [{}]\n",
         mus.join(", "),
@@ -38,7 +47,11 @@ fn sweep_text(name: &str, mu: usize, e: usize, replicas: usize) -> String {
 fn estimate(job: &kphi::sweep::ExpandedJob) -> JobEstimate {
     let scene = kphi::sweep::params::scene_from_params(&job.params);
     let grains = scene.estimated_grains() as f64;
-    JobEstimate { cost: grains * scene.penetration_steps() as f64, bed_cost: grains * scene.preparation_steps() as f64, memory: scene.estimated_memory() as i64 }
+    JobEstimate {
+        cost: grains * scene.penetration_steps() as f64,
+        bed_cost: grains * scene.preparation_steps() as f64,
+        memory: scene.estimated_memory() as i64,
+    }
 }
 
 fn main() {
@@ -46,7 +59,10 @@ fn main() {
     let path = dir.path().join("scale.sqlite");
 
     // 100 × 100 points × 10 replicas = 100 000 jobs (KPHI_SCALE_POINTS overrides 100 for profiling).
-    let points: usize = std::env::var("KPHI_SCALE_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
+    let points: usize = std::env::var("KPHI_SCALE_POINTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100);
     let text = sweep_text("scale", points, 100, 10);
     let start = Instant::now();
     let sweep = parse("scale.toml", &text, ExpandOptions { force: true }).unwrap();
@@ -71,10 +87,22 @@ fn main() {
     drop(db);
 
     // Scheduler overhead: a separate campaign of 2 000 jobs through the no-op executor.
-    let small = parse("small.toml", &sweep_text("small", 20, 10, 10), ExpandOptions { force: true }).unwrap();
+    let small = parse(
+        "small.toml",
+        &sweep_text("small", 20, 10, 10),
+        ExpandOptions { force: true },
+    )
+    .unwrap();
     let path_small = dir.path().join("small.sqlite");
-    Db::open(&path_small).unwrap().submit(&small, &estimate, 0.0).unwrap();
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build().unwrap();
+    Db::open(&path_small)
+        .unwrap()
+        .submit(&small, &estimate, 0.0)
+        .unwrap();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .worker_threads(2)
+        .build()
+        .unwrap();
     let db = Arc::new(Mutex::new(Db::open(&path_small).unwrap()));
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     let mut options = SchedulerOptions::new(dir.path().join("checkpoints"));
@@ -93,5 +121,8 @@ fn main() {
     // 2 000 penetration jobs and their 2 000 beds (one bed per job here: every point differs).
     assert_eq!(result.done, 4000);
     println!("scheduler_jobs={}", result.done);
-    println!("scheduler_overhead_ms_per_job={:.3}", 1000.0 * seconds / result.done as f64);
+    println!(
+        "scheduler_overhead_ms_per_job={:.3}",
+        1000.0 * seconds / result.done as f64
+    );
 }

@@ -1,11 +1,11 @@
 //! kphi: sweeps of DEM penetration experiments (Feng, Blumenfeld & Liu, Soft Matter 2019) on an
 //! embedded kernel, with every job and result in one SQLite database.
 
-pub mod dem;
-pub mod sweep;
-pub mod db;
 pub mod analysis;
-pub mod sched;
-pub mod pipeline;
 pub mod cli;
+pub mod db;
+pub mod dem;
+pub mod pipeline;
+pub mod sched;
+pub mod sweep;
 pub mod vtk;

@@ -20,12 +20,18 @@ pub struct DemExecutor {
 
 impl Default for DemExecutor {
     fn default() -> Self {
-        DemExecutor { checkpoint_interval: CHECKPOINT_INTERVAL }
+        DemExecutor {
+            checkpoint_interval: CHECKPOINT_INTERVAL,
+        }
     }
 }
 
 /// Converts a finished run into the stored record: p̃ = F/(ρ_g ψ_core g π R³), h̃ = h/R.
-pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_seconds: f64) -> ResultRecord {
+pub fn record_from_result(
+    scene: &SceneDescription,
+    result: &JobResult,
+    wall_seconds: f64,
+) -> ResultRecord {
     let radius = scene.intruder_radius();
     let psi = result.bed.measurement.psi_core;
     let scale = scene.material.density * psi * GRAVITY * std::f64::consts::PI * radius.powi(3);
@@ -66,7 +72,14 @@ pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_sec
             ..Default::default()
         });
     }
-    let seconds = |phase: Phase| result.timings.iter().filter(|(p, _)| *p == phase).map(|(_, t)| t.wall_seconds).sum::<f64>();
+    let seconds = |phase: Phase| {
+        result
+            .timings
+            .iter()
+            .filter(|(p, _)| *p == phase)
+            .map(|(_, t)| t.wall_seconds)
+            .sum::<f64>()
+    };
     ResultRecord {
         grains: result.bed.measurement.grains as i64,
         surface_height_m: result.bed.measurement.surface_height,
@@ -76,7 +89,8 @@ pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_sec
         psi_global: result.bed.measurement.psi_global,
         psi_core: psi,
         settle_converged: result.bed.settle_converged,
-        kinetic_ratio: result.bed.kinetic_final / result.bed.kinetic_reference.max(f64::MIN_POSITIVE),
+        kinetic_ratio: result.bed.kinetic_final
+            / result.bed.kinetic_reference.max(f64::MIN_POSITIVE),
         adjustments: result.bed.adjustments as i64,
         steps: result.steps as i64,
         particle_steps: result.particle_steps as i64,
@@ -87,7 +101,8 @@ pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_sec
         max_overlap_fraction: result.max_overlap_fraction,
         max_stiffness_number: result.max_stiffness_number,
         warnings: result.warnings.clone(),
-        packing_target: (scene.packing_fraction_target > 0.0).then_some(scene.packing_fraction_target),
+        packing_target: (scene.packing_fraction_target > 0.0)
+            .then_some(scene.packing_fraction_target),
         packing_tries: result.bed.packing_tries.clone(),
         fdr,
         fits,
@@ -100,11 +115,26 @@ pub fn record_from_result(scene: &SceneDescription, result: &JobResult, wall_sec
 /// noisy small-scale curves, so it is an explicit, re-runnable step).
 pub fn unified_fits(h: &[f64], p: &[f64], k_guess: Option<f64>) -> Vec<FitRow> {
     use crate::analysis::unified_fit::{fit_unified, Reading, Tie, UnifiedParams};
-    let Some(&p_first) = p.first() else { return Vec::new() };
+    let Some(&p_first) = p.first() else {
+        return Vec::new();
+    };
     let k = k_guess.filter(|k| *k > 1.5 && *k < 1500.0).unwrap_or(20.0);
     let mut out = Vec::new();
-    for (reading, method) in [(Reading::Printed, "unified-printed"), (Reading::PlusK, "unified-plus-k")] {
-        let start = UnifiedParams { h_a: 0.16, h_b: 0.61, k_a: 3.0 * k, k, delta: 0.05, h_ss: 1.6, p_start: p_first, reading, clamped: false };
+    for (reading, method) in [
+        (Reading::Printed, "unified-printed"),
+        (Reading::PlusK, "unified-plus-k"),
+    ] {
+        let start = UnifiedParams {
+            h_a: 0.16,
+            h_b: 0.61,
+            k_a: 3.0 * k,
+            k,
+            delta: 0.05,
+            h_ss: 1.6,
+            p_start: p_first,
+            reading,
+            clamped: false,
+        };
         if let Some(fit) = fit_unified(h, p, reading, Tie::KFree, start) {
             let q = fit.params;
             out.push(FitRow {
@@ -133,11 +163,18 @@ impl Executor for DemExecutor {
     fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture {
         let interval = self.checkpoint_interval;
         Box::pin(async move {
-            let blocking = tokio::task::spawn_blocking(move || run_blocking(ticket, context, interval));
+            let blocking =
+                tokio::task::spawn_blocking(move || run_blocking(ticket, context, interval));
             match blocking.await {
                 Ok(outcome) => outcome,
-                Err(e) if e.is_panic() => ExecOutcome::Failed { error: format!("kernel panicked: {e}"), deterministic: false },
-                Err(e) => ExecOutcome::Failed { error: format!("kernel task failed: {e}"), deterministic: false },
+                Err(e) if e.is_panic() => ExecOutcome::Failed {
+                    error: format!("kernel panicked: {e}"),
+                    deterministic: false,
+                },
+                Err(e) => ExecOutcome::Failed {
+                    error: format!("kernel task failed: {e}"),
+                    deterministic: false,
+                },
             }
         })
     }
@@ -145,9 +182,18 @@ impl Executor for DemExecutor {
 
 fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> ExecOutcome {
     let is_bed = ticket.kind == "bed";
-    let params = match if is_bed { bed_params_from_json(&ticket.params_json) } else { params_from_json(&ticket.params_json) } {
+    let params = match if is_bed {
+        bed_params_from_json(&ticket.params_json)
+    } else {
+        params_from_json(&ticket.params_json)
+    } {
         Ok(p) => p,
-        Err(e) => return ExecOutcome::Failed { error: e, deterministic: true },
+        Err(e) => {
+            return ExecOutcome::Failed {
+                error: e,
+                deterministic: true,
+            }
+        }
     };
     let scene = scene_from_params(&params);
     let started = std::time::Instant::now();
@@ -156,9 +202,12 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
     let fresh = |note: &mut Option<String>| -> Result<SceneRun, String> {
         match (&ticket.bed_path, is_bed) {
             (Some(bed), false) => {
-                let mut run = SceneRun::load(bed).map_err(|e| format!("cannot load the prepared bed: {e}"))?;
+                let mut run = SceneRun::load(bed)
+                    .map_err(|e| format!("cannot load the prepared bed: {e}"))?;
                 run.adopt_scene(scene.clone())?;
-                *note = note.take().or(Some(format!("started from bed {}", bed.display())));
+                *note = note
+                    .take()
+                    .or(Some(format!("started from bed {}", bed.display())));
                 Ok(run)
             }
             _ => Ok(SceneRun::new(scene.clone())),
@@ -183,12 +232,22 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
     };
     let mut run = match started_run {
         Ok(r) => r,
-        Err(e) => return ExecOutcome::Failed { error: e, deterministic: false },
+        Err(e) => {
+            return ExecOutcome::Failed {
+                error: e,
+                deterministic: false,
+            }
+        }
     };
     let particle_steps_before = run.particle_steps();
     {
         let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
-        let _ = db.note_attempt(&ticket.job_key, ticket.attempt, resumed_step, note.as_deref());
+        let _ = db.note_attempt(
+            &ticket.job_key,
+            ticket.attempt,
+            resumed_step,
+            note.as_deref(),
+        );
     }
     let events = context.events.clone();
     let key = ticket.job_key.clone();
@@ -247,7 +306,10 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
                 let _ = std::fs::create_dir_all(parent);
             }
             if let Err(e) = std::fs::rename(&ticket.checkpoint_path, &ticket.bed_output) {
-                return ExecOutcome::Failed { error: format!("storing the bed at {}: {e}", ticket.bed_output.display()), deterministic: false };
+                return ExecOutcome::Failed {
+                    error: format!("storing the bed at {}: {e}", ticket.bed_output.display()),
+                    deterministic: false,
+                };
             }
             if let Some(old) = &ticket.resume_from {
                 let _ = std::fs::remove_file(old);
@@ -268,7 +330,8 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
                 particle_steps: (run.particle_steps() - particle_steps_before) as i64,
                 wall_seconds: wall,
                 warnings: run.warnings.clone(),
-                packing_target: (scene.packing_fraction_target > 0.0).then_some(scene.packing_fraction_target),
+                packing_target: (scene.packing_fraction_target > 0.0)
+                    .then_some(scene.packing_fraction_target),
                 packing_tries: bed.packing_tries.clone(),
             }))
         }
@@ -276,9 +339,15 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
             if context.cancel.load(Ordering::Relaxed) {
                 ExecOutcome::Interrupted
             } else {
-                ExecOutcome::Failed { error: "run stopped without being cancelled".into(), deterministic: false }
+                ExecOutcome::Failed {
+                    error: "run stopped without being cancelled".into(),
+                    deterministic: false,
+                }
             }
         }
-        Err(failure) => ExecOutcome::Failed { error: failure.to_string(), deterministic: failure.is_deterministic() },
+        Err(failure) => ExecOutcome::Failed {
+            error: failure.to_string(),
+            deterministic: failure.is_deterministic(),
+        },
     }
 }

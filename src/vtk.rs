@@ -3,7 +3,9 @@
 
 use crate::dem::{Intruder, Simulation};
 use std::path::Path;
-use vtkio::model::{Attribute, Attributes, ByteOrder, DataSet, PolyDataPiece, Version, VertexNumbers, Vtk};
+use vtkio::model::{
+    Attribute, Attributes, ByteOrder, DataSet, PolyDataPiece, Version, VertexNumbers, Vtk,
+};
 
 fn write(path: &Path, title: &str, piece: PolyDataPiece) -> anyhow::Result<()> {
     let vtk = Vtk {
@@ -13,7 +15,8 @@ fn write(path: &Path, title: &str, piece: PolyDataPiece) -> anyhow::Result<()> {
         data: DataSet::inline(piece),
         file_path: None,
     };
-    vtk.export_ascii(path).map_err(|e| anyhow::anyhow!("writing {}: {e:?}", path.display()))?;
+    vtk.export_ascii(path)
+        .map_err(|e| anyhow::anyhow!("writing {}: {e:?}", path.display()))?;
     Ok(())
 }
 
@@ -30,15 +33,29 @@ pub fn write_grains(path: &Path, sim: &Simulation, title: &str) -> anyhow::Resul
     let data = Attributes {
         point: vec![
             Attribute::scalars("radius", 1).with_data(p.radius.clone()),
-            Attribute::vectors("velocity").with_data(p.velocity.iter().flat_map(|v| v.iter().copied()).collect::<Vec<f64>>()),
-            Attribute::vectors("force").with_data(p.force.iter().flat_map(|v| v.iter().copied()).collect::<Vec<f64>>()),
-            Attribute::scalars("id", 1).with_data(p.id.iter().map(|&i| i as i32).collect::<Vec<i32>>()),
+            Attribute::vectors("velocity").with_data(
+                p.velocity
+                    .iter()
+                    .flat_map(|v| v.iter().copied())
+                    .collect::<Vec<f64>>(),
+            ),
+            Attribute::vectors("force").with_data(
+                p.force
+                    .iter()
+                    .flat_map(|v| v.iter().copied())
+                    .collect::<Vec<f64>>(),
+            ),
+            Attribute::scalars("id", 1)
+                .with_data(p.id.iter().map(|&i| i as i32).collect::<Vec<i32>>()),
         ],
         cell: vec![],
     };
     let piece = PolyDataPiece {
         points: points.into(),
-        verts: Some(VertexNumbers::Legacy { num_cells: n as u32, vertices }),
+        verts: Some(VertexNumbers::Legacy {
+            num_cells: n as u32,
+            vertices,
+        }),
         data,
         ..Default::default()
     };
@@ -46,13 +63,22 @@ pub fn write_grains(path: &Path, sim: &Simulation, title: &str) -> anyhow::Resul
 }
 
 /// The intruder's surface: `segments` side quads (as two triangles each) and the two end caps.
-pub fn write_intruder(path: &Path, intruder: &Intruder, segments: usize, title: &str) -> anyhow::Result<()> {
+pub fn write_intruder(
+    path: &Path,
+    intruder: &Intruder,
+    segments: usize,
+    title: &str,
+) -> anyhow::Result<()> {
     let c = intruder.bottom_centre;
     let mut points = Vec::new();
     for level in [0.0, intruder.length] {
         for k in 0..segments {
             let a = 2.0 * std::f64::consts::PI * k as f64 / segments as f64;
-            points.extend_from_slice(&[c[0] + intruder.radius * a.cos(), c[1] + intruder.radius * a.sin(), c[2] + level]);
+            points.extend_from_slice(&[
+                c[0] + intruder.radius * a.cos(),
+                c[1] + intruder.radius * a.sin(),
+                c[2] + level,
+            ]);
         }
     }
     let (bottom_centre, top_centre) = (2 * segments as u32, 2 * segments as u32 + 1);
@@ -63,12 +89,24 @@ pub fn write_intruder(path: &Path, intruder: &Intruder, segments: usize, title: 
     let s = segments as u32;
     for k in 0..s {
         let next = (k + 1) % s;
-        for tri in [[k, next, s + next], [k, s + next, s + k], [bottom_centre, next, k], [top_centre, s + k, s + next]] {
+        for tri in [
+            [k, next, s + next],
+            [k, s + next, s + k],
+            [bottom_centre, next, k],
+            [top_centre, s + k, s + next],
+        ] {
             vertices.push(3);
             vertices.extend_from_slice(&tri);
             cells += 1;
         }
     }
-    let piece = PolyDataPiece { points: points.into(), polys: Some(VertexNumbers::Legacy { num_cells: cells, vertices }), ..Default::default() };
+    let piece = PolyDataPiece {
+        points: points.into(),
+        polys: Some(VertexNumbers::Legacy {
+            num_cells: cells,
+            vertices,
+        }),
+        ..Default::default()
+    };
     write(path, title, piece)
 }

@@ -48,14 +48,29 @@ fn regimes_and_slope_are_recovered_from_a_noisy_three_regime_curve() {
     let noise = ar1(&mut rng, n, 0.8, 0.4);
     let p: Vec<f64> = clean.iter().zip(&noise).map(|(a, b)| a + b).collect();
     let regimes = detect_regimes(&h, &p);
-    let (found_a, found_b) = (regimes.h_a.expect("h_A detected"), regimes.h_b.expect("h_B detected"));
+    let (found_a, found_b) = (
+        regimes.h_a.expect("h_A detected"),
+        regimes.h_b.expect("h_B detected"),
+    );
     assert!((found_a - h_a).abs() < 0.06, "h_A {found_a}");
     assert!((found_b - h_b).abs() < 0.06, "h_B {found_b}");
     let fit = fit_steady_state(&h, &p, None).unwrap();
-    assert!((fit.line.slope - k).abs() < 2.0 * fit.line.slope_stderr, "K {} ± {}", fit.line.slope, fit.line.slope_stderr);
-    assert!(fit.line.slope_stderr > fit.line.slope_stderr_naive, "correlated noise must widen the error");
+    assert!(
+        (fit.line.slope - k).abs() < 2.0 * fit.line.slope_stderr,
+        "K {} ± {}",
+        fit.line.slope,
+        fit.line.slope_stderr
+    );
+    assert!(
+        fit.line.slope_stderr > fit.line.slope_stderr_naive,
+        "correlated noise must widen the error"
+    );
     // A straight line has no regimes to find.
-    let line: Vec<f64> = h.iter().zip(ar1(&mut rng, n, 0.8, 0.4)).map(|(x, e)| 23.0 * x + e).collect();
+    let line: Vec<f64> = h
+        .iter()
+        .zip(ar1(&mut rng, n, 0.8, 0.4))
+        .map(|(x, e)| 23.0 * x + e)
+        .collect();
     assert_eq!(detect_regimes(&h, &line), Default::default());
     // A user-chosen range is honoured.
     let ranged = fit_steady_state(&h, &p, Some((1.0, 2.0))).unwrap();
@@ -81,5 +96,8 @@ fn two_sigma_interval_covers_the_true_slope_at_the_nominal_rate() {
     let naive = covered_naive as f64 / trials as f64;
     println!("±2σ̂ coverage: {rate:.3} (naive regression error: {naive:.3})");
     assert!((0.90..=0.98).contains(&rate), "coverage {rate}");
-    assert!(naive < 0.85, "the naive error should fail by design, covered {naive}");
+    assert!(
+        naive < 0.85,
+        "the naive error should fail by design, covered {naive}"
+    );
 }

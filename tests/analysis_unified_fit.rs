@@ -11,8 +11,15 @@ struct Reference {
 fn reference() -> Reference {
     let text = std::fs::read_to_string("tests/data/theory/fdr_unified_reference.csv").unwrap();
     let mut lines = text.lines().filter(|l| !l.starts_with('#'));
-    let columns = lines.next().unwrap().split(',').map(|s| s.to_string()).collect();
-    let rows = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let columns = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(|s| s.to_string())
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
     Reference { columns, rows }
 }
 
@@ -22,22 +29,44 @@ fn column(r: &Reference, name: &str) -> Vec<f64> {
 }
 
 fn paper_params(reading: Reading, clamped: bool) -> UnifiedParams {
-    UnifiedParams { h_a: 0.16, h_b: 0.61, k_a: 40.0, k: 23.0, delta: 0.02, h_ss: 1.6295582156906885, p_start: 0.0, reading, clamped }
+    UnifiedParams {
+        h_a: 0.16,
+        h_b: 0.61,
+        k_a: 40.0,
+        k: 23.0,
+        delta: 0.02,
+        h_ss: 1.6295582156906885,
+        p_start: 0.0,
+        reading,
+        clamped,
+    }
 }
 
 #[test]
 fn model_reproduces_the_reference_curves_to_1e_12() {
     let r = reference();
     let h = column(&r, "h");
-    for (reading, clamped, suffix) in [(Reading::Printed, false, "asis"), (Reading::PlusK, false, "plusK"), (Reading::Printed, true, "asis_clamped"), (Reading::PlusK, true, "plusK_clamped")] {
+    for (reading, clamped, suffix) in [
+        (Reading::Printed, false, "asis"),
+        (Reading::PlusK, false, "plusK"),
+        (Reading::Printed, true, "asis_clamped"),
+        (Reading::PlusK, true, "plusK_clamped"),
+    ] {
         let model = paper_params(reading, clamped);
         let slope = column(&r, &format!("dpdh_{suffix}"));
         let expected = column(&r, &format!("p_{suffix}"));
         for (x, s) in h.iter().zip(&slope) {
-            assert!((model.slope(*x) - s).abs() < 1e-10 * s.abs().max(1.0), "{suffix}: slope at {x}");
+            assert!(
+                (model.slope(*x) - s).abs() < 1e-10 * s.abs().max(1.0),
+                "{suffix}: slope at {x}"
+            );
         }
         let curve = model.curve(&h);
-        let worst = curve.iter().zip(&expected).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let worst = curve
+            .iter()
+            .zip(&expected)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-12, "{suffix}: max |Δp̃| = {worst:e}");
     }
 }
@@ -47,7 +76,17 @@ fn fit_recovers_the_parameters_and_prefers_the_right_reading() {
     let r = reference();
     let h: Vec<f64> = column(&r, "h").into_iter().skip(1).collect();
     let p: Vec<f64> = column(&r, "p_asis").into_iter().skip(1).collect();
-    let start = UnifiedParams { h_a: 0.2, h_b: 0.7, k_a: 30.0, k: 20.0, delta: 0.05, h_ss: 1.6, p_start: 0.5, reading: Reading::Printed, clamped: false };
+    let start = UnifiedParams {
+        h_a: 0.2,
+        h_b: 0.7,
+        k_a: 30.0,
+        k: 20.0,
+        delta: 0.05,
+        h_ss: 1.6,
+        p_start: 0.5,
+        reading: Reading::Printed,
+        clamped: false,
+    };
     let mut right_rms = f64::NAN;
     for tie in [Tie::KFree, Tie::Phi(26.928177572833192)] {
         let fit = fit_unified(&h, &p, Reading::Printed, tie, start).expect("fit");
@@ -55,10 +94,23 @@ fn fit_recovers_the_parameters_and_prefers_the_right_reading() {
             right_rms = fit.rms_residual;
         }
         let q = fit.params;
-        assert!((q.h_a - 0.16).abs() < 1e-4 && (q.h_b - 0.61).abs() < 1e-4, "{tie:?}: h_A {} h_B {}", q.h_a, q.h_b);
-        assert!((q.k - 23.0).abs() < 1e-4 && (q.k_a - 40.0).abs() < 1e-3 && (q.delta - 0.02).abs() < 1e-4, "{tie:?}: {q:?}");
+        assert!(
+            (q.h_a - 0.16).abs() < 1e-4 && (q.h_b - 0.61).abs() < 1e-4,
+            "{tie:?}: h_A {} h_B {}",
+            q.h_a,
+            q.h_b
+        );
+        assert!(
+            (q.k - 23.0).abs() < 1e-4
+                && (q.k_a - 40.0).abs() < 1e-3
+                && (q.delta - 0.02).abs() < 1e-4,
+            "{tie:?}: {q:?}"
+        );
         assert!(fit.rms_residual < 1e-6, "{tie:?}: rms {}", fit.rms_residual);
     }
     let wrong = fit_unified(&h, &p, Reading::PlusK, Tie::KFree, start).expect("fit");
-    assert!(wrong.rms_residual > 100.0 * right_rms, "the +K reading must fit the printed curve worse");
+    assert!(
+        wrong.rms_residual > 100.0 * right_rms,
+        "the +K reading must fit the printed curve worse"
+    );
 }

@@ -14,7 +14,12 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 use std::sync::OnceLock;
 
-fn advance(run: &mut SceneRun, steps: u64, threads: usize, checkpoint: Option<&Path>) -> Option<Box<kphi::dem::penetration::JobResult>> {
+fn advance(
+    run: &mut SceneRun,
+    steps: u64,
+    threads: usize,
+    checkpoint: Option<&Path>,
+) -> Option<Box<kphi::dem::penetration::JobResult>> {
     let cancel = AtomicBool::new(false);
     let threads = AtomicUsize::new(threads);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};
@@ -62,9 +67,16 @@ fn settled_bed_is_carried_by_floor_wall_and_intruder() {
     let bed = run.bed.clone().unwrap();
     assert!(bed.settle_converged, "settling must reach KE < 1e-7 KE_ref");
     let psi = bed.measurement.psi_core;
-    assert!((0.55..=0.64).contains(&psi), "ψ_core {psi} outside 0.55–0.64");
+    assert!(
+        (0.55..=0.64).contains(&psi),
+        "ψ_core {psi} outside 0.55–0.64"
+    );
     // The grain count is adjusted until the surface is 2–3 d above the intruder bottom.
-    assert!((2.0..=3.0).contains(&bed.immersion), "immersion {} d", bed.immersion);
+    assert!(
+        (2.0..=3.0).contains(&bed.immersion),
+        "immersion {} d",
+        bed.immersion
+    );
     let sim = &mut run.sim;
     sim.intruder.as_mut().unwrap().velocity = [0.0; 3];
     sim.intruder_motion = None;
@@ -77,7 +89,10 @@ fn settled_bed_is_carried_by_floor_wall_and_intruder() {
         vertical += walls[0][2] + walls[1][2] - sim.intruder_load.total_force[2];
     }
     let mean = vertical / steps as f64;
-    assert!(relative_error(mean, weight) < 1e-3, "boundaries carry {mean} N of {weight} N");
+    assert!(
+        relative_error(mean, weight) < 1e-3,
+        "boundaries carry {mean} N of {weight} N"
+    );
     // The fixed intruder presses on the grains jammed under it while the bed compacts, so the
     // floor carries more than the weight; the balance holds only with every boundary counted.
 }
@@ -100,9 +115,19 @@ fn penetration_is_bitwise_identical_for_1_2_and_4_threads() {
             sliding += run.sim.diagnostics.sliding_last_step;
             rim += run.sim.intruder_load.contacts_per_part[2];
         }
-        assert!(run.sim.neighbours.builds - builds >= 2, "need ≥ 2 rebuilds, got {}", run.sim.neighbours.builds - builds);
-        assert!(sliding > 0 && rim > 0, "sliding {sliding}, rim contacts {rim}");
-        assert!(run.sim.diagnostics.spatial_sorts > sorts, "the grains were never re-sorted");
+        assert!(
+            run.sim.neighbours.builds - builds >= 2,
+            "need ≥ 2 rebuilds, got {}",
+            run.sim.neighbours.builds - builds
+        );
+        assert!(
+            sliding > 0 && rim > 0,
+            "sliding {sliding}, rim contacts {rim}"
+        );
+        assert!(
+            run.sim.diagnostics.spatial_sorts > sorts,
+            "the grains were never re-sorted"
+        );
         states.push((state_bytes(&run.sim), run.fdr.clone()));
     }
     assert!(states[0] == states[1], "1 vs 2 threads differ");
@@ -116,7 +141,9 @@ const CONTINUE_STEPS: u64 = 1500;
 /// when that test spawns this binary with the checkpoint path in the environment.
 #[test]
 fn checkpoint_child_process() {
-    let Ok(path) = std::env::var(CHILD_ENV) else { return };
+    let Ok(path) = std::env::var(CHILD_ENV) else {
+        return;
+    };
     let mut run = SceneRun::load(Path::new(&path)).unwrap();
     advance(&mut run, CONTINUE_STEPS, 2, None);
     let mut out = state_bytes(&run.sim);
@@ -148,7 +175,10 @@ fn restart_from_checkpoint_in_a_new_process_is_bitwise_identical() {
     run.save(&path).unwrap();
     let builds_at_stop = run.sim.neighbours.builds;
     advance(&mut run, CONTINUE_STEPS, 2, None);
-    assert!(run.sim.neighbours.builds - builds_at_stop >= 2, "need ≥ 2 rebuilds after the restart point");
+    assert!(
+        run.sim.neighbours.builds - builds_at_stop >= 2,
+        "need ≥ 2 rebuilds after the restart point"
+    );
     let mut expected = state_bytes(&run.sim);
     for s in &run.fdr {
         expected.extend_from_slice(&s.force.to_bits().to_le_bytes());
@@ -161,7 +191,10 @@ fn restart_from_checkpoint_in_a_new_process_is_bitwise_identical() {
         .unwrap();
     assert!(status.success());
     let child = std::fs::read(format!("{}.child", path.display())).unwrap();
-    assert!(child == expected, "restarted run differs from the uninterrupted one");
+    assert!(
+        child == expected,
+        "restarted run differs from the uninterrupted one"
+    );
 }
 
 #[test]
@@ -178,9 +211,17 @@ fn loaded_bed_is_stable_at_the_largest_accepted_step() {
         }
     }
     let result = result.expect("finished");
-    assert!(result.max_overlap_fraction < 0.3, "overlap {}", result.max_overlap_fraction);
+    assert!(
+        result.max_overlap_fraction < 0.3,
+        "overlap {}",
+        result.max_overlap_fraction
+    );
     assert!(result.fdr.iter().all(|s| s.force.is_finite()));
-    assert!(result.max_stiffness_number < 2.0, "stiffness number {}", result.max_stiffness_number);
+    assert!(
+        result.max_stiffness_number < 2.0,
+        "stiffness number {}",
+        result.max_stiffness_number
+    );
 }
 
 #[test]
@@ -191,7 +232,13 @@ fn neighbour_list_holds_every_contact_and_matches_brute_force_after_rebuilds() {
     let skin = 0.2 * r;
     let mut sim = simulation(contact(mat, 0.5, 0.01), dt, [0.0, 0.0, -9.81], skin);
     sim.add_wall(floor());
-    sim.add_wall(Wall { shape: WallShape::CylinderInner { axis_xy: [0.0, 0.0], radius: 6e-3 }, material: WallMaterial::Container });
+    sim.add_wall(Wall {
+        shape: WallShape::CylinderInner {
+            axis_xy: [0.0, 0.0],
+            radius: 6e-3,
+        },
+        material: WallMaterial::Container,
+    });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut placed = 0;
     'outer: for layer in 0..20 {
@@ -200,7 +247,11 @@ fn neighbour_list_holds_every_contact_and_matches_brute_force_after_rebuilds() {
                 let (x, y) = (ix as f64 * 1.15e-3, iy as f64 * 1.15e-3);
                 if (x * x + y * y).sqrt() < 5.3e-3 {
                     let radius = r * rng.gen_range(0.8..1.0);
-                    sim.add_sphere([x, y, 0.6e-3 + layer as f64 * 1.15e-3], [rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), 0.0], radius);
+                    sim.add_sphere(
+                        [x, y, 0.6e-3 + layer as f64 * 1.15e-3],
+                        [rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), 0.0],
+                        radius,
+                    );
                     placed += 1;
                     if placed == 600 {
                         break 'outer;
@@ -214,25 +265,40 @@ fn neighbour_list_holds_every_contact_and_matches_brute_force_after_rebuilds() {
     for _ in 0..3000 {
         sim.step().unwrap();
         let p = &sim.particles;
-        let listed: std::collections::HashSet<(u32, u32)> =
-            sim.neighbours.pair_first.iter().zip(&sim.neighbours.pair_second).map(|(&a, &b)| (a, b)).collect();
+        let listed: std::collections::HashSet<(u32, u32)> = sim
+            .neighbours
+            .pair_first
+            .iter()
+            .zip(&sim.neighbours.pair_second)
+            .map(|(&a, &b)| (a, b))
+            .collect();
         let rebuilt = sim.neighbours.builds != builds;
         builds = sim.neighbours.builds;
         for i in 0..p.len() {
             for j in i + 1..p.len() {
                 let d = kphi::dem::vec3::norm(kphi::dem::vec3::sub(p.position[i], p.position[j]));
                 if d < p.radius[i] + p.radius[j] {
-                    assert!(listed.contains(&(i as u32, j as u32)), "contact {i}-{j} missing from the list");
+                    assert!(
+                        listed.contains(&(i as u32, j as u32)),
+                        "contact {i}-{j} missing from the list"
+                    );
                 }
                 if rebuilt {
                     let within = d < p.radius[i] + p.radius[j] + skin;
-                    assert_eq!(within, listed.contains(&(i as u32, j as u32)), "pair {i}-{j} after rebuild");
+                    assert_eq!(
+                        within,
+                        listed.contains(&(i as u32, j as u32)),
+                        "pair {i}-{j} after rebuild"
+                    );
                 }
             }
         }
         rebuilds_checked += rebuilt as u32;
     }
-    assert!(rebuilds_checked >= 5, "only {rebuilds_checked} rebuilds exercised");
+    assert!(
+        rebuilds_checked >= 5,
+        "only {rebuilds_checked} rebuilds exercised"
+    );
 }
 
 /// Kinetic + Hertz elastic energy of a frictionless elastic gas in a closed box.
@@ -244,8 +310,14 @@ fn energy_drift(dt_fraction: f64) -> (f64, u64) {
     let n = 200;
     let volume = n as f64 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3) / 0.3;
     let side = volume.cbrt();
-    for (point, normal) in [([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), ([side, 0.0, 0.0], [-1.0, 0.0, 0.0]), ([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
-        ([0.0, side, 0.0], [0.0, -1.0, 0.0]), ([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]), ([0.0, 0.0, side], [0.0, 0.0, -1.0])] {
+    for (point, normal) in [
+        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
+        ([side, 0.0, 0.0], [-1.0, 0.0, 0.0]),
+        ([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
+        ([0.0, side, 0.0], [0.0, -1.0, 0.0]),
+        ([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]),
+        ([0.0, 0.0, side], [0.0, 0.0, -1.0]),
+    ] {
         sim.add_wall(Wall::plane(point, normal, WallMaterial::Container));
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -258,13 +330,30 @@ fn energy_drift(dt_fraction: f64) -> (f64, u64) {
                 if velocities.len() == n {
                     break 'fill;
                 }
-                let v = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+                let v = [
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                ];
                 velocities.push(v);
-                sim.add_sphere([(ix as f64 + 0.5) * spacing, (iy as f64 + 0.5) * spacing, (iz as f64 + 0.5) * spacing], v, r);
+                sim.add_sphere(
+                    [
+                        (ix as f64 + 0.5) * spacing,
+                        (iy as f64 + 0.5) * spacing,
+                        (iz as f64 + 0.5) * spacing,
+                    ],
+                    v,
+                    r,
+                );
             }
         }
     }
-    let rms = (velocities.iter().map(|v| kphi::dem::vec3::norm2(*v)).sum::<f64>() / n as f64).sqrt();
+    let rms = (velocities
+        .iter()
+        .map(|v| kphi::dem::vec3::norm2(*v))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
     for v in sim.particles.velocity.iter_mut() {
         *v = kphi::dem::vec3::scale(*v, 0.1 / rms);
     }
@@ -278,7 +367,10 @@ fn energy_drift(dt_fraction: f64) -> (f64, u64) {
         sim.step().unwrap();
         let mut now: Vec<(usize, usize)> = sim.pair_contacts().map(|(i, j, _, _)| (i, j)).collect();
         now.sort_unstable();
-        collisions += now.iter().filter(|c| touching.binary_search(c).is_err()).count() as u64;
+        collisions += now
+            .iter()
+            .filter(|c| touching.binary_search(c).is_err())
+            .count() as u64;
         touching = now;
         if sim.step_count % 10 == 0 {
             worst = worst.max(((energy(&sim) - e0) / e0).abs());

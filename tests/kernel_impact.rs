@@ -40,7 +40,11 @@ fn impact(speed: f64, restitution: f64, sphere_sphere: bool, steps_per_contact: 
     }
     let overlap = |sim: &Simulation| {
         let p = &sim.particles.position;
-        if sphere_sphere { 2.0 * RADIUS - (p[1][0] - p[0][0]) } else { RADIUS - p[0][2] }
+        if sphere_sphere {
+            2.0 * RADIUS - (p[1][0] - p[0][0])
+        } else {
+            RADIUS - p[0][2]
+        }
     };
     let mut previous = overlap(&sim);
     let mut start = None;
@@ -69,7 +73,11 @@ fn impact(speed: f64, restitution: f64, sphere_sphere: bool, steps_per_contact: 
     } else {
         sim.particles.velocity[0][2]
     };
-    Impact { max_overlap, contact_time: end.unwrap() - start.unwrap(), restitution: outgoing / speed }
+    Impact {
+        max_overlap,
+        contact_time: end.unwrap() - start.unwrap(),
+        restitution: outgoing / speed,
+    }
 }
 
 #[test]
@@ -86,14 +94,32 @@ fn elastic_impact_matches_hertz_overlap_and_contact_time() {
             let result = impact(speed, 1.0, sphere_sphere, 400.0);
             let expected_overlap = hertz_max_overlap(m_star, r_star, e_star, speed);
             let expected_time = hertz_collision_time(m_star, r_star, e_star, speed);
-            assert!(relative_error(result.max_overlap, expected_overlap) < 2e-3, "δ_max {} vs {} (sphere_sphere {sphere_sphere}, v {speed})", result.max_overlap, expected_overlap);
-            assert!(relative_error(result.contact_time, expected_time) < 1e-2, "t_c {} vs {}", result.contact_time, expected_time);
-            assert!(relative_error(result.restitution, 1.0) < 1e-3, "elastic e = {}", result.restitution);
+            assert!(
+                relative_error(result.max_overlap, expected_overlap) < 2e-3,
+                "δ_max {} vs {} (sphere_sphere {sphere_sphere}, v {speed})",
+                result.max_overlap,
+                expected_overlap
+            );
+            assert!(
+                relative_error(result.contact_time, expected_time) < 1e-2,
+                "t_c {} vs {}",
+                result.contact_time,
+                expected_time
+            );
+            assert!(
+                relative_error(result.restitution, 1.0) < 1e-3,
+                "elastic e = {}",
+                result.restitution
+            );
         }
         // t_c ∝ v^{-1/5}
         let slow = impact(0.01, 1.0, sphere_sphere, 400.0).contact_time;
         let fast = impact(0.1, 1.0, sphere_sphere, 400.0).contact_time;
-        assert!(relative_error(slow / fast, 10f64.powf(0.2)) < 5e-3, "t_c ratio {}", slow / fast);
+        assert!(
+            relative_error(slow / fast, 10f64.powf(0.2)) < 5e-3,
+            "t_c ratio {}",
+            slow / fast
+        );
     }
 }
 
@@ -107,8 +133,12 @@ fn restitution_matches_the_clamped_convention_at_every_speed() {
                 assert!(relative_error(e, e_conv) < 0.01, "e_in {e_in}: measured {e} vs {e_conv} (v {speed}, sphere_sphere {sphere_sphere})");
                 measured.push(e);
             }
-            let spread = measured.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - measured.iter().cloned().fold(f64::INFINITY, f64::min);
-            assert!(spread / e_conv < 3e-3, "restitution depends on speed: {measured:?}");
+            let spread = measured.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                - measured.iter().cloned().fold(f64::INFINITY, f64::min);
+            assert!(
+                spread / e_conv < 3e-3,
+                "restitution depends on speed: {measured:?}"
+            );
         }
     }
 }

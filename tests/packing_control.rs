@@ -6,7 +6,9 @@
 //! preparations, so these tests use a tolerance of 0.006; sweeps use the paper's 0.002, which
 //! needs `quick` scale or larger.
 
-use kphi::dem::penetration::{RunControl, RunFailure, RunStatus, SceneRun, MAX_PACKING_TRIES, PACKING_FRICTION_MAX};
+use kphi::dem::penetration::{
+    RunControl, RunFailure, RunStatus, SceneRun, MAX_PACKING_TRIES, PACKING_FRICTION_MAX,
+};
 use kphi::dem::scene::preset;
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
@@ -41,21 +43,31 @@ fn the_pour_friction_is_searched_until_the_target_is_met() {
         _ => panic!("unexpected status"),
     };
     let tries = &bed.packing_tries;
-    println!("tries: {tries:?}, final ψ_core {}", bed.measurement.psi_core);
+    println!(
+        "tries: {tries:?}, final ψ_core {}",
+        bed.measurement.psi_core
+    );
     assert!(tries.len() <= MAX_PACKING_TRIES);
     assert_eq!(tries[0].0, 0.0, "the dense end first");
     assert_eq!(tries[1].0, PACKING_FRICTION_MAX, "then the loose end");
     assert!(tries[0].1 > tries[1].1, "μ_prep = 0 packs denser");
     assert!((tries.last().unwrap().1 - target).abs() <= TOLERANCE);
     // The immersion adjustment afterwards touches only the top layers.
-    assert!((bed.measurement.psi_core - target).abs() <= 2.0 * TOLERANCE, "final ψ_core {}", bed.measurement.psi_core);
+    assert!(
+        (bed.measurement.psi_core - target).abs() <= 2.0 * TOLERANCE,
+        "final ψ_core {}",
+        bed.measurement.psi_core
+    );
 }
 
 #[test]
 fn an_unreachable_target_states_the_reachable_range() {
     match prepare(0.66) {
         Err(RunFailure::Preparation(message)) => {
-            assert!(message.contains("outside the reachable range ["), "{message}");
+            assert!(
+                message.contains("outside the reachable range ["),
+                "{message}"
+            );
         }
         other => panic!("expected a preparation error, got {:?}", other.map(|_| ())),
     }

@@ -21,10 +21,19 @@ fn an_intruder_start_wrong_by_a_grain_diameter_is_caught() {
     assert!(check_immersion(surface - 0.2 * d, good + d, d).is_err());
     // A bed 0.2 d high plus a start one diameter too deep: caught.
     assert!(check_immersion(surface + 0.2 * d, good - d, d).is_err());
-    assert!(check_immersion(surface, surface - 1.4 * d, d).is_err(), "1.4 d is too shallow");
-    assert!(check_immersion(surface, surface - 3.6 * d, d).is_err(), "3.6 d is too deep");
+    assert!(
+        check_immersion(surface, surface - 1.4 * d, d).is_err(),
+        "1.4 d is too shallow"
+    );
+    assert!(
+        check_immersion(surface, surface - 3.6 * d, d).is_err(),
+        "3.6 d is too deep"
+    );
     let message = check_immersion(surface, surface - 0.5 * d, d).unwrap_err();
-    assert!(message.contains("0.50 grain diameters") && message.contains("allowed 1.5–3.5"), "{message}");
+    assert!(
+        message.contains("0.50 grain diameters") && message.contains("allowed 1.5–3.5"),
+        "{message}"
+    );
 }
 
 #[test]
@@ -32,17 +41,35 @@ fn presets_have_their_documented_sizes() {
     let grains = |name: &str| preset(name).unwrap().estimated_grains();
     assert!(grains("smoke") <= 2000);
     assert!(grains("quick") <= 10_000);
-    assert!((30_000..=45_000).contains(&grains("reduced")), "reduced {}", grains("reduced"));
-    assert!((2_500_000..=3_300_000).contains(&grains("paper-fig2")), "paper-fig2 {}", grains("paper-fig2"));
-    assert!((140_000..=200_000).contains(&grains("paper-experiment")), "paper-experiment {}", grains("paper-experiment"));
+    assert!(
+        (30_000..=45_000).contains(&grains("reduced")),
+        "reduced {}",
+        grains("reduced")
+    );
+    assert!(
+        (2_500_000..=3_300_000).contains(&grains("paper-fig2")),
+        "paper-fig2 {}",
+        grains("paper-fig2")
+    );
+    assert!(
+        (140_000..=200_000).contains(&grains("paper-experiment")),
+        "paper-experiment {}",
+        grains("paper-experiment")
+    );
     for name in PRESET_NAMES {
         let s = preset(name).unwrap();
         assert!(s.dt() > 0.0 && s.penetration_steps() > 0);
     }
     // paper-fig2 exceeds v_c = √(2gd)/10 = 1.40 cm/s at d = 1 mm, as the paper's 2 cm/s does.
     let fig2 = preset("paper-fig2").unwrap();
-    assert!((fig2.critical_speed() - 0.0140).abs() < 1e-4 && fig2.intruder_speed > fig2.critical_speed());
-    assert!(preset("reduced").unwrap().critical_speed() > 0.02, "reduced does not warn");
+    assert!(
+        (fig2.critical_speed() - 0.0140).abs() < 1e-4
+            && fig2.intruder_speed > fig2.critical_speed()
+    );
+    assert!(
+        preset("reduced").unwrap().critical_speed() > 0.02,
+        "reduced does not warn"
+    );
 }
 
 #[test]
@@ -60,11 +87,23 @@ fn paper_fig2_builds_and_runs_a_short_slice() {
         on_checkpoint: None,
         stop_at_preparation_end: false,
     };
-    assert!(matches!(run.run(&mut control).unwrap(), RunStatus::Interrupted));
+    assert!(matches!(
+        run.run(&mut control).unwrap(),
+        RunStatus::Interrupted
+    ));
     assert_eq!(run.phase, Phase::Pour);
-    assert!(run.sim.particles.len() > 10_000, "the first batch is in: {}", run.sim.particles.len());
+    assert!(
+        run.sim.particles.len() > 10_000,
+        "the first batch is in: {}",
+        run.sim.particles.len()
+    );
     assert!(run.grains_target() > 2_500_000);
-    assert!(run.sim.particles.position.iter().all(|p| p.iter().all(|x| x.is_finite())));
+    assert!(run
+        .sim
+        .particles
+        .position
+        .iter()
+        .all(|p| p.iter().all(|x| x.is_finite())));
 }
 
 #[test]
@@ -77,5 +116,7 @@ fn exact_sphere_region_volumes() {
     let half = sphere_volume_in_cylinder([100.0, 0.0, 0.0], r, 100.0, -10.0, 10.0);
     assert!((half / (full / 2.0) - 1.0).abs() < 2e-3, "{half}");
     // Fully inside: exact.
-    assert!((sphere_volume_in_cylinder([0.0, 0.0, 0.0], r, 10.0, -10.0, 10.0) - full).abs() < 1e-12);
+    assert!(
+        (sphere_volume_in_cylinder([0.0, 0.0, 0.0], r, 10.0, -10.0, 10.0) - full).abs() < 1e-12
+    );
 }

@@ -19,9 +19,28 @@ mode = "one-at-a-time"
 "#;
 
 fn query(db: &std::path::Path, sql: &str) -> Vec<String> {
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi")).args(["--db", db.to_str().unwrap(), "query", "--format", "csv", sql]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap().lines().skip(1).map(|s| s.to_string()).collect()
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .args([
+            "--db",
+            db.to_str().unwrap(),
+            "query",
+            "--format",
+            "csv",
+            sql,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|s| s.to_string())
+        .collect()
 }
 
 #[test]
@@ -30,10 +49,25 @@ fn two_speeds_share_one_bed_prepared_once_with_unchanged_results() {
     let file = dir.path().join("shared.toml");
     std::fs::write(&file, SWEEP).unwrap();
     let db = dir.path().join("kphi.sqlite");
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi")).args(["--db", db.to_str().unwrap(), "run", file.to_str().unwrap()]).output().unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .args(["--db", db.to_str().unwrap(), "run", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(query(&db, "SELECT COUNT(*) FROM beds"), ["1"]);
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts JOIN jobs USING (job_key) WHERE kind = 'bed'"), ["1"], "prepared once");
+    assert_eq!(
+        query(
+            &db,
+            "SELECT COUNT(*) FROM attempts JOIN jobs USING (job_key) WHERE kind = 'bed'"
+        ),
+        ["1"],
+        "prepared once"
+    );
     assert_eq!(query(&db, "SELECT COUNT(DISTINCT bed_key), COUNT(*) FROM jobs WHERE kind = 'penetration' AND state = 'done'"), ["1,2"]);
 
     // The 2 cm/s job's FDR equals, bit for bit, a run that prepares its own bed.
@@ -53,12 +87,26 @@ fn two_speeds_share_one_bed_prepared_once_with_unchanged_results() {
         on_checkpoint: None,
         stop_at_preparation_end: false,
     };
-    let Ok(RunStatus::Finished(result)) = run.run(&mut control) else { panic!("run failed") };
-    let stored: Vec<f64> = query(&db, &format!("SELECT force_n FROM fdr_samples WHERE job_key = '{}' ORDER BY sample", baseline.key))
-        .iter()
-        .map(|s| s.parse().unwrap())
-        .collect();
+    let Ok(RunStatus::Finished(result)) = run.run(&mut control) else {
+        panic!("run failed")
+    };
+    let stored: Vec<f64> = query(
+        &db,
+        &format!(
+            "SELECT force_n FROM fdr_samples WHERE job_key = '{}' ORDER BY sample",
+            baseline.key
+        ),
+    )
+    .iter()
+    .map(|s| s.parse().unwrap())
+    .collect();
     let fresh: Vec<f64> = result.fdr.iter().map(|s| s.force).collect();
     assert_eq!(stored.len(), fresh.len());
-    assert!(stored.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()), "shared-bed FDR differs from a fresh run");
+    assert!(
+        stored
+            .iter()
+            .zip(&fresh)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "shared-bed FDR differs from a fresh run"
+    );
 }

@@ -16,12 +16,29 @@ fn every_bad_sweep_fails_with_its_stated_error() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let text = std::fs::read_to_string(&path).unwrap();
-        let expected = text.lines().next().and_then(|l| l.strip_prefix("# error: ")).unwrap_or_else(|| panic!("{} lacks '# error:'", path.display()));
-        let error = sweep::load(&path, ExpandOptions::default()).expect_err(&format!("{} should fail", path.display()));
+        let expected = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# error: "))
+            .unwrap_or_else(|| panic!("{} lacks '# error:'", path.display()));
+        let error = sweep::load(&path, ExpandOptions::default())
+            .expect_err(&format!("{} should fail", path.display()));
         let message = error.to_string();
-        assert!(message.contains(expected.trim()), "{}: expected '{}', got '{}'", path.display(), expected, message);
-        assert!(message.starts_with(&path.display().to_string()), "{message} should name the file");
-        assert!(error.line >= 1 && error.column >= 1, "{message}: line/column");
+        assert!(
+            message.contains(expected.trim()),
+            "{}: expected '{}', got '{}'",
+            path.display(),
+            expected,
+            message
+        );
+        assert!(
+            message.starts_with(&path.display().to_string()),
+            "{message} should name the file"
+        );
+        assert!(
+            error.line >= 1 && error.column >= 1,
+            "{message}: line/column"
+        );
         count += 1;
     }
     assert!(count >= 25, "the corpus has {count} cases");
@@ -35,11 +52,14 @@ fn errors_point_at_the_offending_line_and_column() {
     assert_eq!((e.line, e.column), (4, 7));
     assert_eq!(e.key, "grain.restitution");
     assert_eq!(e.value, "1.5");
-    assert!(e.to_string().starts_with("f.toml:4:7: grain.restitution = 1.5: "));
+    assert!(e
+        .to_string()
+        .starts_with("f.toml:4:7: grain.restitution = 1.5: "));
 }
 
 fn key_with(value: &str) -> String {
-    let text = format!("name = \"x\"\n[base]\npreset = \"reduced\"\ncontainer.diameter = {value}\n");
+    let text =
+        format!("name = \"x\"\n[base]\npreset = \"reduced\"\ncontainer.diameter = {value}\n");
     expand(&text).jobs[0].key.clone()
 }
 
@@ -69,18 +89,32 @@ fn equal_values_in_any_unit_give_one_job_key() {
     let reference = experiment_diameter_key("0.009");
     assert_eq!(experiment_diameter_key("\"9 mm\""), reference);
     assert_eq!(experiment_diameter_key("\"0.9 cm\""), reference);
-    assert_ne!(9.0 * 0.001, 0.009, "the float product really is off by one ulp");
+    assert_ne!(
+        9.0 * 0.001,
+        0.009,
+        "the float product really is off by one ulp"
+    );
     // "1.4 cm/s" ≡ "14 mm/s"
     assert_eq!(speed_key("\"1.4 cm/s\""), speed_key("\"14 mm/s\""));
     assert_eq!(speed_key("\"1.4 cm/s\""), speed_key("0.014"));
     // densities and moduli
-    let d = |v: &str| expand(&format!("name = \"x\"\n[base]\npreset = \"reduced\"\ngrain.density = {v}\n")).jobs[0].key.clone();
+    let d = |v: &str| {
+        expand(&format!(
+            "name = \"x\"\n[base]\npreset = \"reduced\"\ngrain.density = {v}\n"
+        ))
+        .jobs[0]
+            .key
+            .clone()
+    };
     assert_eq!(d("\"2.5 g/cm^3\""), d("\"2500 kg/m^3\""));
     assert_eq!(d("2500"), d("\"2500 kg/m^3\""));
     // a different value gives a different key
     assert_ne!(diameter_key("\"3 mm\""), diameter_key("\"3.1 mm\""));
     // the preset name is not part of the identity: reduced with its own diameter is reduced
-    assert_eq!(diameter_key("\"3 mm\""), expand("name = \"x\"\n[base]\npreset = \"reduced\"\n").jobs[0].key);
+    assert_eq!(
+        diameter_key("\"3 mm\""),
+        expand("name = \"x\"\n[base]\npreset = \"reduced\"\n").jobs[0].key
+    );
 }
 
 #[test]
@@ -113,22 +147,38 @@ mode = "zip"
 "grain.restitution" = [0.5, 0.9]
 "#;
     let s = expand(text);
-    let by_study = |name: &str| s.jobs.iter().filter(|j| j.study == name).collect::<Vec<_>>();
+    let by_study = |name: &str| {
+        s.jobs
+            .iter()
+            .filter(|j| j.study == name)
+            .collect::<Vec<_>>()
+    };
     // one-at-a-time: baseline + 3 values, each with 2 replicas
     assert_eq!(by_study("oat").len(), 8);
     assert_eq!(by_study("grid").len(), 4);
     assert_eq!(by_study("zip").len(), 2);
     let oat = by_study("oat");
-    let seeds: Vec<u64> = oat.iter().map(|j| match j.params["seed"] { Value::Integer(s) => s, _ => 0 }).collect();
+    let seeds: Vec<u64> = oat
+        .iter()
+        .map(|j| match j.params["seed"] {
+            Value::Integer(s) => s,
+            _ => 0,
+        })
+        .collect();
     assert_eq!(seeds[0], 5, "replica 0 keeps the base seed");
     assert_eq!(seeds[1], replica_seed(5, 1));
     assert_ne!(seeds[1], 5);
     // the study's own baseline applies
-    assert!(by_study("grid").iter().all(|j| j.params["grain.diameter"] == Value::Number(0.0035)));
+    assert!(by_study("grid")
+        .iter()
+        .all(|j| j.params["grain.diameter"] == Value::Number(0.0035)));
     // the same point in two studies is one job key (zip (0.3, 0.5) = oat's restitution point? no:
     // zip (0.3, 0.5) also sets μ = 0.3; the grid has a different diameter)
     let zip_first = &by_study("zip")[0];
-    assert_eq!(zip_first.parameter, "friction.grain_grain,grain.restitution");
+    assert_eq!(
+        zip_first.parameter,
+        "friction.grain_grain,grain.restitution"
+    );
     assert_eq!(zip_first.value.as_deref(), Some("0.3,0.5"));
     // the oat baseline equals a plain quick job with seed 5
     let plain = expand("name = \"p\"\n[base]\npreset = \"quick\"\nseed = 5\n");
@@ -142,18 +192,33 @@ mode = "zip"
 fn max_jobs_is_enforced_unless_forced() {
     let text = "name = \"m\"\nmax_jobs = 3\n[base]\npreset = \"quick\"\n[[study]]\n[study.vary]\n\"friction.grain_grain\" = [0.1, 0.2, 0.3, 0.4]\n";
     assert!(parse("m.toml", text, ExpandOptions::default()).is_err());
-    assert_eq!(parse("m.toml", text, ExpandOptions { force: true }).unwrap().jobs.len(), 4);
+    assert_eq!(
+        parse("m.toml", text, ExpandOptions { force: true })
+            .unwrap()
+            .jobs
+            .len(),
+        4
+    );
 }
 
 fn snapshot(s: &sweep::Sweep) -> String {
-    let mut out = format!("campaign {} ({} jobs, {} distinct)\n", s.name, s.jobs.len(), s.unique_job_count());
+    let mut out = format!(
+        "campaign {} ({} jobs, {} distinct)\n",
+        s.name,
+        s.jobs.len(),
+        s.unique_job_count()
+    );
     for j in &s.jobs {
         out.push_str(&format!(
             "{} {} [{}] {}={} replica {}\n",
             j.key,
             j.preset,
             j.study,
-            if j.parameter.is_empty() { "baseline" } else { &j.parameter },
+            if j.parameter.is_empty() {
+                "baseline"
+            } else {
+                &j.parameter
+            },
             j.value.clone().unwrap_or_default(),
             j.replica
         ));
@@ -179,7 +244,8 @@ fn shipped_sweeps_expand_to_their_snapshots() {
             std::fs::create_dir_all(snapshot_path.parent().unwrap()).unwrap();
             std::fs::write(&snapshot_path, &actual).unwrap();
         }
-        let expected = std::fs::read_to_string(&snapshot_path).unwrap_or_else(|_| panic!("missing snapshot {}", snapshot_path.display()));
+        let expected = std::fs::read_to_string(&snapshot_path)
+            .unwrap_or_else(|_| panic!("missing snapshot {}", snapshot_path.display()));
         assert_eq!(actual, expected, "expansion of {} changed", path.display());
         seen += 1;
     }
@@ -193,10 +259,23 @@ fn exact_decimal_parsing() {
     assert_eq!(parse_quantity("1.4 cm", Dimension::Length).unwrap(), 0.014);
     assert_eq!(parse_quantity("2 cm/s", Dimension::Speed).unwrap(), 0.02);
     assert_eq!(parse_quantity("1 MPa", Dimension::Pressure).unwrap(), 1e6);
-    assert_eq!(parse_quantity("2.5e-3 m", Dimension::Length).unwrap(), 0.0025);
-    assert_eq!(parse_quantity("-0.5", Dimension::Dimensionless).unwrap(), -0.5);
+    assert_eq!(
+        parse_quantity("2.5e-3 m", Dimension::Length).unwrap(),
+        0.0025
+    );
+    assert_eq!(
+        parse_quantity("-0.5", Dimension::Dimensionless).unwrap(),
+        -0.5
+    );
     assert!(parse_quantity("3 kg", Dimension::Length).is_err());
-    assert_eq!(Decimal::parse("001.2300").unwrap(), Decimal { negative: false, digits: "123".into(), exponent: -2 });
+    assert_eq!(
+        Decimal::parse("001.2300").unwrap(),
+        Decimal {
+            negative: false,
+            digits: "123".into(),
+            exponent: -2
+        }
+    );
     // every millimetre value from 1 to 199 equals its metre literal exactly
     for mm in 1..200 {
         let from_unit = parse_quantity(&format!("{mm} mm"), Dimension::Length).unwrap();

@@ -46,10 +46,18 @@ pub fn fit_line(x: &[f64], y: &[f64]) -> Option<LineFit> {
     if sxx <= 0.0 {
         return None;
     }
-    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mean_x) * (b - mean_y)).sum();
+    let sxy: f64 = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (a - mean_x) * (b - mean_y))
+        .sum();
     let slope = sxy / sxx;
     let intercept = mean_y - slope * mean_x;
-    let residuals: Vec<f64> = x.iter().zip(y).map(|(a, b)| b - (intercept + slope * a)).collect();
+    let residuals: Vec<f64> = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| b - (intercept + slope * a))
+        .collect();
     let sse: f64 = residuals.iter().map(|r| r * r).sum();
     let sst: f64 = y.iter().map(|b| (b - mean_y).powi(2)).sum();
     let r2 = if sst > 0.0 { 1.0 - sse / sst } else { 1.0 };
@@ -112,7 +120,11 @@ fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f
     }
     let flat = flat * nf / (nf - 2.0) * effective_dof_factor(n, tau);
 
-    let rho_hat = if c0 > 0.0 { autocovariance(residuals, 1) / c0 } else { 0.0 };
+    let rho_hat = if c0 > 0.0 {
+        autocovariance(residuals, 1) / c0
+    } else {
+        0.0
+    };
     let rho = (rho_hat + (1.0 + 4.0 * rho_hat) / nf).clamp(0.0, 0.995);
     let tau_ar = 0.5 * (1.0 + rho) / (1.0 - rho);
     // Σᵢⱼ wᵢ wⱼ ρ^|i−j| in O(n) with forward and backward filters.
@@ -122,10 +134,19 @@ fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f
         forward[i] = weights[i] + if i > 0 { rho * forward[i - 1] } else { 0.0 };
     }
     for i in (0..n).rev() {
-        backward[i] = weights[i] + if i + 1 < n { rho * backward[i + 1] } else { 0.0 };
+        backward[i] = weights[i]
+            + if i + 1 < n {
+                rho * backward[i + 1]
+            } else {
+                0.0
+            };
     }
-    let quadratic: f64 = (0..n).map(|i| weights[i] * (forward[i] + backward[i] - weights[i])).sum();
-    let ar1 = quadratic * c0 * nf / (nf - 2.0) * (1.0 + 2.0 * tau_ar / nf) * effective_dof_factor(n, tau_ar);
+    let quadratic: f64 = (0..n)
+        .map(|i| weights[i] * (forward[i] + backward[i] - weights[i]))
+        .sum();
+    let ar1 = quadratic * c0 * nf / (nf - 2.0)
+        * (1.0 + 2.0 * tau_ar / nf)
+        * effective_dof_factor(n, tau_ar);
     (flat.max(ar1), tau.max(tau_ar))
 }
 
@@ -155,7 +176,8 @@ fn least_squares_sse(rows: &[[f64; 4]], y: &[f64]) -> Option<(f64, [f64; 4])> {
         .iter()
         .zip(y)
         .map(|(r, &t)| {
-            let fit = r[0] * solution[0] + r[1] * solution[1] + r[2] * solution[2] + r[3] * solution[3];
+            let fit =
+                r[0] * solution[0] + r[1] * solution[1] + r[2] * solution[2] + r[3] * solution[3];
             (t - fit).powi(2)
         })
         .sum();
@@ -169,7 +191,9 @@ pub fn detect_regimes(h: &[f64], p: &[f64]) -> Regimes {
         return Regimes::default();
     }
     let h_max = h[n - 1];
-    let candidates: Vec<f64> = (1..60).map(|k| h[0] + (h_max - h[0]) * k as f64 / 60.0).collect();
+    let candidates: Vec<f64> = (1..60)
+        .map(|k| h[0] + (h_max - h[0]) * k as f64 / 60.0)
+        .collect();
     let min_points = 4usize;
     let mut best: Option<(f64, f64, f64, [f64; 4])> = None;
     for (ia, &ha) in candidates.iter().enumerate() {
@@ -186,7 +210,10 @@ pub fn detect_regimes(h: &[f64], p: &[f64]) -> Regimes {
             if left < min_points || middle < min_points || right < (3 * n) / 10 {
                 continue;
             }
-            let rows: Vec<[f64; 4]> = h.iter().map(|&v| [1.0, v, (v - ha).max(0.0), (v - hb).max(0.0)]).collect();
+            let rows: Vec<[f64; 4]> = h
+                .iter()
+                .map(|&v| [1.0, v, (v - ha).max(0.0), (v - hb).max(0.0)])
+                .collect();
             if let Some((sse, coef)) = least_squares_sse(&rows, p) {
                 if best.as_ref().is_none_or(|b| sse < b.0) {
                     best = Some((sse, ha, hb, coef));
@@ -194,9 +221,14 @@ pub fn detect_regimes(h: &[f64], p: &[f64]) -> Regimes {
             }
         }
     }
-    let Some((sse, ha, hb, coef)) = best else { return Regimes::default() };
+    let Some((sse, ha, hb, coef)) = best else {
+        return Regimes::default();
+    };
     // Significance of the two slope changes, with the residuals' correlation time.
-    let rows: Vec<[f64; 4]> = h.iter().map(|&v| [1.0, v, (v - ha).max(0.0), (v - hb).max(0.0)]).collect();
+    let rows: Vec<[f64; 4]> = h
+        .iter()
+        .map(|&v| [1.0, v, (v - ha).max(0.0), (v - hb).max(0.0)])
+        .collect();
     let residuals: Vec<f64> = rows
         .iter()
         .zip(p)
@@ -209,11 +241,16 @@ pub fn detect_regimes(h: &[f64], p: &[f64]) -> Regimes {
         let v = nalgebra::Vector4::new(r[0], r[1], r[2], r[3]);
         ata += v * v.transpose();
     }
-    let Some(inverse) = ata.try_inverse() else { return Regimes::default() };
+    let Some(inverse) = ata.try_inverse() else {
+        return Regimes::default();
+    };
     let z_a = coef[2].abs() / (sigma2 * inverse[(2, 2)]).sqrt();
     let z_b = coef[3].abs() / (sigma2 * inverse[(3, 3)]).sqrt();
     if z_a > 3.0 && z_b > 3.0 {
-        Regimes { h_a: Some(ha), h_b: Some(hb) }
+        Regimes {
+            h_a: Some(ha),
+            h_b: Some(hb),
+        }
     } else {
         Regimes::default()
     }
@@ -236,9 +273,25 @@ pub fn fit_steady_state(h: &[f64], p: &[f64], range: Option<(f64, f64)>) -> Opti
     let h_end = h.last().copied()?;
     let (h_min, h_max) = match range {
         Some(r) => r,
-        None => (regimes.h_b.unwrap_or(FALLBACK_STEADY_START).min(0.7 * h_end), h_end),
+        None => (
+            regimes
+                .h_b
+                .unwrap_or(FALLBACK_STEADY_START)
+                .min(0.7 * h_end),
+            h_end,
+        ),
     };
-    let (x, y): (Vec<f64>, Vec<f64>) = h.iter().zip(p).filter(|(v, _)| **v >= h_min && **v <= h_max).map(|(a, b)| (*a, *b)).unzip();
+    let (x, y): (Vec<f64>, Vec<f64>) = h
+        .iter()
+        .zip(p)
+        .filter(|(v, _)| **v >= h_min && **v <= h_max)
+        .map(|(a, b)| (*a, *b))
+        .unzip();
     let line = fit_line(&x, &y)?;
-    Some(SteadyFit { line, regimes, h_min, h_max })
+    Some(SteadyFit {
+        line,
+        regimes,
+        h_min,
+        h_max,
+    })
 }

@@ -41,7 +41,9 @@ fn log_a(eta: f64, one_minus_eta: f64, phi: f64) -> f64 {
             let e = (theta * t).exp();
             let (sin_t, cos_t) = theta.sin_cos();
             let half = (0.5 * theta).sin();
-            let bracket = sin_b * (eta * e * cos_t - (theta * t).exp_m1() * cos_t + 2.0 * half * half) + one_minus_eta * e * cos_b * sin_t;
+            let bracket = sin_b
+                * (eta * e * cos_t - (theta * t).exp_m1() * cos_t + 2.0 * half * half)
+                + one_minus_eta * e * cos_b * sin_t;
             let numerator = -one_minus_eta * e * (theta + beta).cos();
             numerator / (cos_phi * bracket)
         },
@@ -50,7 +52,8 @@ fn log_a(eta: f64, one_minus_eta: f64, phi: f64) -> f64 {
         TOLERANCE,
     )
     .0;
-    sin_phi * ((1.0 + tan_b * tan_b) * r1.ln() - 2.0 * tan_b * tan_b * r2.ln() - eta.ln() + tan_b * z)
+    sin_phi
+        * ((1.0 + tan_b * tan_b) * r1.ln() - 2.0 * tan_b * tan_b * r2.ln() - eta.ln() + tan_b * z)
 }
 
 /// A(η, φ) (exposed for tests of the η → 0 limit).
@@ -64,8 +67,15 @@ pub fn k_of_phi(phi_rad: f64) -> f64 {
         return 1.0;
     }
     let sin_phi = phi_rad.sin();
-    let prefactor = 2.0 * (1.0 + sin_phi) / (1.0 - sin_phi) * (std::f64::consts::PI * phi_rad.tan()).exp();
-    let integral = tanh_sinh(|eta, one_minus| eta * log_a(eta, one_minus, phi_rad).exp(), 0.0, 1.0, TOLERANCE).0;
+    let prefactor =
+        2.0 * (1.0 + sin_phi) / (1.0 - sin_phi) * (std::f64::consts::PI * phi_rad.tan()).exp();
+    let integral = tanh_sinh(
+        |eta, one_minus| eta * log_a(eta, one_minus, phi_rad).exp(),
+        0.0,
+        1.0,
+        TOLERANCE,
+    )
+    .0;
     prefactor * integral
 }
 
@@ -91,7 +101,10 @@ pub fn phi_of_k_deg(k: f64) -> Result<f64, TheoryError> {
     static K_MAX: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
     let k_max = *K_MAX.get_or_init(|| k_of_phi(max_phi));
     if !(1.0..=k_max).contains(&k) || !k.is_finite() {
-        return Err(TheoryError::KOutOfRange { value: k, max: k_max });
+        return Err(TheoryError::KOutOfRange {
+            value: k,
+            max: k_max,
+        });
     }
     if k == 1.0 {
         return Ok(0.0);
@@ -139,13 +152,22 @@ pub fn phi_of_k_deg(k: f64) -> Result<f64, TheoryError> {
 pub fn phi_of_k_deg_fast(k: f64) -> Result<f64, TheoryError> {
     static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
     let step = 0.05;
-    let table = TABLE.get_or_init(|| (0..=(MAX_PHI_DEG / step).round() as usize).map(|i| k_of_phi((i as f64 * step).to_radians()).ln()).collect());
+    let table = TABLE.get_or_init(|| {
+        (0..=(MAX_PHI_DEG / step).round() as usize)
+            .map(|i| k_of_phi((i as f64 * step).to_radians()).ln())
+            .collect()
+    });
     let target = k.ln();
     let last = *table.last().unwrap();
     if !(k >= 1.0 && target <= last) {
-        return Err(TheoryError::KOutOfRange { value: k, max: last.exp() });
+        return Err(TheoryError::KOutOfRange {
+            value: k,
+            max: last.exp(),
+        });
     }
-    let i = table.partition_point(|&v| v < target).clamp(1, table.len() - 1);
+    let i = table
+        .partition_point(|&v| v < target)
+        .clamp(1, table.len() - 1);
     let (a, b) = (table[i - 1], table[i]);
     Ok(((i - 1) as f64 + (target - a) / (b - a)) * step)
 }

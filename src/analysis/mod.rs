@@ -3,5 +3,5 @@
 
 pub mod fdr_fit;
 pub mod malt;
-pub mod unified_fit;
 pub mod quadrature;
+pub mod unified_fit;

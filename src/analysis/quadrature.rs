@@ -9,7 +9,12 @@
 /// ∫ₐᵇ f dx with `f(distance_from_a, distance_from_b)`, refined level by level until two
 /// successive estimates agree to `relative_tolerance` (or the level limit is reached).
 /// Returns (integral, estimated relative error).
-pub fn tanh_sinh<F: Fn(f64, f64) -> f64>(f: F, a: f64, b: f64, relative_tolerance: f64) -> (f64, f64) {
+pub fn tanh_sinh<F: Fn(f64, f64) -> f64>(
+    f: F,
+    a: f64,
+    b: f64,
+    relative_tolerance: f64,
+) -> (f64, f64) {
     let width = b - a;
     let half_pi = std::f64::consts::FRAC_PI_2;
     // Beyond |t| = 6.56 the weights underflow; nodes closer than the smallest normal are skipped.

@@ -43,11 +43,16 @@ pub struct UnifiedParams {
 impl UnifiedParams {
     fn f(&self, h: f64) -> f64 {
         if self.clamped && h < self.h_a {
-            return if self.reading == Reading::PlusK { self.k } else { 0.0 };
+            return if self.reading == Reading::PlusK {
+                self.k
+            } else {
+                0.0
+            };
         }
         let width = self.h_b - self.h_a;
         let x = (h - self.h_a) / width;
-        let core = 2.0 * self.k * self.h_ss * (h - self.h_a) * (-x * x).exp() / (3.0 * width * width);
+        let core =
+            2.0 * self.k * self.h_ss * (h - self.h_a) * (-x * x).exp() / (3.0 * width * width);
         match self.reading {
             Reading::Printed => core,
             Reading::PlusK => core + self.k,
@@ -56,7 +61,9 @@ impl UnifiedParams {
 
     /// dp̃/dh̃ (eq 16).
     pub fn slope(&self, h: f64) -> f64 {
-        let g = |a: f64, b: f64, h0: f64| 0.5 * (b + a) + 0.5 * (b - a) * ((h - h0) / self.delta).tanh();
+        let g = |a: f64, b: f64, h0: f64| {
+            0.5 * (b + a) + 0.5 * (b - a) * ((h - h0) / self.delta).tanh()
+        };
         let f = self.f(h);
         if h < 0.5 * (self.h_a + self.h_b) {
             g(self.k_a, f, self.h_a)
@@ -97,7 +104,15 @@ fn integrate(model: &UnifiedParams, a: f64, b: f64) -> f64 {
     }
     let pieces = ((b - a) / 0.01).ceil().max(1.0) as usize;
     let width = (b - a) / pieces as f64;
-    (0..pieces).map(|k| gauss_legendre_24(|x| model.slope(x), a + k as f64 * width, a + (k + 1) as f64 * width)).sum()
+    (0..pieces)
+        .map(|k| {
+            gauss_legendre_24(
+                |x| model.slope(x),
+                a + k as f64 * width,
+                a + (k + 1) as f64 * width,
+            )
+        })
+        .sum()
 }
 
 /// Result of a unified fit.
@@ -125,7 +140,13 @@ fn h_ss_of_phi_deg(phi_deg: f64) -> f64 {
 
 /// Fits (h̃_A, h̃_B, K_A, Δ, p̃_start[, K]) by Levenberg–Marquardt with a finite-difference
 /// Jacobian, starting from `start`.
-pub fn fit_unified(h: &[f64], p: &[f64], reading: Reading, tie: Tie, start: UnifiedParams) -> Option<UnifiedFit> {
+pub fn fit_unified(
+    h: &[f64],
+    p: &[f64],
+    reading: Reading,
+    tie: Tie,
+    start: UnifiedParams,
+) -> Option<UnifiedFit> {
     let n = h.len();
     if n < 10 {
         return None;
@@ -148,8 +169,23 @@ pub fn fit_unified(h: &[f64], p: &[f64], reading: Reading, tie: Tie, start: Unif
     let build = |x: &[f64]| -> Option<UnifiedParams> {
         let k = k_fixed.unwrap_or_else(|| x[5]);
         let h_ss = h_ss_now.get();
-        let params = UnifiedParams { h_a: x[0], h_b: x[1], k_a: x[2], delta: x[3], p_start: x[4], k, h_ss, reading, clamped: false };
-        (params.h_a > 0.0 && params.h_b > params.h_a + 1e-3 && params.h_b < h_max && params.delta > 1e-4 && params.delta < 0.5).then_some(params)
+        let params = UnifiedParams {
+            h_a: x[0],
+            h_b: x[1],
+            k_a: x[2],
+            delta: x[3],
+            p_start: x[4],
+            k,
+            h_ss,
+            reading,
+            clamped: false,
+        };
+        (params.h_a > 0.0
+            && params.h_b > params.h_a + 1e-3
+            && params.h_b < h_max
+            && params.delta > 1e-4
+            && params.delta < 0.5)
+            .then_some(params)
     };
     let residuals = |x: &[f64]| -> Option<Vec<f64>> {
         let model = build(x)?;
@@ -209,7 +245,10 @@ pub fn fit_unified(h: &[f64], p: &[f64], reading: Reading, tie: Tie, start: Unif
             for d in 0..m {
                 a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
             }
-            let Some(delta) = a.lu().solve(&jtr) else { lambda *= 10.0; continue };
+            let Some(delta) = a.lu().solve(&jtr) else {
+                lambda *= 10.0;
+                continue;
+            };
             let candidate: Vec<f64> = x.iter().zip(delta.iter()).map(|(a, b)| a + b).collect();
             if let Some(rc) = residuals(&candidate) {
                 let c = sse(&rc);
@@ -232,5 +271,10 @@ pub fn fit_unified(h: &[f64], p: &[f64], reading: Reading, tie: Tie, start: Unif
     let params = build(&x)?;
     let mean = p.iter().sum::<f64>() / n as f64;
     let sst: f64 = p.iter().map(|v| (v - mean).powi(2)).sum();
-    Some(UnifiedFit { params, rms_residual: (cost / n as f64).sqrt(), r2: 1.0 - cost / sst.max(1e-300), iterations })
+    Some(UnifiedFit {
+        params,
+        rms_residual: (cost / n as f64).sqrt(),
+        r2: 1.0 - cost / sst.max(1e-300),
+        iterations,
+    })
 }

@@ -5,7 +5,10 @@
 //! of a size pays for settling. The last line is `particle_steps_per_s=<value>`.
 
 use crate::dem::checkpoint::{self, StateReader, StateWriter};
-use crate::dem::{ContactParams, GrainMaterial, NumericsParams, RollingModel, Simulation, SurfaceFriction, Wall, WallMaterial, WallShape};
+use crate::dem::{
+    ContactParams, GrainMaterial, NumericsParams, RollingModel, Simulation, SurfaceFriction, Wall,
+    WallMaterial, WallShape,
+};
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -15,10 +18,24 @@ pub const BENCH_DT: f64 = 5.0e-5;
 
 fn contact(rolling: RollingModel) -> ContactParams {
     ContactParams {
-        material: GrainMaterial { density: 2500.0, shear_modulus: 1.0e6, poisson_ratio: 0.3, restitution: 0.8 },
-        grain_grain: SurfaceFriction { sliding: 0.5, rolling: 0.01 },
-        grain_intruder: SurfaceFriction { sliding: 0.3, rolling: 0.01 },
-        grain_wall: SurfaceFriction { sliding: 0.3, rolling: 0.01 },
+        material: GrainMaterial {
+            density: 2500.0,
+            shear_modulus: 1.0e6,
+            poisson_ratio: 0.3,
+            restitution: 0.8,
+        },
+        grain_grain: SurfaceFriction {
+            sliding: 0.5,
+            rolling: 0.01,
+        },
+        grain_intruder: SurfaceFriction {
+            sliding: 0.3,
+            rolling: 0.01,
+        },
+        grain_wall: SurfaceFriction {
+            sliding: 0.3,
+            rolling: 0.01,
+        },
         rolling_model: rolling,
     }
 }
@@ -41,10 +58,27 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
     }
     let d = BENCH_DIAMETER;
     let diameter = bench_container_diameter(grains);
-    let numerics = NumericsParams { dt: BENCH_DT, skin: 0.15 * d, gravity: [0.0, 0.0, -9.81], max_overlap_fraction: 0.3, max_speed: 50.0, spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS };
+    let numerics = NumericsParams {
+        dt: BENCH_DT,
+        skin: 0.15 * d,
+        gravity: [0.0, 0.0, -9.81],
+        max_overlap_fraction: 0.3,
+        max_speed: 50.0,
+        spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
+    };
     let mut sim = Simulation::new(contact(RollingModel::OwnSpin), numerics);
-    sim.add_wall(Wall::plane([0.0; 3], [0.0, 0.0, 1.0], WallMaterial::Container));
-    sim.add_wall(Wall { shape: WallShape::CylinderInner { axis_xy: [0.0, 0.0], radius: 0.5 * diameter }, material: WallMaterial::Container });
+    sim.add_wall(Wall::plane(
+        [0.0; 3],
+        [0.0, 0.0, 1.0],
+        WallMaterial::Container,
+    ));
+    sim.add_wall(Wall {
+        shape: WallShape::CylinderInner {
+            axis_xy: [0.0, 0.0],
+            radius: 0.5 * diameter,
+        },
+        material: WallMaterial::Container,
+    });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let spacing = 1.1 * d;
     let reach = 0.5 * diameter - 0.6 * d;
@@ -65,7 +99,8 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
     // Settle: at least 0.3 s, then until the kinetic energy is 1e-6 of its peak (cap 1.5 s).
     let mut peak = 0.0f64;
     for step in 0..(1.5 / BENCH_DT) as u64 {
-        sim.step().map_err(|e| anyhow::anyhow!("settling the bench bed: {e}"))?;
+        sim.step()
+            .map_err(|e| anyhow::anyhow!("settling the bench bed: {e}"))?;
         if step % 100 == 0 {
             let k = sim.particles.kinetic_energy();
             peak = peak.max(k);
@@ -85,28 +120,66 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
 fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()> {
     use std::fmt::Write;
     let diameter = bench_container_diameter(sim.particles.len());
-    let top = sim.particles.position.iter().map(|p| p[2]).fold(0.0, f64::max) + 10.0 * BENCH_DIAMETER;
+    let top = sim
+        .particles
+        .position
+        .iter()
+        .map(|p| p[2])
+        .fold(0.0, f64::max)
+        + 10.0 * BENCH_DIAMETER;
     let mut out = String::new();
-    writeln!(out, "kphi bench bed: {} grains, d = {BENCH_DIAMETER} m, container diameter {diameter} m\n", sim.particles.len())?;
+    writeln!(
+        out,
+        "kphi bench bed: {} grains, d = {BENCH_DIAMETER} m, container diameter {diameter} m\n",
+        sim.particles.len()
+    )?;
     writeln!(out, "{} atoms\n1 atom types\n", sim.particles.len())?;
     let half = 0.5 * diameter + BENCH_DIAMETER;
-    writeln!(out, "{} {} xlo xhi\n{} {} ylo yhi\n{} {} zlo zhi\n", -half, half, -half, half, -BENCH_DIAMETER, top)?;
+    writeln!(
+        out,
+        "{} {} xlo xhi\n{} {} ylo yhi\n{} {} zlo zhi\n",
+        -half, half, -half, half, -BENCH_DIAMETER, top
+    )?;
     writeln!(out, "Atoms\n")?;
     for i in 0..sim.particles.len() {
         let p = sim.particles.position[i];
-        writeln!(out, "{} 1 {} 2500 {:.17e} {:.17e} {:.17e}", i + 1, 2.0 * sim.particles.radius[i], p[0], p[1], p[2])?;
+        writeln!(
+            out,
+            "{} 1 {} 2500 {:.17e} {:.17e} {:.17e}",
+            i + 1,
+            2.0 * sim.particles.radius[i],
+            p[0],
+            p[1],
+            p[2]
+        )?;
     }
     writeln!(out, "\nVelocities\n")?;
     for i in 0..sim.particles.len() {
         let v = sim.particles.velocity[i];
         let w = sim.particles.angular_velocity[i];
-        writeln!(out, "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", i + 1, v[0], v[1], v[2], w[0], w[1], w[2])?;
+        writeln!(
+            out,
+            "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
+            i + 1,
+            v[0],
+            v[1],
+            v[2],
+            w[0],
+            w[1],
+            w[2]
+        )?;
     }
     std::fs::write(path, out)?;
     Ok(())
 }
 
-pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str, export: Option<&std::path::Path>) -> anyhow::Result<i32> {
+pub fn run(
+    grains: usize,
+    steps: u64,
+    threads: usize,
+    rolling: &str,
+    export: Option<&std::path::Path>,
+) -> anyhow::Result<i32> {
     let model = match rolling {
         "own-spin" => RollingModel::OwnSpin,
         "relative-cdt" => RollingModel::RelativeCdt,
@@ -125,12 +198,19 @@ pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str, export: Opt
     println!(
         "settled bed: container Ø{:.1} mm, {} ({:.1} s)",
         bench_container_diameter(grains) * 1e3,
-        if cached { "from cache" } else { "prepared and cached" },
+        if cached {
+            "from cache"
+        } else {
+            "prepared and cached"
+        },
         build.elapsed().as_secs_f64()
     );
     if let Some(path) = export {
         export_lammps(&sim, path)?;
-        println!("bed written to {} (LIGGGHTS atom_style granular data file)", path.display());
+        println!(
+            "bed written to {} (LIGGGHTS atom_style granular data file)",
+            path.display()
+        );
     }
     sim.set_threads(threads);
     // Warm-up: fill the caches and the neighbour list.
@@ -145,10 +225,25 @@ pub fn run(grains: usize, steps: u64, threads: usize, rolling: &str, export: Opt
     let seconds = start.elapsed().as_secs_f64();
     let n = sim.particles.len();
     println!("wall_seconds={seconds:.3}");
-    println!("contacts_per_grain={:.2}", sim.diagnostics.contacts_last_step as f64 / n as f64);
-    println!("neighbour_pairs_per_grain={:.2}", sim.neighbours.len() as f64 / n as f64);
-    println!("neighbour_rebuilds={}", sim.neighbours.builds - builds_before);
-    println!("memory_per_grain_bytes={:.0}", sim.memory_bytes() as f64 / n as f64);
-    println!("particle_steps_per_s={:.0}", n as f64 * steps as f64 / seconds);
+    println!(
+        "contacts_per_grain={:.2}",
+        sim.diagnostics.contacts_last_step as f64 / n as f64
+    );
+    println!(
+        "neighbour_pairs_per_grain={:.2}",
+        sim.neighbours.len() as f64 / n as f64
+    );
+    println!(
+        "neighbour_rebuilds={}",
+        sim.neighbours.builds - builds_before
+    );
+    println!(
+        "memory_per_grain_bytes={:.0}",
+        sim.memory_bytes() as f64 / n as f64
+    );
+    println!(
+        "particle_steps_per_s={:.0}",
+        n as f64 * steps as f64 / seconds
+    );
     Ok(0)
 }

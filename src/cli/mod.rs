@@ -16,7 +16,11 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 #[derive(Parser)]
-#[command(name = "kphi", version, about = "DEM penetration sweeps (Feng, Blumenfeld & Liu 2019) on an embedded kernel, kept in SQLite")]
+#[command(
+    name = "kphi",
+    version,
+    about = "DEM penetration sweeps (Feng, Blumenfeld & Liu 2019) on an embedded kernel, kept in SQLite"
+)]
 struct Cli {
     /// The job database.
     #[arg(long, global = true, default_value = "kphi.sqlite")]
@@ -171,9 +175,15 @@ struct UsageError(String);
 
 fn parse_bytes(text: &str) -> Result<i64, UsageError> {
     let t = text.trim();
-    let split = t.find(|c: char| !c.is_ascii_digit() && c != '.').unwrap_or(t.len());
+    let split = t
+        .find(|c: char| !c.is_ascii_digit() && c != '.')
+        .unwrap_or(t.len());
     let (number, unit) = t.split_at(split);
-    let value: f64 = number.parse().map_err(|_| UsageError(format!("--max-memory {text}: expected a size such as 8GiB or 500MB")))?;
+    let value: f64 = number.parse().map_err(|_| {
+        UsageError(format!(
+            "--max-memory {text}: expected a size such as 8GiB or 500MB"
+        ))
+    })?;
     let factor = match unit.trim() {
         "" | "B" => 1.0,
         "KB" | "kB" => 1e3,
@@ -182,7 +192,11 @@ fn parse_bytes(text: &str) -> Result<i64, UsageError> {
         "KiB" => 1024.0,
         "MiB" => 1024.0 * 1024.0,
         "GiB" => 1024.0 * 1024.0 * 1024.0,
-        other => return Err(UsageError(format!("--max-memory {text}: unknown unit '{other}' (use B, MB, GB, MiB, GiB)"))),
+        other => {
+            return Err(UsageError(format!(
+                "--max-memory {text}: unknown unit '{other}' (use B, MB, GB, MiB, GiB)"
+            )))
+        }
     };
     Ok((value * factor) as i64)
 }
@@ -210,7 +224,10 @@ fn open_db(path: &Path) -> anyhow::Result<Db> {
 }
 
 fn checkpoint_dir(db: &Path) -> PathBuf {
-    let stem = db.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "kphi".into());
+    let stem = db
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "kphi".into());
     db.with_file_name(format!("{stem}-checkpoints"))
 }
 
@@ -229,7 +246,12 @@ fn load_sweep(file: &Path, force: bool) -> Result<sweep::Sweep, UsageError> {
     sweep::load(file, ExpandOptions { force }).map_err(|e| UsageError(e.to_string()))
 }
 
-fn submit(db_path: &Path, file: &Path, force: bool, dry_run: bool) -> anyhow::Result<Result<sweep::Sweep, UsageError>> {
+fn submit(
+    db_path: &Path,
+    file: &Path,
+    force: bool,
+    dry_run: bool,
+) -> anyhow::Result<Result<sweep::Sweep, UsageError>> {
     let sweep = match load_sweep(file, force) {
         Ok(s) => s,
         Err(e) => return Ok(Err(e)),
@@ -238,7 +260,12 @@ fn submit(db_path: &Path, file: &Path, force: bool, dry_run: bool) -> anyhow::Re
         eprintln!("warning: {w}");
     }
     if dry_run {
-        println!("{}: {} jobs ({} distinct); nothing written", sweep.name, sweep.jobs.len(), sweep.unique_job_count());
+        println!(
+            "{}: {} jobs ({} distinct); nothing written",
+            sweep.name,
+            sweep.jobs.len(),
+            sweep.unique_job_count()
+        );
         return Ok(Ok(sweep));
     }
     let mut db = open_db(db_path)?;
@@ -259,7 +286,11 @@ fn submit(db_path: &Path, file: &Path, force: bool, dry_run: bool) -> anyhow::Re
 fn dispatch(cli: Cli) -> anyhow::Result<i32> {
     let db_path = cli.db.clone();
     match cli.command {
-        Command::Submit { file, force, dry_run } => match submit(&db_path, &file, force, dry_run)? {
+        Command::Submit {
+            file,
+            force,
+            dry_run,
+        } => match submit(&db_path, &file, force, dry_run)? {
             Ok(_) => Ok(0),
             Err(UsageError(m)) => {
                 eprintln!("error: {m}");
@@ -306,7 +337,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             println!("cancelled {n} job(s); running ones stop at their next heartbeat");
             Ok(0)
         }
-        Command::Retry { failed, cancelled, campaign } => {
+        Command::Retry {
+            failed,
+            cancelled,
+            campaign,
+        } => {
             if !failed && !cancelled {
                 eprintln!("error: retry needs --failed and/or --cancelled");
                 return Ok(2);
@@ -345,7 +380,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                     Ok(0)
                 }
                 _ => {
-                    eprintln!("error: '{job}' is ambiguous: {}", found.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", "));
+                    eprintln!(
+                        "error: '{job}' is ambiguous: {}",
+                        found
+                            .iter()
+                            .map(|f| f.0.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    );
                     Ok(2)
                 }
             }
@@ -353,7 +395,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         Command::Theory { what } => theory(what),
         Command::Analyse { campaign } => analyse(&db_path, campaign.as_deref()),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
-        Command::Bench { grains, steps, threads, rolling, export_lammps } => bench::run(grains, steps, threads, &rolling, export_lammps.as_deref()),
+        Command::Bench {
+            grains,
+            steps,
+            threads,
+            rolling,
+            export_lammps,
+        } => bench::run(grains, steps, threads, &rolling, export_lammps.as_deref()),
     }
 }
 
@@ -363,7 +411,12 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
     let mut targets = Vec::new();
     for text in depths.split(',') {
         let t = text.trim();
-        let value = if t.chars().any(|c| c.is_alphabetic()) { parse_quantity(t, Dimension::Length) } else { t.parse::<f64>().map_err(|e| sweep::units::QuantityError(e.to_string())) };
+        let value = if t.chars().any(|c| c.is_alphabetic()) {
+            parse_quantity(t, Dimension::Length)
+        } else {
+            t.parse::<f64>()
+                .map_err(|e| sweep::units::QuantityError(e.to_string()))
+        };
         match value {
             Ok(v) if v >= 0.0 => targets.push(v),
             _ => {
@@ -390,7 +443,11 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
     let scene = sweep::params::scene_from_params(&params);
     if let Some(&deepest) = targets.last() {
         if deepest > scene.target_depth {
-            eprintln!("error: --depths: {} mm is deeper than the job's target depth {} mm", deepest * 1e3, scene.target_depth * 1e3);
+            eprintln!(
+                "error: --depths: {} mm is deeper than the job's target depth {} mm",
+                deepest * 1e3,
+                scene.target_depth * 1e3
+            );
             return Ok(2);
         }
     }
@@ -407,12 +464,17 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
     };
     std::fs::create_dir_all(out)?;
     let cancel = std::sync::atomic::AtomicBool::new(false);
-    let threads = std::sync::atomic::AtomicUsize::new(std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let threads = std::sync::atomic::AtomicUsize::new(
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+    );
     let mut progress = |_: &crate::dem::penetration::Progress| {};
     for target in targets {
         // Step until the intruder has reached the depth (preparation first if needed).
         loop {
-            let reached = run.phase == crate::dem::penetration::Phase::Penetrate && run.depth() >= target - 1e-12;
+            let reached = run.phase == crate::dem::penetration::Phase::Penetrate
+                && run.depth() >= target - 1e-12;
             if reached {
                 break;
             }
@@ -431,9 +493,18 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
         }
         let tag = format!("{}-{:.3}mm", &key[..12], run.depth() * 1e3);
         let grains = out.join(format!("{tag}-grains.vtk"));
-        crate::vtk::write_grains(&grains, &run.sim, &format!("kphi job {key} grains at depth {:.3} mm", run.depth() * 1e3))?;
+        crate::vtk::write_grains(
+            &grains,
+            &run.sim,
+            &format!("kphi job {key} grains at depth {:.3} mm", run.depth() * 1e3),
+        )?;
         if let Some(intruder) = &run.sim.intruder {
-            crate::vtk::write_intruder(&out.join(format!("{tag}-intruder.vtk")), intruder, 48, &format!("kphi job {key} intruder"))?;
+            crate::vtk::write_intruder(
+                &out.join(format!("{tag}-intruder.vtk")),
+                intruder,
+                48,
+                &format!("kphi job {key} intruder"),
+            )?;
         }
         println!("{}", grains.display());
     }
@@ -443,13 +514,21 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
 fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
     let mut db = open_db(db_path)?;
     let curves = db.finished_curves(campaign)?;
-    println!("{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}", "job", "method", "K_phi", "h_A", "h_B", "rms residual", "R^2");
+    println!(
+        "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}",
+        "job", "method", "K_phi", "h_A", "h_B", "rms residual", "R^2"
+    );
     for (key, h, p) in curves {
         let linear = crate::analysis::fdr_fit::fit_steady_state(&h, &p, None);
         let mut rows = Vec::new();
         if let Some(fit) = &linear {
-            let old = db.query(&format!("SELECT psi_used FROM fits WHERE job_key = '{key}' AND method = 'auto'"))?;
-            let psi = old.rows.first().and_then(|r| match r[0] { rusqlite::types::Value::Real(x) => Some(x), _ => None });
+            let old = db.query(&format!(
+                "SELECT psi_used FROM fits WHERE job_key = '{key}' AND method = 'auto'"
+            ))?;
+            let psi = old.rows.first().and_then(|r| match r[0] {
+                rusqlite::types::Value::Real(x) => Some(x),
+                _ => None,
+            });
             rows.push(crate::db::FitRow {
                 method: "auto".into(),
                 k_phi: Some(fit.line.slope),
@@ -466,10 +545,23 @@ fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
                 ..Default::default()
             });
         }
-        rows.extend(crate::pipeline::unified_fits(&h, &p, linear.as_ref().map(|f| f.line.slope)));
+        rows.extend(crate::pipeline::unified_fits(
+            &h,
+            &p,
+            linear.as_ref().map(|f| f.line.slope),
+        ));
         for row in rows {
             let fmt = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
-            println!("{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}", &key[..12], row.method.replace("unified-", "u-"), fmt(row.k_phi), fmt(row.h_a), fmt(row.h_b), fmt(row.rms_residual), fmt(row.r2));
+            println!(
+                "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}",
+                &key[..12],
+                row.method.replace("unified-", "u-"),
+                fmt(row.k_phi),
+                fmt(row.h_a),
+                fmt(row.h_b),
+                fmt(row.rms_residual),
+                fmt(row.r2)
+            );
             db.store_fit(&key, &row)?;
         }
     }
@@ -503,13 +595,19 @@ fn theory(what: TheoryCommand) -> anyhow::Result<i32> {
         },
         TheoryCommand::Curve { step_deg } => {
             if !(step_deg > 0.0 && step_deg <= malt::MAX_PHI_DEG) {
-                eprintln!("error: --step-deg {step_deg}: must be in (0, {}]", malt::MAX_PHI_DEG);
+                eprintln!(
+                    "error: --step-deg {step_deg}: must be in (0, {}]",
+                    malt::MAX_PHI_DEG
+                );
                 return Ok(2);
             }
             println!("phi_deg,k_phi");
             let mut phi = 0.0;
             while phi <= malt::MAX_PHI_DEG + 1e-9 {
-                println!("{phi},{:.12}", malt::k_of_phi_deg(phi.min(malt::MAX_PHI_DEG))?);
+                println!(
+                    "{phi},{:.12}",
+                    malt::k_of_phi_deg(phi.min(malt::MAX_PHI_DEG))?
+                );
                 phi += step_deg;
             }
             Ok(0)
@@ -521,10 +619,16 @@ fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
     let db = Db::open_read_only(db_path)?;
     let rows = db.status(campaign)?;
     if rows.is_empty() {
-        println!("no campaigns{}", campaign.map(|c| format!(" named {c}")).unwrap_or_default());
+        println!(
+            "no campaigns{}",
+            campaign.map(|c| format!(" named {c}")).unwrap_or_default()
+        );
         return Ok(0);
     }
-    println!("{:<24} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>12}", "campaign", "queued", "running", "done", "failed", "cancelled", "spent", "remaining");
+    println!(
+        "{:<24} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>12}",
+        "campaign", "queued", "running", "done", "failed", "cancelled", "spent", "remaining"
+    );
     for s in &rows {
         let remaining = match s.throughput {
             Some(rate) if rate > 0.0 => progress::format_seconds(s.remaining_cost / rate),
@@ -546,7 +650,13 @@ fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
     if !failed.is_empty() {
         println!("\nfailed jobs:");
         for f in failed.iter().take(50) {
-            println!("  {} ({}, {} attempts): {}", &f.job_key[..12.min(f.job_key.len())], f.campaign, f.attempts, f.error);
+            println!(
+                "  {} ({}, {} attempts): {}",
+                &f.job_key[..12.min(f.job_key.len())],
+                f.campaign,
+                f.attempts,
+                f.error
+            );
         }
         if failed.len() > 50 {
             println!("  … and {} more (kphi query \"SELECT job_key, last_error FROM jobs WHERE state = 'failed'\")", failed.len() - 50);
@@ -558,22 +668,46 @@ fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
 fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow::Result<i32> {
     let db = Db::open_read_only(db_path)?;
     std::fs::create_dir_all(out)?;
-    let filter = campaign.map(|c| format!("WHERE job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = '{}')", c.replace('\'', "''"))).unwrap_or_default();
+    let filter = campaign
+        .map(|c| {
+            format!(
+                "WHERE job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = '{}')",
+                c.replace('\'', "''")
+            )
+        })
+        .unwrap_or_default();
     let curves = db.query(&format!("SELECT job_key, sample, depth_m, force_n, h, p, force_bottom_n, force_side_n, force_rim_n, force_lateral_n FROM fdr_samples {filter} ORDER BY job_key, sample"))?;
-    std::fs::write(out.join("fdr_samples.csv"), table::render(&curves, Format::Csv))?;
-    let fits = db.query(&format!("SELECT * FROM fits {filter} ORDER BY job_key, method"))?;
+    std::fs::write(
+        out.join("fdr_samples.csv"),
+        table::render(&curves, Format::Csv),
+    )?;
+    let fits = db.query(&format!(
+        "SELECT * FROM fits {filter} ORDER BY job_key, method"
+    ))?;
     std::fs::write(out.join("fits.csv"), table::render(&fits, Format::Csv))?;
     let links = db.query(&format!(
         "SELECT campaign, job_key, study, parameter, value, replica FROM campaign_jobs {} ORDER BY campaign, study, job_key",
         campaign.map(|c| format!("WHERE campaign = '{}'", c.replace('\'', "''"))).unwrap_or_default()
     ))?;
-    std::fs::write(out.join("campaign_jobs.csv"), table::render(&links, Format::Csv))?;
+    std::fs::write(
+        out.join("campaign_jobs.csv"),
+        table::render(&links, Format::Csv),
+    )?;
     let results = db.query(&format!(
         "SELECT j.params_json, r.* FROM results r JOIN jobs j USING (job_key) {} ORDER BY r.job_key",
         filter.replace("WHERE job_key", "WHERE r.job_key")
     ))?;
-    std::fs::write(out.join("results.csv"), table::render(&results, Format::Csv))?;
-    println!("wrote {} FDR samples, {} fits, {} job results to {}", curves.rows.len(), fits.rows.len(), results.rows.len(), out.display());
+    std::fs::write(
+        out.join("results.csv"),
+        table::render(&results, Format::Csv),
+    )?;
+    println!(
+        "wrote {} FDR samples, {} fits, {} job results to {}",
+        curves.rows.len(),
+        fits.rows.len(),
+        results.rows.len(),
+        out.display()
+    );
     Ok(0)
 }
 
@@ -613,22 +747,38 @@ fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
     options.campaign = args.campaign.clone();
     std::fs::create_dir_all(&options.checkpoint_dir)?;
     std::fs::create_dir_all(&options.bed_dir)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .worker_threads(2)
+        .build()?;
     let db = Arc::new(Mutex::new(db));
     let (sender, receiver) = tokio::sync::mpsc::unbounded_channel();
-    let scheduler = Scheduler::new(db.clone(), Arc::new(DemExecutor::default()), Arc::new(DatabaseClock), options, sender);
+    let scheduler = Scheduler::new(
+        db.clone(),
+        Arc::new(DemExecutor::default()),
+        Arc::new(DatabaseClock),
+        options,
+        sender,
+    );
     let shutdown = scheduler.shutdown_flag();
     let todo: i64 = total.iter().map(|s| s.queued + s.running).sum();
     let done_before: i64 = total.iter().map(|s| s.done).sum();
     let remaining_cost: f64 = total.iter().map(|s| s.remaining_cost).sum();
     let summary = runtime.block_on(async move {
-        let display = tokio::spawn(progress::display(receiver, todo, done_before, remaining_cost));
+        let display = tokio::spawn(progress::display(
+            receiver,
+            todo,
+            done_before,
+            remaining_cost,
+        ));
         let flag = shutdown.clone();
         tokio::spawn(async move {
             let ctrl_c = tokio::signal::ctrl_c();
             #[cfg(unix)]
             {
-                let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+                let mut term =
+                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                        .expect("SIGTERM handler");
                 tokio::select! {
                     _ = ctrl_c => {}
                     _ = term.recv() => {}

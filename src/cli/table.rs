@@ -26,10 +26,22 @@ pub(super) fn render(result: &QueryResult, format: Format) -> String {
     let mut out = String::new();
     match format {
         Format::Csv => {
-            out.push_str(&result.columns.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(","));
+            out.push_str(
+                &result
+                    .columns
+                    .iter()
+                    .map(|c| csv_field(c))
+                    .collect::<Vec<_>>()
+                    .join(","),
+            );
             out.push('\n');
             for row in &result.rows {
-                out.push_str(&row.iter().map(|v| csv_field(&cell(v))).collect::<Vec<_>>().join(","));
+                out.push_str(
+                    &row.iter()
+                        .map(|v| csv_field(&cell(v)))
+                        .collect::<Vec<_>>()
+                        .join(","),
+                );
                 out.push('\n');
             }
         }
@@ -56,7 +68,11 @@ pub(super) fn render(result: &QueryResult, format: Format) -> String {
             out.push('\n');
         }
         Format::Table => {
-            let cells: Vec<Vec<String>> = result.rows.iter().map(|r| r.iter().map(cell).collect()).collect();
+            let cells: Vec<Vec<String>> = result
+                .rows
+                .iter()
+                .map(|r| r.iter().map(cell).collect())
+                .collect();
             let mut widths: Vec<usize> = result.columns.iter().map(|c| c.chars().count()).collect();
             for row in &cells {
                 for (i, c) in row.iter().enumerate() {
@@ -78,13 +94,23 @@ pub(super) fn render(result: &QueryResult, format: Format) -> String {
             };
             out.push_str(&line(&result.columns));
             out.push('\n');
-            out.push_str(&widths.iter().map(|w| "-".repeat(*w)).collect::<Vec<_>>().join("  "));
+            out.push_str(
+                &widths
+                    .iter()
+                    .map(|w| "-".repeat(*w))
+                    .collect::<Vec<_>>()
+                    .join("  "),
+            );
             out.push('\n');
             for row in &cells {
                 out.push_str(&line(row));
                 out.push('\n');
             }
-            out.push_str(&format!("({} row{})\n", cells.len(), if cells.len() == 1 { "" } else { "s" }));
+            out.push_str(&format!(
+                "({} row{})\n",
+                cells.len(),
+                if cells.len() == 1 { "" } else { "s" }
+            ));
         }
     }
     out

@@ -14,19 +14,43 @@ use std::path::{Path, PathBuf};
 
 /// The migrations, in order. Append only: never edit one that has shipped.
 pub const MIGRATIONS: &[(&str, &str)] = &[
-    ("0001_initial.sql", include_str!("../../migrations/0001_initial.sql")),
-    ("0002_shared_beds.sql", include_str!("../../migrations/0002_shared_beds.sql")),
-    ("0003_packing_control.sql", include_str!("../../migrations/0003_packing_control.sql")),
-    ("0004_status_index.sql", include_str!("../../migrations/0004_status_index.sql")),
-    ("0005_unified_fit.sql", include_str!("../../migrations/0005_unified_fit.sql")),
+    (
+        "0001_initial.sql",
+        include_str!("../../migrations/0001_initial.sql"),
+    ),
+    (
+        "0002_shared_beds.sql",
+        include_str!("../../migrations/0002_shared_beds.sql"),
+    ),
+    (
+        "0003_packing_control.sql",
+        include_str!("../../migrations/0003_packing_control.sql"),
+    ),
+    (
+        "0004_status_index.sql",
+        include_str!("../../migrations/0004_status_index.sql"),
+    ),
+    (
+        "0005_unified_fit.sql",
+        include_str!("../../migrations/0005_unified_fit.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]
 pub enum DbError {
     #[error("database {path}: {source}")]
-    Sqlite { path: String, source: rusqlite::Error },
-    #[error("database {path} has schema version {found}, newer than this kphi ({known}); upgrade kphi")]
-    TooNew { path: String, found: i64, known: i64 },
+    Sqlite {
+        path: String,
+        source: rusqlite::Error,
+    },
+    #[error(
+        "database {path} has schema version {found}, newer than this kphi ({known}); upgrade kphi"
+    )]
+    TooNew {
+        path: String,
+        found: i64,
+        known: i64,
+    },
     #[error("{0}")]
     Query(String),
 }
@@ -191,7 +215,10 @@ pub struct QueryResult {
 }
 
 fn wrap(path: &Path) -> impl Fn(rusqlite::Error) -> DbError + '_ {
-    move |source| DbError::Sqlite { path: path.display().to_string(), source }
+    move |source| DbError::Sqlite {
+        path: path.display().to_string(),
+        source,
+    }
 }
 
 fn number(job: &ExpandedJob, key: &str) -> Option<f64> {
@@ -209,8 +236,13 @@ fn text(job: &ExpandedJob, key: &str) -> Option<String> {
 
 /// Whether `path` is on a file system where WAL works (not NFS/SMB, whose locks are unreliable).
 fn local_file_system(path: &Path) -> bool {
-    let Ok(mounts) = std::fs::read_to_string("/proc/mounts") else { return true };
-    let canonical = path.parent().and_then(|p| std::fs::canonicalize(p).ok()).unwrap_or_else(|| PathBuf::from("/"));
+    let Ok(mounts) = std::fs::read_to_string("/proc/mounts") else {
+        return true;
+    };
+    let canonical = path
+        .parent()
+        .and_then(|p| std::fs::canonicalize(p).ok())
+        .unwrap_or_else(|| PathBuf::from("/"));
     let mut best: Option<(usize, String)> = None;
     for line in mounts.lines() {
         let fields: Vec<&str> = line.split_whitespace().collect();
@@ -221,7 +253,10 @@ fn local_file_system(path: &Path) -> bool {
             best = Some((fields[1].len(), fields[2].to_string()));
         }
     }
-    !matches!(best.map(|b| b.1).as_deref(), Some("nfs" | "nfs4" | "cifs" | "smb3" | "fuse.sshfs"))
+    !matches!(
+        best.map(|b| b.1).as_deref(),
+        Some("nfs" | "nfs4" | "cifs" | "smb3" | "fuse.sshfs")
+    )
 }
 
 impl Db {
@@ -229,16 +264,22 @@ impl Db {
     pub fn open(path: &Path) -> Result<Db> {
         let w = wrap(path);
         let conn = Connection::open(path).map_err(&w)?;
-        conn.busy_timeout(std::time::Duration::from_secs(30)).map_err(&w)?;
+        conn.busy_timeout(std::time::Duration::from_secs(30))
+            .map_err(&w)?;
         if local_file_system(path) {
-            conn.pragma_update(None, "journal_mode", "WAL").map_err(&w)?;
+            conn.pragma_update(None, "journal_mode", "WAL")
+                .map_err(&w)?;
         }
         conn.pragma_update(None, "foreign_keys", "ON").map_err(&w)?;
-        conn.pragma_update(None, "synchronous", "NORMAL").map_err(&w)?;
+        conn.pragma_update(None, "synchronous", "NORMAL")
+            .map_err(&w)?;
         // Job keys are random hashes, so large submissions touch B-tree pages all over: a 64 MiB
         // page cache keeps a 100 000-job campaign in memory.
         conn.pragma_update(None, "cache_size", -65536).map_err(&w)?;
-        let mut db = Db { conn, path: path.to_path_buf() };
+        let mut db = Db {
+            conn,
+            path: path.to_path_buf(),
+        };
         db.migrate()?;
         Ok(db)
     }
@@ -247,12 +288,23 @@ impl Db {
     pub fn open_read_only(path: &Path) -> Result<Db> {
         let w = wrap(path);
         if !path.exists() {
-            return Err(DbError::Query(format!("database {} does not exist", path.display())));
+            return Err(DbError::Query(format!(
+                "database {} does not exist",
+                path.display()
+            )));
         }
-        let conn = Connection::open_with_flags(path, OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX).map_err(&w)?;
-        conn.busy_timeout(std::time::Duration::from_secs(30)).map_err(&w)?;
+        let conn = Connection::open_with_flags(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .map_err(&w)?;
+        conn.busy_timeout(std::time::Duration::from_secs(30))
+            .map_err(&w)?;
         conn.pragma_update(None, "cache_size", -65536).map_err(&w)?;
-        Ok(Db { conn, path: path.to_path_buf() })
+        Ok(Db {
+            conn,
+            path: path.to_path_buf(),
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -264,7 +316,9 @@ impl Db {
     }
 
     pub fn schema_version(&self) -> Result<i64> {
-        self.conn.query_row("PRAGMA user_version", [], |r| r.get(0)).map_err(self.err())
+        self.conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .map_err(self.err())
     }
 
     /// Applies the migrations not yet recorded in `user_version`, each in its own transaction.
@@ -272,18 +326,28 @@ impl Db {
         let current = self.schema_version()?;
         let known = MIGRATIONS.len() as i64;
         if current > known {
-            return Err(DbError::TooNew { path: self.path.display().to_string(), found: current, known });
+            return Err(DbError::TooNew {
+                path: self.path.display().to_string(),
+                found: current,
+                known,
+            });
         }
         for (index, (_, sql)) in MIGRATIONS.iter().enumerate().skip(current as usize) {
             let path = self.path.clone();
-            let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(wrap(&path))?;
+            let tx = self
+                .conn
+                .transaction_with_behavior(TransactionBehavior::Immediate)
+                .map_err(wrap(&path))?;
             // Another process may have migrated meanwhile.
-            let now_version: i64 = tx.query_row("PRAGMA user_version", [], |r| r.get(0)).map_err(wrap(&path))?;
+            let now_version: i64 = tx
+                .query_row("PRAGMA user_version", [], |r| r.get(0))
+                .map_err(wrap(&path))?;
             if now_version > index as i64 {
                 continue;
             }
             tx.execute_batch(sql).map_err(wrap(&path))?;
-            tx.pragma_update(None, "user_version", index as i64 + 1).map_err(wrap(&path))?;
+            tx.pragma_update(None, "user_version", index as i64 + 1)
+                .map_err(wrap(&path))?;
             tx.commit().map_err(wrap(&path))?;
         }
         Ok(())
@@ -292,16 +356,26 @@ impl Db {
     /// The database's clock, unix seconds.
     pub fn now(&self) -> Result<f64> {
         self.conn
-            .query_row("SELECT (julianday('now') - 2440587.5) * 86400.0", [], |r| r.get(0))
+            .query_row("SELECT (julianday('now') - 2440587.5) * 86400.0", [], |r| {
+                r.get(0)
+            })
             .map_err(self.err())
     }
 
     /// Adds a sweep's campaign, its new jobs and its links, in one transaction. Existing jobs
     /// are linked, never duplicated; submitting the same file twice adds nothing.
-    pub fn submit(&mut self, sweep: &Sweep, estimate: &dyn Fn(&ExpandedJob) -> JobEstimate, now: f64) -> Result<SubmitSummary> {
+    pub fn submit(
+        &mut self,
+        sweep: &Sweep,
+        estimate: &dyn Fn(&ExpandedJob) -> JobEstimate,
+        now: f64,
+    ) -> Result<SubmitSummary> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let mut summary = SubmitSummary::default();
         summary.campaign_created = tx
             .execute(
@@ -336,8 +410,22 @@ impl Db {
                 let e = estimate(job);
                 let bed_priority = e.bed_cost + e.cost;
                 for (key, kind, json, cost, priority, bed) in [
-                    (&job.bed_key, "bed", &job.bed_json, e.bed_cost, bed_priority, None),
-                    (&job.key, "penetration", &job.canonical_json, e.cost, e.cost, Some(&job.bed_key)),
+                    (
+                        &job.bed_key,
+                        "bed",
+                        &job.bed_json,
+                        e.bed_cost,
+                        bed_priority,
+                        None,
+                    ),
+                    (
+                        &job.key,
+                        "penetration",
+                        &job.canonical_json,
+                        e.cost,
+                        e.cost,
+                        Some(&job.bed_key),
+                    ),
                 ] {
                     let penetration = kind == "penetration";
                     let inserted = insert_job
@@ -359,8 +447,16 @@ impl Db {
                             number(job, "friction.rolling"),
                             number(job, "container.diameter"),
                             number(job, "intruder.diameter"),
-                            if penetration { number(job, "intruder.speed") } else { None },
-                            if penetration { number(job, "penetration.target_depth") } else { None },
+                            if penetration {
+                                number(job, "intruder.speed")
+                            } else {
+                                None
+                            },
+                            if penetration {
+                                number(job, "penetration.target_depth")
+                            } else {
+                                None
+                            },
                             number(job, "numerics.dt_fraction"),
                             text(job, "preparation.protocol"),
                             seed,
@@ -375,15 +471,33 @@ impl Db {
                         (1, true) => summary.new_jobs += 1,
                         (1, false) => summary.new_beds += 1,
                         (_, false) => {
-                            raise_bed_priority.execute(params![key, priority]).map_err(&w)?;
+                            raise_bed_priority
+                                .execute(params![key, priority])
+                                .map_err(&w)?;
                         }
                         _ => {}
                     }
                 }
                 summary.new_links += insert_link
-                    .execute(params![sweep.name, job.key, job.study, job.parameter, job.value, job.replica])
+                    .execute(params![
+                        sweep.name,
+                        job.key,
+                        job.study,
+                        job.parameter,
+                        job.value,
+                        job.replica
+                    ])
                     .map_err(&w)?;
-                insert_link.execute(params![sweep.name, job.bed_key, "(beds)", "", Option::<String>::None, 0]).map_err(&w)?;
+                insert_link
+                    .execute(params![
+                        sweep.name,
+                        job.bed_key,
+                        "(beds)",
+                        "",
+                        Option::<String>::None,
+                        0
+                    ])
+                    .map_err(&w)?;
             }
         }
         summary.existing_jobs = sweep.unique_job_count() - summary.new_jobs;
@@ -394,10 +508,18 @@ impl Db {
     /// Returns running jobs whose heartbeat is older than `grace` seconds to the queue (or to
     /// `failed` once `max_counted_failures` is reached), recording the attempt as `lost`.
     /// Leases held by an external engine (`lease_owner` starting with `external:`) are left alone.
-    pub fn reap_stale(&mut self, now: f64, grace: f64, max_counted_failures: i64) -> Result<Vec<String>> {
+    pub fn reap_stale(
+        &mut self,
+        now: f64,
+        grace: f64,
+        max_counted_failures: i64,
+    ) -> Result<Vec<String>> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let stale: Vec<(String, i64)> = {
             let mut stmt = tx
                 .prepare(
@@ -405,7 +527,9 @@ impl Db {
                      AND (lease_owner IS NULL OR lease_owner NOT LIKE 'external:%') ORDER BY job_key",
                 )
                 .map_err(&w)?;
-            let rows = stmt.query_map([now - grace], |r| Ok((r.get(0)?, r.get(1)?))).map_err(&w)?;
+            let rows = stmt
+                .query_map([now - grace], |r| Ok((r.get(0)?, r.get(1)?)))
+                .map_err(&w)?;
             rows.collect::<std::result::Result<_, _>>().map_err(&w)?
         };
         for (key, attempt) in &stale {
@@ -432,10 +556,19 @@ impl Db {
 
     /// Atomically claims the queued job with the largest estimated cost (ties by key) whose
     /// estimated memory fits `memory_budget`, optionally within one campaign.
-    pub fn claim(&mut self, worker: &str, now: f64, campaign: Option<&str>, memory_budget: i64) -> Result<Option<Claim>> {
+    pub fn claim(
+        &mut self,
+        worker: &str,
+        now: f64,
+        campaign: Option<&str>,
+        memory_budget: i64,
+    ) -> Result<Option<Claim>> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let candidate: Option<(String, String, f64, i64, String, Option<String>)> = tx
             .query_row(
                 "SELECT job_key, params_json, estimated_cost, estimated_memory, kind, bed_key FROM jobs j
@@ -448,7 +581,9 @@ impl Db {
             )
             .optional()
             .map_err(&w)?;
-        let Some((job_key, params_json, estimated_cost, estimated_memory, kind, bed_key)) = candidate else {
+        let Some((job_key, params_json, estimated_cost, estimated_memory, kind, bed_key)) =
+            candidate
+        else {
             tx.commit().map_err(&w)?;
             return Ok(None);
         };
@@ -463,21 +598,38 @@ impl Db {
             tx.commit().map_err(&w)?;
             return Ok(None);
         }
-        let attempt: i64 = tx.query_row("SELECT attempts FROM jobs WHERE job_key = ?1", [&job_key], |r| r.get(0)).map_err(&w)?;
+        let attempt: i64 = tx
+            .query_row(
+                "SELECT attempts FROM jobs WHERE job_key = ?1",
+                [&job_key],
+                |r| r.get(0),
+            )
+            .map_err(&w)?;
         tx.execute(
             "INSERT INTO attempts (job_key, attempt, worker, started_at, estimated_cost, kernel_version) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
             params![job_key, attempt, worker, now, estimated_cost, crate::dem::MODEL_VERSION],
         )
         .map_err(&w)?;
         tx.commit().map_err(&w)?;
-        Ok(Some(Claim { job_key, kind, bed_key, attempt, params_json, estimated_cost, estimated_memory }))
+        Ok(Some(Claim {
+            job_key,
+            kind,
+            bed_key,
+            attempt,
+            params_json,
+            estimated_cost,
+            estimated_memory,
+        }))
     }
 
     /// Renews a lease. False if the lease is no longer this attempt's (reaped, cancelled).
     pub fn heartbeat(&mut self, job_key: &str, attempt: i64, now: f64) -> Result<bool> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let n = tx
             .execute(
                 "UPDATE jobs SET heartbeat_at = ?3 WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
@@ -493,7 +645,10 @@ impl Db {
     pub fn complete(&mut self, claim: &Claim, record: &ResultRecord, now: f64) -> Result<bool> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let fenced = tx
             .execute(
                 "UPDATE jobs SET state = 'done', lease_owner = NULL, heartbeat_at = NULL, last_error = NULL, updated_at = ?3
@@ -506,8 +661,10 @@ impl Db {
             return Ok(false);
         }
         let key = &claim.job_key;
-        tx.execute("DELETE FROM fdr_samples WHERE job_key = ?1", [key]).map_err(&w)?;
-        tx.execute("DELETE FROM fits WHERE job_key = ?1", [key]).map_err(&w)?;
+        tx.execute("DELETE FROM fdr_samples WHERE job_key = ?1", [key])
+            .map_err(&w)?;
+        tx.execute("DELETE FROM fits WHERE job_key = ?1", [key])
+            .map_err(&w)?;
         tx.execute(
             "INSERT OR REPLACE INTO results (job_key, attempt, grains, surface_height_m, surface_footprint_m, intruder_start_m, immersion_d,
                 psi_global, psi_core, settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, pour_seconds,
@@ -573,9 +730,16 @@ impl Db {
             params![key, claim.attempt, now, record.wall_seconds, record.steps, record.particle_steps],
         )
         .map_err(&w)?;
-        let stale_checkpoint: Option<String> =
-            tx.query_row("SELECT path FROM checkpoints WHERE job_key = ?1", [key], |r| r.get(0)).optional().map_err(&w)?;
-        tx.execute("DELETE FROM checkpoints WHERE job_key = ?1", [key]).map_err(&w)?;
+        let stale_checkpoint: Option<String> = tx
+            .query_row(
+                "SELECT path FROM checkpoints WHERE job_key = ?1",
+                [key],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(&w)?;
+        tx.execute("DELETE FROM checkpoints WHERE job_key = ?1", [key])
+            .map_err(&w)?;
         tx.commit().map_err(&w)?;
         if let Some(p) = stale_checkpoint {
             let _ = std::fs::remove_file(p);
@@ -587,7 +751,10 @@ impl Db {
     pub fn complete_bed(&mut self, claim: &Claim, bed: &BedRecord, now: f64) -> Result<bool> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let fenced = tx
             .execute(
                 "UPDATE jobs SET state = 'done', lease_owner = NULL, heartbeat_at = NULL, last_error = NULL, updated_at = ?3
@@ -630,22 +797,35 @@ impl Db {
             params![claim.job_key, claim.attempt, now, bed.wall_seconds, bed.steps, bed.particle_steps],
         )
         .map_err(&w)?;
-        tx.execute("DELETE FROM checkpoints WHERE job_key = ?1", [&claim.job_key]).map_err(&w)?;
+        tx.execute(
+            "DELETE FROM checkpoints WHERE job_key = ?1",
+            [&claim.job_key],
+        )
+        .map_err(&w)?;
         tx.commit().map_err(&w)?;
         Ok(true)
     }
 
     /// The stored bed file of a bed key.
     pub fn bed_path(&self, bed_key: &str) -> Result<Option<String>> {
-        self.conn.query_row("SELECT path FROM beds WHERE bed_key = ?1", [bed_key], |r| r.get(0)).optional().map_err(self.err())
+        self.conn
+            .query_row("SELECT path FROM beds WHERE bed_key = ?1", [bed_key], |r| {
+                r.get(0)
+            })
+            .optional()
+            .map_err(self.err())
     }
 
     /// A bed whose file has gone missing is prepared again: back to `queued`.
     pub fn requeue_bed(&mut self, bed_key: &str, now: f64) -> Result<()> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
-        tx.execute("DELETE FROM beds WHERE bed_key = ?1", [bed_key]).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
+        tx.execute("DELETE FROM beds WHERE bed_key = ?1", [bed_key])
+            .map_err(&w)?;
         tx.execute(
             "UPDATE jobs SET state = 'queued', last_error = 'bed file missing; preparing again', updated_at = ?2 WHERE job_key = ?1 AND state = 'done'",
             params![bed_key, now],
@@ -657,10 +837,21 @@ impl Db {
 
     /// Records a failed attempt. A deterministic failure fails the job at once; others requeue
     /// it until `max_counted_failures`. Fenced like [`Db::complete`].
-    pub fn fail(&mut self, claim: &Claim, error: &str, deterministic: bool, max_counted_failures: i64, wall_seconds: f64, now: f64) -> Result<bool> {
+    pub fn fail(
+        &mut self,
+        claim: &Claim,
+        error: &str,
+        deterministic: bool,
+        max_counted_failures: i64,
+        wall_seconds: f64,
+        now: f64,
+    ) -> Result<bool> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let fenced = tx
             .execute(
                 "UPDATE jobs SET counted_failures = counted_failures + 1,
@@ -686,7 +877,10 @@ impl Db {
     pub fn interrupt(&mut self, claim: &Claim, wall_seconds: f64, now: f64) -> Result<bool> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let fenced = tx
             .execute(
                 "UPDATE jobs SET state = 'queued', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
@@ -705,10 +899,21 @@ impl Db {
 
     /// Records a checkpoint written by attempt `attempt`; ignored (false) if that attempt no
     /// longer holds the job, so a worker that lost its lease cannot redirect a resume.
-    pub fn record_checkpoint(&mut self, job_key: &str, attempt: i64, path: &str, phase: &str, step: i64, now: f64) -> Result<bool> {
+    pub fn record_checkpoint(
+        &mut self,
+        job_key: &str,
+        attempt: i64,
+        path: &str,
+        phase: &str,
+        step: i64,
+        now: f64,
+    ) -> Result<bool> {
         let p = self.path.clone();
         let w = wrap(&p);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let n = tx
             .execute(
                 "INSERT OR REPLACE INTO checkpoints (job_key, path, phase, step, model_version, written_at)
@@ -723,15 +928,28 @@ impl Db {
     /// The latest checkpoint of a job: (path, model version).
     pub fn checkpoint_of(&self, job_key: &str) -> Result<Option<(String, String)>> {
         self.conn
-            .query_row("SELECT path, model_version FROM checkpoints WHERE job_key = ?1", [job_key], |r| Ok((r.get(0)?, r.get(1)?)))
+            .query_row(
+                "SELECT path, model_version FROM checkpoints WHERE job_key = ?1",
+                [job_key],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
             .optional()
             .map_err(self.err())
     }
 
-    pub fn note_attempt(&mut self, job_key: &str, attempt: i64, resumed_from_step: Option<i64>, note: Option<&str>) -> Result<()> {
+    pub fn note_attempt(
+        &mut self,
+        job_key: &str,
+        attempt: i64,
+        resumed_from_step: Option<i64>,
+        note: Option<&str>,
+    ) -> Result<()> {
         let p = self.path.clone();
         let w = wrap(&p);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         tx.execute(
             "UPDATE attempts SET resumed_from_step = ?3, error = COALESCE(?4, error) WHERE job_key = ?1 AND attempt = ?2",
             params![job_key, attempt, resumed_from_step, note],
@@ -745,9 +963,15 @@ impl Db {
     /// order, joined to the covering index `jobs_status_cover` (never the large job rows).
     pub fn status(&self, campaign: Option<&str>) -> Result<Vec<CampaignStatus>> {
         let names: Vec<String> = {
-            let mut stmt = self.conn.prepare("SELECT name FROM campaigns WHERE ?1 IS NULL OR name = ?1 ORDER BY name").map_err(self.err())?;
-            let rows = stmt.query_map([campaign], |r| r.get(0)).map_err(self.err())?;
-            rows.collect::<std::result::Result<_, _>>().map_err(self.err())?
+            let mut stmt = self
+                .conn
+                .prepare("SELECT name FROM campaigns WHERE ?1 IS NULL OR name = ?1 ORDER BY name")
+                .map_err(self.err())?;
+            let rows = stmt
+                .query_map([campaign], |r| r.get(0))
+                .map_err(self.err())?;
+            rows.collect::<std::result::Result<_, _>>()
+                .map_err(self.err())?
         };
         let mut counts = self
             .conn
@@ -781,8 +1005,9 @@ impl Db {
                     })
                 })
                 .map_err(wrap(&self.path))?;
-            let (seconds, psteps, timed): (f64, Option<f64>, Option<f64>) =
-                spent.query_row([&name], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?))).map_err(wrap(&self.path))?;
+            let (seconds, psteps, timed): (f64, Option<f64>, Option<f64>) = spent
+                .query_row([&name], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+                .map_err(wrap(&self.path))?;
             s.spent_seconds = seconds;
             s.throughput = match (psteps, timed) {
                 (Some(p), Some(t)) if t > 0.0 => Some(p / t),
@@ -803,9 +1028,17 @@ impl Db {
             )
             .map_err(self.err())?;
         let rows = stmt
-            .query_map([campaign], |r| Ok(FailedJob { job_key: r.get(0)?, campaign: r.get(1)?, error: r.get(2)?, attempts: r.get(3)? }))
+            .query_map([campaign], |r| {
+                Ok(FailedJob {
+                    job_key: r.get(0)?,
+                    campaign: r.get(1)?,
+                    error: r.get(2)?,
+                    attempts: r.get(3)?,
+                })
+            })
             .map_err(self.err())?;
-        rows.collect::<std::result::Result<_, _>>().map_err(self.err())
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
     }
 
     pub fn count_in_state(&self, state: &str, campaign: Option<&str>) -> Result<i64> {
@@ -820,12 +1053,23 @@ impl Db {
     }
 
     pub fn campaign_exists(&self, name: &str) -> Result<bool> {
-        Ok(self.conn.query_row("SELECT COUNT(*) FROM campaigns WHERE name = ?1", [name], |r| r.get::<_, i64>(0)).map_err(self.err())? > 0)
+        Ok(self
+            .conn
+            .query_row(
+                "SELECT COUNT(*) FROM campaigns WHERE name = ?1",
+                [name],
+                |r| r.get::<_, i64>(0),
+            )
+            .map_err(self.err())?
+            > 0)
     }
 
     /// Runs one user statement (the connection should be read-only for `kphi query`).
     pub fn query(&self, sql: &str) -> Result<QueryResult> {
-        let mut stmt = self.conn.prepare(sql).map_err(|e| DbError::Query(format!("{e}")))?;
+        let mut stmt = self
+            .conn
+            .prepare(sql)
+            .map_err(|e| DbError::Query(format!("{e}")))?;
         let columns: Vec<String> = stmt.column_names().iter().map(|s| s.to_string()).collect();
         let n = columns.len();
         let mut rows = Vec::new();
@@ -833,7 +1077,10 @@ impl Db {
         while let Some(row) = cursor.next().map_err(|e| DbError::Query(format!("{e}")))? {
             let mut values = Vec::with_capacity(n);
             for i in 0..n {
-                values.push(row.get::<_, rusqlite::types::Value>(i).map_err(|e| DbError::Query(format!("{e}")))?);
+                values.push(
+                    row.get::<_, rusqlite::types::Value>(i)
+                        .map_err(|e| DbError::Query(format!("{e}")))?,
+                );
             }
             rows.push(values);
         }
@@ -841,14 +1088,19 @@ impl Db {
     }
 
     /// Jobs whose key starts with `prefix`: (key, params_json, model_version, state, links).
-    pub fn explain(&self, prefix: &str) -> Result<Vec<(String, String, String, String, Vec<String>)>> {
+    pub fn explain(
+        &self,
+        prefix: &str,
+    ) -> Result<Vec<(String, String, String, String, Vec<String>)>> {
         let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
         let mut stmt = self
             .conn
             .prepare("SELECT job_key, params_json, model_version, state FROM jobs WHERE job_key LIKE ?1 ORDER BY job_key LIMIT 5")
             .map_err(self.err())?;
         let jobs: Vec<(String, String, String, String)> = stmt
-            .query_map([pattern], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+            .query_map([pattern], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+            })
             .map_err(self.err())?
             .collect::<std::result::Result<_, _>>()
             .map_err(self.err())?;
@@ -860,8 +1112,13 @@ impl Db {
         for (key, json, model, state) in jobs {
             let links: Vec<String> = links_stmt
                 .query_map([&key], |r| {
-                    let (c, s, p, v, rep): (String, String, String, String, i64) = (r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?);
-                    Ok(if p.is_empty() { format!("{c} / {s} / baseline / replica {rep}") } else { format!("{c} / {s} / {p} = {v} / replica {rep}") })
+                    let (c, s, p, v, rep): (String, String, String, String, i64) =
+                        (r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?);
+                    Ok(if p.is_empty() {
+                        format!("{c} / {s} / baseline / replica {rep}")
+                    } else {
+                        format!("{c} / {s} / {p} = {v} / replica {rep}")
+                    })
                 })
                 .map_err(wrap(&self.path))?
                 .collect::<std::result::Result<_, _>>()
@@ -881,15 +1138,26 @@ impl Db {
                  WHERE j.kind = 'penetration' AND j.job_key LIKE ?1 ORDER BY j.job_key LIMIT 5",
             )
             .map_err(self.err())?;
-        let rows = stmt.query_map([pattern], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?))).map_err(self.err())?;
-        rows.collect::<std::result::Result<_, _>>().map_err(self.err())
+        let rows = stmt
+            .query_map([pattern], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
     }
 
     /// Cancels queued (and marks running) jobs of a campaign or a job-key prefix.
-    pub fn cancel(&mut self, campaign: Option<&str>, job_prefix: Option<&str>, now: f64) -> Result<usize> {
+    pub fn cancel(
+        &mut self,
+        campaign: Option<&str>,
+        job_prefix: Option<&str>,
+        now: f64,
+    ) -> Result<usize> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let n = tx
             .execute(
                 "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
@@ -904,10 +1172,18 @@ impl Db {
     }
 
     /// Requeues failed (and cancelled, if asked) jobs, resetting their counted failures.
-    pub fn retry(&mut self, campaign: Option<&str>, include_cancelled: bool, now: f64) -> Result<usize> {
+    pub fn retry(
+        &mut self,
+        campaign: Option<&str>,
+        include_cancelled: bool,
+        now: f64,
+    ) -> Result<usize> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
         let n = tx
             .execute(
                 "UPDATE jobs SET state = 'queued', counted_failures = 0, updated_at = ?2
@@ -921,7 +1197,10 @@ impl Db {
     }
 
     /// Finished penetration jobs (of a campaign) with their FDR (h̃, p̃) and stored ψ.
-    pub fn finished_curves(&self, campaign: Option<&str>) -> Result<Vec<(String, Vec<f64>, Vec<f64>)>> {
+    pub fn finished_curves(
+        &self,
+        campaign: Option<&str>,
+    ) -> Result<Vec<(String, Vec<f64>, Vec<f64>)>> {
         let mut jobs = self
             .conn
             .prepare(
@@ -929,8 +1208,15 @@ impl Db {
                  AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.campaign = ?1 AND c.job_key = j.job_key)) ORDER BY job_key",
             )
             .map_err(self.err())?;
-        let keys: Vec<String> = jobs.query_map([campaign], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
-        let mut samples = self.conn.prepare("SELECT h, p FROM fdr_samples WHERE job_key = ?1 ORDER BY sample").map_err(self.err())?;
+        let keys: Vec<String> = jobs
+            .query_map([campaign], |r| r.get(0))
+            .map_err(self.err())?
+            .collect::<std::result::Result<_, _>>()
+            .map_err(self.err())?;
+        let mut samples = self
+            .conn
+            .prepare("SELECT h, p FROM fdr_samples WHERE job_key = ?1 ORDER BY sample")
+            .map_err(self.err())?;
         let mut out = Vec::new();
         for key in keys {
             let rows: Vec<(f64, f64)> = samples
@@ -948,8 +1234,15 @@ impl Db {
     pub fn store_fit(&mut self, job_key: &str, fit: &FitRow) -> Result<()> {
         let path = self.path.clone();
         let w = wrap(&path);
-        let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(&w)?;
-        tx.execute("DELETE FROM fits WHERE job_key = ?1 AND method = ?2", params![job_key, fit.method]).map_err(&w)?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(&w)?;
+        tx.execute(
+            "DELETE FROM fits WHERE job_key = ?1 AND method = ?2",
+            params![job_key, fit.method],
+        )
+        .map_err(&w)?;
         insert_fit(&tx, job_key, fit).map_err(&w)?;
         tx.commit().map_err(&w)?;
         Ok(())

@@ -43,7 +43,13 @@ pub struct BoundaryContact {
 impl Wall {
     pub fn plane(point: Vec3, normal: Vec3, material: WallMaterial) -> Wall {
         let length = vec3::norm(normal);
-        Wall { shape: WallShape::Plane { point, normal: vec3::scale(normal, 1.0 / length) }, material }
+        Wall {
+            shape: WallShape::Plane {
+                point,
+                normal: vec3::scale(normal, 1.0 / length),
+            },
+            material,
+        }
     }
 
     #[inline]
@@ -52,9 +58,15 @@ impl Wall {
             WallShape::Plane { point, normal } => {
                 let gap = vec3::dot(vec3::sub(position, *point), *normal);
                 let overlap = radius - gap;
-                (overlap > 0.0).then_some(BoundaryContact { normal: *normal, overlap })
+                (overlap > 0.0).then_some(BoundaryContact {
+                    normal: *normal,
+                    overlap,
+                })
             }
-            WallShape::CylinderInner { axis_xy, radius: wall_radius } => {
+            WallShape::CylinderInner {
+                axis_xy,
+                radius: wall_radius,
+            } => {
                 let dx = position[0] - axis_xy[0];
                 let dy = position[1] - axis_xy[1];
                 let rho2 = dx * dx + dy * dy;
@@ -67,7 +79,10 @@ impl Wall {
                 if overlap <= 0.0 || rho == 0.0 {
                     return None;
                 }
-                Some(BoundaryContact { normal: [-dx / rho, -dy / rho, 0.0], overlap })
+                Some(BoundaryContact {
+                    normal: [-dx / rho, -dy / rho, 0.0],
+                    overlap,
+                })
             }
         }
     }
@@ -98,7 +113,11 @@ impl Intruder {
     /// Closest-point contact of a sphere with the solid cylinder. A centre inside the solid gives
     /// an overlap larger than the radius, which the kernel's overlap guard turns into an abort.
     #[inline]
-    pub fn contact(&self, position: Vec3, grain_radius: f64) -> Option<(BoundaryContact, IntruderPart)> {
+    pub fn contact(
+        &self,
+        position: Vec3,
+        grain_radius: f64,
+    ) -> Option<(BoundaryContact, IntruderPart)> {
         let c = self.bottom_centre;
         let dz_bottom = position[2] - c[2];
         if dz_bottom < -grain_radius || dz_bottom > self.length + grain_radius {
@@ -112,7 +131,11 @@ impl Intruder {
             return None;
         }
         let rho = rho2.sqrt();
-        let radial = if rho > 0.0 { [dx / rho, dy / rho, 0.0] } else { [1.0, 0.0, 0.0] };
+        let radial = if rho > 0.0 {
+            [dx / rho, dy / rho, 0.0]
+        } else {
+            [1.0, 0.0, 0.0]
+        };
         let below = dz_bottom < 0.0;
         let above = dz_bottom > self.length;
         let outside_radially = rho > self.radius;
@@ -128,8 +151,16 @@ impl Intruder {
                 if distance >= grain_radius || distance == 0.0 {
                     return None;
                 }
-                let n = [radial[0] * d_rho / distance, radial[1] * d_rho / distance, d_z / distance];
-                let part = if below { IntruderPart::Rim } else { IntruderPart::Top };
+                let n = [
+                    radial[0] * d_rho / distance,
+                    radial[1] * d_rho / distance,
+                    d_z / distance,
+                ];
+                let part = if below {
+                    IntruderPart::Rim
+                } else {
+                    IntruderPart::Top
+                };
                 (n, distance, part)
             }
             (false, false, false) => {

@@ -21,15 +21,26 @@ pub const FORMAT_VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     #[error("checkpoint {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("checkpoint {path}: not a kphi checkpoint")]
     BadMagic { path: String },
     #[error("checkpoint {path}: checksum mismatch (file is damaged)")]
     Checksum { path: String },
     #[error("checkpoint {path}: format version {found}, this build reads {expected}")]
-    Format { path: String, found: u32, expected: u32 },
+    Format {
+        path: String,
+        found: u32,
+        expected: u32,
+    },
     #[error("checkpoint {path}: written by kernel model {found}, this kernel is {expected}; it will not be resumed")]
-    ModelVersion { path: String, found: String, expected: String },
+    ModelVersion {
+        path: String,
+        found: String,
+        expected: String,
+    },
     #[error("checkpoint is truncated or malformed at byte {0}")]
     Malformed(usize),
 }
@@ -131,7 +142,8 @@ impl<'a> StateReader<'a> {
     }
     pub fn str(&mut self) -> R<String> {
         let n = self.len()?;
-        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| CheckpointError::Malformed(self.position))
+        String::from_utf8(self.take(n)?.to_vec())
+            .map_err(|_| CheckpointError::Malformed(self.position))
     }
     pub fn vec3(&mut self) -> R<Vec3> {
         Ok([self.f64()?, self.f64()?, self.f64()?])
@@ -156,7 +168,10 @@ impl<'a> StateReader<'a> {
 
 /// Writes `payload` atomically with header and checksum.
 pub fn write_file(path: &Path, kind: &str, model_version: &str, payload: &[u8]) -> R<()> {
-    let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
+    let io = |source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    };
     let mut w = StateWriter::default();
     w.bytes.extend_from_slice(MAGIC);
     w.u32(FORMAT_VERSION);
@@ -182,7 +197,10 @@ pub fn write_file(path: &Path, kind: &str, model_version: &str, payload: &[u8]) 
 /// Reads a checkpoint, checking magic, checksum, format and model version; returns (kind, payload).
 pub fn read_file(path: &Path, model_version: &str) -> R<(String, Vec<u8>)> {
     let name = path.display().to_string();
-    let data = std::fs::read(path).map_err(|source| CheckpointError::Io { path: name.clone(), source })?;
+    let data = std::fs::read(path).map_err(|source| CheckpointError::Io {
+        path: name.clone(),
+        source,
+    })?;
     if data.len() < 8 + 32 || &data[..8] != MAGIC {
         return Err(CheckpointError::BadMagic { path: name });
     }
@@ -193,7 +211,11 @@ pub fn read_file(path: &Path, model_version: &str) -> R<(String, Vec<u8>)> {
     let mut r = StateReader::new(&body[8..]);
     let format = r.u32()?;
     if format != FORMAT_VERSION {
-        return Err(CheckpointError::Format { path: name, found: format, expected: FORMAT_VERSION });
+        return Err(CheckpointError::Format {
+            path: name,
+            found: format,
+            expected: FORMAT_VERSION,
+        });
     }
     let found_model = r.str()?;
     if found_model != model_version {
@@ -213,7 +235,10 @@ fn write_friction(w: &mut StateWriter, f: &SurfaceFriction) {
     w.f64(f.rolling);
 }
 fn read_friction(r: &mut StateReader) -> R<SurfaceFriction> {
-    Ok(SurfaceFriction { sliding: r.f64()?, rolling: r.f64()? })
+    Ok(SurfaceFriction {
+        sliding: r.f64()?,
+        rolling: r.f64()?,
+    })
 }
 
 impl Simulation {
@@ -306,7 +331,14 @@ impl Simulation {
         w.u64(d.spatial_sorts);
         w.f64(self.energy_check_state());
         let load = &self.intruder_load;
-        for v in [load.total_force, load.total_torque, load.bottom_force, load.side_force, load.rim_force, load.top_force] {
+        for v in [
+            load.total_force,
+            load.total_torque,
+            load.bottom_force,
+            load.side_force,
+            load.rim_force,
+            load.top_force,
+        ] {
             w.vec3(v);
         }
         w.u32(load.contacts);
@@ -326,7 +358,11 @@ impl Simulation {
         let grain_grain = read_friction(r)?;
         let grain_intruder = read_friction(r)?;
         let grain_wall = read_friction(r)?;
-        let rolling_model = if r.u8()? == 0 { RollingModel::OwnSpin } else { RollingModel::RelativeCdt };
+        let rolling_model = if r.u8()? == 0 {
+            RollingModel::OwnSpin
+        } else {
+            RollingModel::RelativeCdt
+        };
         let numerics = NumericsParams {
             dt: r.f64()?,
             skin: r.f64()?,
@@ -336,7 +372,13 @@ impl Simulation {
             spatial_sort_min_grains: r.u64()? as usize,
         };
         let mut sim = Simulation::new(
-            ContactParams { material, grain_grain, grain_intruder, grain_wall, rolling_model },
+            ContactParams {
+                material,
+                grain_grain,
+                grain_intruder,
+                grain_wall,
+                rolling_model,
+            },
             numerics,
         );
         sim.particles = Particles {
@@ -354,18 +396,36 @@ impl Simulation {
         let n_walls = r.u64()? as usize;
         for _ in 0..n_walls {
             let shape = match r.u8()? {
-                0 => WallShape::Plane { point: r.vec3()?, normal: r.vec3()? },
-                _ => WallShape::CylinderInner { axis_xy: [r.f64()?, r.f64()?], radius: r.f64()? },
+                0 => WallShape::Plane {
+                    point: r.vec3()?,
+                    normal: r.vec3()?,
+                },
+                _ => WallShape::CylinderInner {
+                    axis_xy: [r.f64()?, r.f64()?],
+                    radius: r.f64()?,
+                },
             };
-            let material = if r.u8()? == 0 { WallMaterial::Container } else { WallMaterial::IntruderLike };
+            let material = if r.u8()? == 0 {
+                WallMaterial::Container
+            } else {
+                WallMaterial::IntruderLike
+            };
             sim.walls.push(Wall { shape, material });
             sim.wall_history.push(r.vec3s()?);
         }
         if r.bool()? {
-            sim.intruder = Some(Intruder { bottom_centre: r.vec3()?, radius: r.f64()?, length: r.f64()?, velocity: r.vec3()? });
+            sim.intruder = Some(Intruder {
+                bottom_centre: r.vec3()?,
+                radius: r.f64()?,
+                length: r.f64()?,
+                velocity: r.vec3()?,
+            });
         }
         if r.bool()? {
-            sim.intruder_motion = Some(IntruderMotion { start: r.vec3()?, start_step: r.u64()? });
+            sim.intruder_motion = Some(IntruderMotion {
+                start: r.vec3()?,
+                start_step: r.u64()?,
+            });
         }
         sim.intruder_history = r.vec3s()?;
         let mut totals = [[0.0; 3]; super::simulation::MAX_WALLS];

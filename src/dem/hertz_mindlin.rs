@@ -27,8 +27,12 @@ use super::vec3::{self, Vec3};
 
 /// The realised restitution of this convention (F_n ≥ 0 clamp) for tabulated inputs, from an
 /// integration of the continuous contact with rtol 1e-12 (precision-notes §2.3).
-pub const RESTITUTION_WITH_CLAMP: [(f64, f64); 4] =
-    [(0.3, 0.39714), (0.5, 0.55028), (0.8, 0.80810), (0.95, 0.95051)];
+pub const RESTITUTION_WITH_CLAMP: [(f64, f64); 4] = [
+    (0.3, 0.39714),
+    (0.5, 0.55028),
+    (0.8, 0.80810),
+    (0.95, 0.95051),
+];
 
 /// Constant 2√(5/6).
 pub const DAMPING_PREFACTOR: f64 = 1.825_741_858_350_553_8;
@@ -50,8 +54,16 @@ pub struct ContactProperties {
 }
 
 impl ContactProperties {
-    pub fn new(effective_radius: f64, effective_mass: f64, effective_youngs: f64, effective_shear: f64, damping_beta_abs: f64, friction: f64) -> Self {
-        let (normal, tangential) = damping_prefactors(effective_youngs, effective_shear, damping_beta_abs);
+    pub fn new(
+        effective_radius: f64,
+        effective_mass: f64,
+        effective_youngs: f64,
+        effective_shear: f64,
+        damping_beta_abs: f64,
+        friction: f64,
+    ) -> Self {
+        let (normal, tangential) =
+            damping_prefactors(effective_youngs, effective_shear, damping_beta_abs);
         ContactProperties {
             effective_radius,
             effective_mass,
@@ -65,7 +77,11 @@ impl ContactProperties {
 }
 
 /// (2√(5/6)|β|√(2E*), 2√(5/6)|β|√(8G*)).
-pub fn damping_prefactors(effective_youngs: f64, effective_shear: f64, damping_beta_abs: f64) -> (f64, f64) {
+pub fn damping_prefactors(
+    effective_youngs: f64,
+    effective_shear: f64,
+    damping_beta_abs: f64,
+) -> (f64, f64) {
     (
         DAMPING_PREFACTOR * damping_beta_abs * (2.0 * effective_youngs).sqrt(),
         DAMPING_PREFACTOR * damping_beta_abs * (8.0 * effective_shear).sqrt(),
@@ -134,7 +150,11 @@ pub fn hertz_mindlin(
     let sliding = magnitude2 > cap * cap;
     if sliding {
         let magnitude = magnitude2.sqrt();
-        tangential_force = if magnitude > 0.0 { vec3::scale(tangential_force, cap / magnitude) } else { vec3::ZERO };
+        tangential_force = if magnitude > 0.0 {
+            vec3::scale(tangential_force, cap / magnitude)
+        } else {
+            vec3::ZERO
+        };
         *history = tangential_force;
     } else {
         *history = elastic;

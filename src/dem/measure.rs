@@ -42,8 +42,12 @@ pub fn circle_disc_intersection(a: f64, d: f64, big: f64) -> f64 {
     if d + big <= a {
         return PI * big * big;
     }
-    let alpha = ((d * d + a * a - big * big) / (2.0 * d * a)).clamp(-1.0, 1.0).acos();
-    let beta = ((d * d + big * big - a * a) / (2.0 * d * big)).clamp(-1.0, 1.0).acos();
+    let alpha = ((d * d + a * a - big * big) / (2.0 * d * a))
+        .clamp(-1.0, 1.0)
+        .acos();
+    let beta = ((d * d + big * big - a * a) / (2.0 * d * big))
+        .clamp(-1.0, 1.0)
+        .acos();
     a * a * (alpha - alpha.sin() * alpha.cos()) + big * big * (beta - beta.sin() * beta.cos())
 }
 
@@ -63,7 +67,13 @@ const GAUSS_24: [(f64, f64); 12] = [
 ];
 
 /// Volume of a sphere inside the vertical cylinder ρ < `core_radius`, z ∈ [`z_low`, `z_high`].
-pub fn sphere_volume_in_cylinder(centre: [f64; 3], r: f64, core_radius: f64, z_low: f64, z_high: f64) -> f64 {
+pub fn sphere_volume_in_cylinder(
+    centre: [f64; 3],
+    r: f64,
+    core_radius: f64,
+    z_low: f64,
+    z_high: f64,
+) -> f64 {
     let rho = (centre[0] * centre[0] + centre[1] * centre[1]).sqrt();
     let lo = z_low.max(centre[2] - r);
     let hi = z_high.min(centre[2] + r);
@@ -109,8 +119,12 @@ pub fn measure_bed(
     for i in 0..particles.len() {
         let p = particles.position[i];
         let rho = (p[0] * p[0] + p[1] * p[1]).sqrt();
-        let cx = ((p[0] + container_radius) / column).floor().clamp(0.0, (columns_across - 1) as f64) as usize;
-        let cy = ((p[1] + container_radius) / column).floor().clamp(0.0, (columns_across - 1) as f64) as usize;
+        let cx = ((p[0] + container_radius) / column)
+            .floor()
+            .clamp(0.0, (columns_across - 1) as f64) as usize;
+        let cy = ((p[1] + container_radius) / column)
+            .floor()
+            .clamp(0.0, (columns_across - 1) as f64) as usize;
         let top = p[2] + particles.radius[i];
         let slot = cy * columns_across + cx;
         if rho > intruder_radius + grain_diameter && rho < container_radius - grain_diameter {
@@ -137,24 +151,38 @@ pub fn measure_bed(
         let r = particles.radius[i];
         grain_volume_below += sphere_volume_below(p[2], r, surface);
         if core_high > core_low {
-            core_volume_of_grains += sphere_volume_in_cylinder(p, r, core_radius, core_low, core_high);
+            core_volume_of_grains +=
+                sphere_volume_in_cylinder(p, r, core_radius, core_low, core_high);
         }
     }
     let immersed = intruder_bottom.map_or(0.0, |bottom| (surface - bottom).max(0.0));
-    let container_volume = PI * container_radius * container_radius * surface - PI * intruder_radius * intruder_radius * immersed;
+    let container_volume = PI * container_radius * container_radius * surface
+        - PI * intruder_radius * intruder_radius * immersed;
     let core_volume = PI * core_radius * core_radius * (core_high - core_low);
     BedMeasurement {
         surface_height: surface,
         surface_height_footprint: footprint_surface,
-        psi_global: if container_volume > 0.0 { grain_volume_below / container_volume } else { 0.0 },
-        psi_core: if core_volume > 0.0 { core_volume_of_grains / core_volume } else { 0.0 },
+        psi_global: if container_volume > 0.0 {
+            grain_volume_below / container_volume
+        } else {
+            0.0
+        },
+        psi_core: if core_volume > 0.0 {
+            core_volume_of_grains / core_volume
+        } else {
+            0.0
+        },
         grains: particles.len(),
     }
 }
 
 /// The start rule of protocol `paper`: the intruder's bottom must lie 1.5–3.5 grain diameters
 /// below the settled surface. Returns the immersion in diameters or an explanation.
-pub fn check_immersion(surface_height: f64, intruder_bottom: f64, grain_diameter: f64) -> Result<f64, String> {
+pub fn check_immersion(
+    surface_height: f64,
+    intruder_bottom: f64,
+    grain_diameter: f64,
+) -> Result<f64, String> {
     let immersion = (surface_height - intruder_bottom) / grain_diameter;
     if (1.5..=3.5).contains(&immersion) {
         Ok(immersion)

@@ -5,15 +5,15 @@
 //! types), so it can become its own crate. All quantities are SI.
 
 pub mod boundaries;
-pub mod measure;
-pub mod penetration;
-pub mod scene;
 pub mod checkpoint;
 pub mod hertz_mindlin;
+pub mod measure;
 pub mod neighbours;
 pub mod parallel;
 pub mod params;
 pub mod particles;
+pub mod penetration;
+pub mod scene;
 pub mod simulation;
 pub mod timestep;
 pub mod vec3;

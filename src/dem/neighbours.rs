@@ -40,7 +40,10 @@ impl NeighbourList {
         let cell_of = |p: &Vec3| grid.cell_of(p);
         let linear = |c: [usize; 3]| grid.linear(c);
         let n_cells = dims[0] * dims[1] * dims[2];
-        let particle_cell: Vec<u32> = positions.par_iter().map(|p| linear(cell_of(p)) as u32).collect();
+        let particle_cell: Vec<u32> = positions
+            .par_iter()
+            .map(|p| linear(cell_of(p)) as u32)
+            .collect();
         let mut cell_start = vec![0u32; n_cells + 1];
         for &c in &particle_cell {
             cell_start[c as usize + 1] += 1;
@@ -65,7 +68,9 @@ impl NeighbourList {
                     for cy in c[1].saturating_sub(1)..=(c[1] + 1).min(dims[1] - 1) {
                         for cx in c[0].saturating_sub(1)..=(c[0] + 1).min(dims[0] - 1) {
                             let cell = linear([cx, cy, cz]);
-                            for &j in &cell_members[cell_start[cell] as usize..cell_start[cell + 1] as usize] {
+                            for &j in &cell_members
+                                [cell_start[cell] as usize..cell_start[cell + 1] as usize]
+                            {
                                 if (j as usize) <= i {
                                     continue;
                                 }
@@ -101,7 +106,8 @@ impl NeighbourList {
         let mut old = 0usize;
         for p in 0..total {
             let key = (pair_first[p], pair_second[p]);
-            while old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) < key {
+            while old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) < key
+            {
                 old += 1;
             }
             if old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) == key {
@@ -139,7 +145,11 @@ impl NeighbourList {
                 let a = new_index[self.pair_first[p] as usize];
                 let b = new_index[self.pair_second[p] as usize];
                 let h = self.history[p];
-                if a < b { (a, b, h) } else { (b, a, [-h[0], -h[1], -h[2]]) }
+                if a < b {
+                    (a, b, h)
+                } else {
+                    (b, a, [-h[0], -h[1], -h[2]])
+                }
             })
             .collect();
         entries.sort_unstable_by_key(|e| (e.0, e.1));
@@ -158,9 +168,10 @@ impl NeighbourList {
         let mut second = Vec::new();
         let mut history = Vec::new();
         for p in 0..self.len() {
-            if let (Some(a), Some(b)) =
-                (new_index[self.pair_first[p] as usize], new_index[self.pair_second[p] as usize])
-            {
+            if let (Some(a), Some(b)) = (
+                new_index[self.pair_first[p] as usize],
+                new_index[self.pair_second[p] as usize],
+            ) {
                 first.push(a);
                 second.push(b);
                 history.push(self.history[p]);
@@ -212,7 +223,11 @@ impl Grid {
             }
             cell_size *= 1.5;
         }
-        Grid { low, cell_size, dims }
+        Grid {
+            low,
+            cell_size,
+            dims,
+        }
     }
     #[inline]
     fn cell_of(&self, p: &Vec3) -> [usize; 3] {
@@ -232,7 +247,11 @@ impl Grid {
 /// Returns `new_index[old]`. Depends only on the positions.
 pub fn spatial_order(positions: &[Vec3], radii: &[f64], skin: f64) -> Vec<u32> {
     let grid = Grid::new(positions, radii, skin);
-    let mut keyed: Vec<(usize, u32)> = positions.iter().enumerate().map(|(i, p)| (grid.linear(grid.cell_of(p)), i as u32)).collect();
+    let mut keyed: Vec<(usize, u32)> = positions
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (grid.linear(grid.cell_of(p)), i as u32))
+        .collect();
     keyed.sort_unstable();
     let mut new_index = vec![0u32; positions.len()];
     for (new, &(_, old)) in keyed.iter().enumerate() {

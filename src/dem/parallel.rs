@@ -50,7 +50,11 @@ unsafe impl<T: Send> Sync for DisjointSlice<'_, T> {}
 
 impl<'a, T> DisjointSlice<'a, T> {
     pub fn new(slice: &'a mut [T]) -> Self {
-        DisjointSlice { pointer: slice.as_mut_ptr(), length: slice.len(), _marker: std::marker::PhantomData }
+        DisjointSlice {
+            pointer: slice.as_mut_ptr(),
+            length: slice.len(),
+            _marker: std::marker::PhantomData,
+        }
     }
     /// # Safety
     /// No two live references may be obtained for the same index at the same time.

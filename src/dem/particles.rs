@@ -28,7 +28,13 @@ impl Particles {
     }
 
     /// Adds a solid sphere at rest unless velocities are given; returns its index.
-    pub fn push_sphere(&mut self, position: Vec3, velocity: Vec3, radius: f64, density: f64) -> usize {
+    pub fn push_sphere(
+        &mut self,
+        position: Vec3,
+        velocity: Vec3,
+        radius: f64,
+        density: f64,
+    ) -> usize {
         let mass = density * 4.0 / 3.0 * std::f64::consts::PI * radius * radius * radius;
         let next_id = self.id.last().map_or(0, |&last| last + 1);
         self.id.push(next_id);

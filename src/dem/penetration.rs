@@ -67,7 +67,13 @@ impl Phase {
         *self as u8
     }
     fn from_code(c: u8) -> Phase {
-        [Phase::Pour, Phase::Settle, Phase::Lower, Phase::Penetrate, Phase::Done][c.min(4) as usize]
+        [
+            Phase::Pour,
+            Phase::Settle,
+            Phase::Lower,
+            Phase::Penetrate,
+            Phase::Done,
+        ][c.min(4) as usize]
     }
 }
 
@@ -208,9 +214,18 @@ impl SceneRun {
     pub fn new(scene: SceneDescription) -> SceneRun {
         let contact = ContactParams {
             material: scene.material.clone(),
-            grain_grain: SurfaceFriction { sliding: scene.friction_grain_grain, rolling: scene.rolling_friction },
-            grain_intruder: SurfaceFriction { sliding: scene.friction_grain_intruder, rolling: scene.rolling_friction },
-            grain_wall: SurfaceFriction { sliding: scene.friction_grain_wall, rolling: scene.rolling_friction_wall },
+            grain_grain: SurfaceFriction {
+                sliding: scene.friction_grain_grain,
+                rolling: scene.rolling_friction,
+            },
+            grain_intruder: SurfaceFriction {
+                sliding: scene.friction_grain_intruder,
+                rolling: scene.rolling_friction,
+            },
+            grain_wall: SurfaceFriction {
+                sliding: scene.friction_grain_wall,
+                rolling: scene.rolling_friction_wall,
+            },
             rolling_model: scene.rolling_model,
         };
         let numerics = NumericsParams {
@@ -223,9 +238,16 @@ impl SceneRun {
         };
         let mut sim = Simulation::new(contact, numerics);
         let container_radius = 0.5 * scene.container_diameter;
-        sim.add_wall(Wall::plane([0.0; 3], [0.0, 0.0, 1.0], WallMaterial::Container));
+        sim.add_wall(Wall::plane(
+            [0.0; 3],
+            [0.0, 0.0, 1.0],
+            WallMaterial::Container,
+        ));
         sim.add_wall(Wall {
-            shape: WallShape::CylinderInner { axis_xy: [0.0, 0.0], radius: container_radius },
+            shape: WallShape::CylinderInner {
+                axis_xy: [0.0, 0.0],
+                radius: container_radius,
+            },
             material: WallMaterial::Container,
         });
         let intruder_start = scene.bed_height - scene.immersion_target * scene.grain_diameter;
@@ -241,9 +263,17 @@ impl SceneRun {
         let rng = ChaCha8Rng::from_seed(seed_bytes(scene.seed));
         let packing = if scene.packing_fraction_target > 0.0 {
             sim.contact.grain_grain.sliding = 0.0;
-            PackingSearch { stage: 0, mu_prep: 0.0, tries: Vec::new() }
+            PackingSearch {
+                stage: 0,
+                mu_prep: 0.0,
+                tries: Vec::new(),
+            }
         } else {
-            PackingSearch { stage: 2, mu_prep: scene.friction_grain_grain, tries: Vec::new() }
+            PackingSearch {
+                stage: 2,
+                mu_prep: scene.friction_grain_grain,
+                tries: Vec::new(),
+            }
         };
         SceneRun {
             scene,
@@ -286,7 +316,12 @@ impl SceneRun {
     }
 
     fn highest_grain(&self) -> f64 {
-        self.sim.particles.position.iter().map(|p| p[2]).fold(f64::NEG_INFINITY, f64::max)
+        self.sim
+            .particles
+            .position
+            .iter()
+            .map(|p| p[2])
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// Inserts up to one batch of grains on a jittered lattice above everything present.
@@ -296,10 +331,18 @@ impl SceneRun {
         let d = scene.grain_diameter;
         let r = 0.5 * d;
         let spacing = INSERT_SPACING * d;
-        let inner = if self.sim.intruder.is_some() { scene.intruder_radius() + 0.6 * d } else { 0.0 };
+        let inner = if self.sim.intruder.is_some() {
+            scene.intruder_radius() + 0.6 * d
+        } else {
+            0.0
+        };
         let outer = 0.5 * scene.container_diameter - 0.6 * d;
         let highest = self.highest_grain();
-        let bottom = if highest.is_finite() { highest + 1.5 * d } else { r + 0.5 * d };
+        let bottom = if highest.is_finite() {
+            highest + 1.5 * d
+        } else {
+            r + 0.5 * d
+        };
         let top = bottom + (LAYERS_PER_BATCH - 1) as f64 * spacing;
         if top + r > scene.container_height {
             return false;
@@ -368,7 +411,9 @@ impl SceneRun {
                 outside += 1;
             }
             if let Some(body) = &self.sim.intruder {
-                if rho < body.radius + self.sim.particles.radius[i] && p[2] > body.bottom_centre[2] + body.length {
+                if rho < body.radius + self.sim.particles.radius[i]
+                    && p[2] > body.bottom_centre[2] + body.length
+                {
                     on_top += 1;
                 }
             }
@@ -386,7 +431,13 @@ impl SceneRun {
         let phase = self.phase;
         match self.timings.last_mut() {
             Some((p, t)) if *p == phase => t.steps += 1,
-            _ => self.timings.push((phase, PhaseTiming { steps: 1, wall_seconds: 0.0 })),
+            _ => self.timings.push((
+                phase,
+                PhaseTiming {
+                    steps: 1,
+                    wall_seconds: 0.0,
+                },
+            )),
         }
     }
 
@@ -394,7 +445,13 @@ impl SceneRun {
         let phase = self.phase;
         match self.timings.last_mut() {
             Some((p, t)) if *p == phase => t.wall_seconds += seconds,
-            _ => self.timings.push((phase, PhaseTiming { steps: 0, wall_seconds: seconds })),
+            _ => self.timings.push((
+                phase,
+                PhaseTiming {
+                    steps: 0,
+                    wall_seconds: seconds,
+                },
+            )),
         }
     }
 
@@ -419,7 +476,9 @@ impl SceneRun {
     /// The depth reached in penetration so far \[m\].
     pub fn depth(&self) -> f64 {
         if self.phase == Phase::Penetrate || self.phase == Phase::Done {
-            (self.sim.step_count - self.penetration_start_step) as f64 * self.sim.numerics.dt * self.scene.intruder_speed
+            (self.sim.step_count - self.penetration_start_step) as f64
+                * self.sim.numerics.dt
+                * self.scene.intruder_speed
         } else {
             0.0
         }
@@ -443,10 +502,15 @@ impl SceneRun {
                 if self.sim.step_count >= self.next_batch_step {
                     if self.sim.particles.len() < self.grains_target {
                         if self.insert_batch() {
-                            self.next_batch_step = self.sim.step_count + self.batch_interval_steps();
+                            self.next_batch_step =
+                                self.sim.step_count + self.batch_interval_steps();
                         } else {
-                            self.next_batch_step = self.sim.step_count + self.batch_interval_steps() / 4 + 1;
-                            if self.sim.step_count > 50 * self.batch_interval_steps() * (self.grains_target as u64 / 100 + 1) {
+                            self.next_batch_step =
+                                self.sim.step_count + self.batch_interval_steps() / 4 + 1;
+                            if self.sim.step_count
+                                > 50 * self.batch_interval_steps()
+                                    * (self.grains_target as u64 / 100 + 1)
+                            {
                                 return Err(RunFailure::Preparation(
                                     "the container is too short to pour the bed in layers".into(),
                                 ));
@@ -454,7 +518,8 @@ impl SceneRun {
                         }
                     } else {
                         if self.kinetic_reference == 0.0 {
-                            self.kinetic_reference = self.sim.particles.kinetic_energy().max(f64::MIN_POSITIVE);
+                            self.kinetic_reference =
+                                self.sim.particles.kinetic_energy().max(f64::MIN_POSITIVE);
                         }
                         self.settle_start_step = self.sim.step_count;
                         self.phase = Phase::Settle;
@@ -465,8 +530,10 @@ impl SceneRun {
                 let elapsed = self.sim.step_count - self.settle_start_step;
                 if elapsed % SETTLE_CHECK_INTERVAL == 0 && elapsed > 0 {
                     let kinetic = self.sim.particles.kinetic_energy();
-                    let converged = kinetic < self.scene.settle_energy_ratio * self.kinetic_reference;
-                    let capped = elapsed as f64 * self.sim.numerics.dt >= self.scene.settle_time_cap;
+                    let converged =
+                        kinetic < self.scene.settle_energy_ratio * self.kinetic_reference;
+                    let capped =
+                        elapsed as f64 * self.sim.numerics.dt >= self.scene.settle_time_cap;
                     if converged || capped {
                         self.settle_converged = converged;
                         if capped && !converged {
@@ -481,16 +548,14 @@ impl SceneRun {
                     }
                 }
             }
-            Phase::Lower => {
-                match &self.sim.intruder {
-                    None => self.place_intruder_for_insertion(),
-                    Some(body) => {
-                        if body.bottom_centre[2] <= self.intruder_start {
-                            self.begin_penetration();
-                        }
+            Phase::Lower => match &self.sim.intruder {
+                None => self.place_intruder_for_insertion(),
+                Some(body) => {
+                    if body.bottom_centre[2] <= self.intruder_start {
+                        self.begin_penetration();
                     }
                 }
-            }
+            },
             Phase::Penetrate | Phase::Done => {}
         }
         Ok(())
@@ -504,15 +569,31 @@ impl SceneRun {
         }
         let psi_dense = tries[0].1;
         let psi_loose = tries[1].1;
-        let describe = || tries.iter().map(|(m, p)| format!("μ_prep {m:.4} → ψ {p:.4}")).collect::<Vec<_>>().join(", ");
-        if target > psi_dense + self.scene.packing_tolerance || target < psi_loose - self.scene.packing_tolerance {
+        let describe = || {
+            tries
+                .iter()
+                .map(|(m, p)| format!("μ_prep {m:.4} → ψ {p:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if target > psi_dense + self.scene.packing_tolerance
+            || target < psi_loose - self.scene.packing_tolerance
+        {
             return Err(RunFailure::Preparation(format!(
                 "packing fraction {target} is outside the reachable range [{psi_loose:.4}, {psi_dense:.4}] (μ_prep {PACKING_FRICTION_MAX} to 0; tries: {})",
                 describe()
             )));
         }
         if tries.len() >= MAX_PACKING_TRIES {
-            let best = tries.iter().min_by(|a, b| (a.1 - target).abs().partial_cmp(&(b.1 - target).abs()).unwrap()).unwrap();
+            let best = tries
+                .iter()
+                .min_by(|a, b| {
+                    (a.1 - target)
+                        .abs()
+                        .partial_cmp(&(b.1 - target).abs())
+                        .unwrap()
+                })
+                .unwrap();
             return Err(RunFailure::Preparation(format!(
                 "packing fraction {target} ± {} not reached in {MAX_PACKING_TRIES} preparations; closest ψ {:.4} at μ_prep {:.4} (tries: {})",
                 self.scene.packing_tolerance,
@@ -524,8 +605,18 @@ impl SceneRun {
         // Tightest bracket: the loosest try denser than the target and the densest looser one.
         // ψ(μ_prep) is steep near 0 and flat above ~0.5, roughly linear in s = √μ_prep: regula
         // falsi in s, with a bisection step whenever the last two tries fell on the same side.
-        let above = tries.iter().filter(|t| t.1 > target).min_by(|a, b| a.1.partial_cmp(&b.1).unwrap()).copied().unwrap_or(tries[0]);
-        let below = tries.iter().filter(|t| t.1 < target).max_by(|a, b| a.1.partial_cmp(&b.1).unwrap()).copied().unwrap_or(tries[1]);
+        let above = tries
+            .iter()
+            .filter(|t| t.1 > target)
+            .min_by(|a, b| a.1.partial_cmp(&b.1).unwrap())
+            .copied()
+            .unwrap_or(tries[0]);
+        let below = tries
+            .iter()
+            .filter(|t| t.1 < target)
+            .max_by(|a, b| a.1.partial_cmp(&b.1).unwrap())
+            .copied()
+            .unwrap_or(tries[1]);
         let (s_above, s_below) = (above.0.sqrt(), below.0.sqrt());
         let n = tries.len();
         let same_side = n >= 4 && (tries[n - 1].1 > target) == (tries[n - 2].1 > target);
@@ -533,10 +624,15 @@ impl SceneRun {
             0.5 * (s_above + s_below)
         } else {
             let t = s_above + (target - above.1) * (s_below - s_above) / (below.1 - above.1);
-            if t.is_finite() { t } else { 0.5 * (s_above + s_below) }
+            if t.is_finite() {
+                t
+            } else {
+                0.5 * (s_above + s_below)
+            }
         };
         let (lo, hi) = (s_above.min(s_below), s_above.max(s_below));
-        Ok(s.clamp(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo)).powi(2))
+        Ok(s.clamp(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
+            .powi(2))
     }
 
     /// Starts a fresh preparation with pour friction `mu_prep`, keeping the search record,
@@ -545,7 +641,11 @@ impl SceneRun {
         let mut fresh = SceneRun::new(self.scene.clone());
         fresh.sim.set_threads(self.sim.threads());
         fresh.sim.contact.grain_grain.sliding = mu_prep;
-        fresh.packing = PackingSearch { stage: 0, mu_prep, tries: std::mem::take(&mut self.packing.tries) };
+        fresh.packing = PackingSearch {
+            stage: 0,
+            mu_prep,
+            tries: std::mem::take(&mut self.packing.tries),
+        };
         fresh.warnings = std::mem::take(&mut self.warnings);
         fresh.timings = std::mem::take(&mut self.timings);
         fresh.particle_steps = self.particle_steps;
@@ -584,15 +684,24 @@ impl SceneRun {
                     self.adjustments += 1;
                     if immersion < IMMERSION_ADJUST_BAND.0 {
                         let area = std::f64::consts::PI
-                            * (0.25 * self.scene.container_diameter.powi(2) - self.scene.intruder_radius().powi(2));
+                            * (0.25 * self.scene.container_diameter.powi(2)
+                                - self.scene.intruder_radius().powi(2));
                         let grain_volume = std::f64::consts::PI / 6.0 * d.powi(3);
-                        let extra = ((target - immersion) * d * area * m.psi_global.max(0.5) / grain_volume).ceil() as usize;
+                        let extra = ((target - immersion) * d * area * m.psi_global.max(0.5)
+                            / grain_volume)
+                            .ceil() as usize;
                         self.grains_target = self.sim.particles.len() + extra.max(1);
                         self.next_batch_step = self.sim.step_count;
                         self.phase = Phase::Pour;
                     } else {
                         let cut = self.intruder_start + target * d;
-                        let keep: Vec<bool> = self.sim.particles.position.iter().map(|p| p[2] <= cut).collect();
+                        let keep: Vec<bool> = self
+                            .sim
+                            .particles
+                            .position
+                            .iter()
+                            .map(|p| p[2] <= cut)
+                            .collect();
                         self.sim.retain_particles(&keep);
                         self.sim.invalidate_neighbours();
                         self.grains_target = self.sim.particles.len();
@@ -602,7 +711,8 @@ impl SceneRun {
                     return Ok(());
                 }
                 self.check_containment()?;
-                let immersion = check_immersion(m.surface_height, self.intruder_start, d).map_err(RunFailure::Preparation)?;
+                let immersion = check_immersion(m.surface_height, self.intruder_start, d)
+                    .map_err(RunFailure::Preparation)?;
                 self.bed = Some(self.bed_summary(m, immersion, kinetic));
                 self.begin_penetration();
             }
@@ -643,7 +753,10 @@ impl SceneRun {
         let at_start = self.phase == Phase::Lower && self.sim.intruder.is_none()
             || self.phase == Phase::Penetrate && self.sim.step_count == self.penetration_start_step;
         if !at_start {
-            return Err(format!("the bed checkpoint is in phase {}, not at the end of preparation", self.phase.name()));
+            return Err(format!(
+                "the bed checkpoint is in phase {}, not at the end of preparation",
+                self.phase.name()
+            ));
         }
         self.scene = scene;
         self.sim.numerics.max_speed = 20.0 + 10.0 * self.scene.intruder_speed;
@@ -702,7 +815,8 @@ impl SceneRun {
         let phase_fraction = match self.phase {
             Phase::Pour => self.sim.particles.len() as f64 / self.grains_target.max(1) as f64,
             Phase::Settle => {
-                let ratio = self.sim.particles.kinetic_energy() / self.kinetic_reference.max(f64::MIN_POSITIVE);
+                let ratio = self.sim.particles.kinetic_energy()
+                    / self.kinetic_reference.max(f64::MIN_POSITIVE);
                 (ratio.max(1e-300).log10() / self.scene.settle_energy_ratio.log10()).clamp(0.0, 1.0)
             }
             Phase::Lower => 0.0,
@@ -729,7 +843,9 @@ impl SceneRun {
         let mut steps_this_call = 0u64;
         while self.phase != Phase::Done {
             if control.cancel.load(Ordering::Relaxed)
-                || control.stop_after_steps.is_some_and(|limit| steps_this_call >= limit)
+                || control
+                    .stop_after_steps
+                    .is_some_and(|limit| steps_this_call >= limit)
             {
                 self.add_wall_time(phase_clock.elapsed().as_secs_f64());
                 if let Some((path, _)) = control.checkpoint {
@@ -746,8 +862,13 @@ impl SceneRun {
             self.before_step()?;
             if self.phase != phase_before {
                 self.phase_ended(phase_before, &mut phase_clock, control)?;
-                if control.stop_at_preparation_end && matches!(self.phase, Phase::Penetrate | Phase::Lower) {
-                    let bed = self.bed.clone().ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
+                if control.stop_at_preparation_end
+                    && matches!(self.phase, Phase::Penetrate | Phase::Lower)
+                {
+                    let bed = self
+                        .bed
+                        .clone()
+                        .ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
                     return Ok(RunStatus::BedReady(Box::new(bed)));
                 }
             }
@@ -793,7 +914,10 @@ impl SceneRun {
                 super::timestep::STIFFNESS_WARNING
             ));
         }
-        let bed = self.bed.clone().ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
+        let bed = self
+            .bed
+            .clone()
+            .ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
         Ok(RunStatus::Finished(Box::new(JobResult {
             fdr: self.fdr.clone(),
             bed,
@@ -806,11 +930,22 @@ impl SceneRun {
         })))
     }
 
-    fn phase_ended(&mut self, ended: Phase, clock: &mut Instant, control: &mut RunControl) -> Result<(), RunFailure> {
+    fn phase_ended(
+        &mut self,
+        ended: Phase,
+        clock: &mut Instant,
+        control: &mut RunControl,
+    ) -> Result<(), RunFailure> {
         let seconds = clock.elapsed().as_secs_f64();
         match self.timings.iter_mut().rev().find(|(p, _)| *p == ended) {
             Some((_, t)) => t.wall_seconds += seconds,
-            None => self.timings.push((ended, PhaseTiming { steps: 0, wall_seconds: seconds })),
+            None => self.timings.push((
+                ended,
+                PhaseTiming {
+                    steps: 0,
+                    wall_seconds: seconds,
+                },
+            )),
         }
         *clock = Instant::now();
         if let Some((path, _)) = control.checkpoint {
@@ -855,7 +990,14 @@ impl SceneRun {
         w.u32(self.bin_steps);
         w.u64(self.fdr.len() as u64);
         for s in &self.fdr {
-            for x in [s.depth, s.force, s.force_bottom, s.force_side, s.force_rim, s.force_lateral] {
+            for x in [
+                s.depth,
+                s.force,
+                s.force_bottom,
+                s.force_side,
+                s.force_rim,
+                s.force_lateral,
+            ] {
                 w.f64(x);
             }
             w.u32(s.steps);
@@ -869,7 +1011,12 @@ impl SceneRun {
             w.f64(m.psi_global);
             w.f64(m.psi_core);
             w.u64(m.grains as u64);
-            for x in [b.intruder_start, b.immersion, b.kinetic_reference, b.kinetic_final] {
+            for x in [
+                b.intruder_start,
+                b.immersion,
+                b.kinetic_reference,
+                b.kinetic_final,
+            ] {
                 w.f64(x);
             }
             w.bool(b.settle_converged);
@@ -975,10 +1122,20 @@ impl SceneRun {
         let n = r.u64()? as usize;
         for _ in 0..n {
             let p = Phase::from_code(r.u8()?);
-            run.timings.push((p, PhaseTiming { steps: r.u64()?, wall_seconds: r.f64()? }));
+            run.timings.push((
+                p,
+                PhaseTiming {
+                    steps: r.u64()?,
+                    wall_seconds: r.f64()?,
+                },
+            ));
         }
         run.particle_steps = r.u64()?;
-        run.packing = PackingSearch { stage: r.u8()?, mu_prep: r.f64()?, tries: read_pairs(&mut r)? };
+        run.packing = PackingSearch {
+            stage: r.u8()?,
+            mu_prep: r.f64()?,
+            tries: read_pairs(&mut r)?,
+        };
         if let Some(b) = &mut run.bed {
             b.packing_tries = read_pairs(&mut r)?;
         }
@@ -1067,8 +1224,16 @@ fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> 
         skin_fraction: v[22],
         packing_fraction_target: v[23],
         packing_tolerance: v[24],
-        rolling_model: if r.u8()? == 1 { RollingModel::RelativeCdt } else { RollingModel::OwnSpin },
-        protocol: if r.u8()? == 1 { Protocol::Insert } else { Protocol::Paper },
+        rolling_model: if r.u8()? == 1 {
+            RollingModel::RelativeCdt
+        } else {
+            RollingModel::OwnSpin
+        },
+        protocol: if r.u8()? == 1 {
+            Protocol::Insert
+        } else {
+            Protocol::Paper
+        },
         seed: r.u64()?,
     })
 }

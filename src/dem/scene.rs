@@ -97,7 +97,11 @@ impl SceneDescription {
         let r1 = self.intruder_radius();
         let immersed = (self.immersion_target * self.grain_diameter).min(self.bed_height);
         let volume = container_area * self.bed_height
-            - if self.protocol == Protocol::Paper { std::f64::consts::PI * r1 * r1 * immersed } else { 0.0 };
+            - if self.protocol == Protocol::Paper {
+                std::f64::consts::PI * r1 * r1 * immersed
+            } else {
+                0.0
+            };
         let grain_volume = std::f64::consts::PI / 6.0 * self.grain_diameter.powi(3);
         (POURED_PACKING_ESTIMATE * volume / grain_volume).round() as usize
     }
@@ -130,7 +134,12 @@ pub const BYTES_PER_GRAIN_ESTIMATE: u64 = 1200;
 
 /// Table 2 materials of the paper (Fig. 2 system).
 pub fn table2_material() -> GrainMaterial {
-    GrainMaterial { density: 2500.0, shear_modulus: 1.0e6, poisson_ratio: 0.3, restitution: 0.8 }
+    GrainMaterial {
+        density: 2500.0,
+        shear_modulus: 1.0e6,
+        poisson_ratio: 0.3,
+        restitution: 0.8,
+    }
 }
 
 /// Named presets; see the README for grain counts and run times.
@@ -171,7 +180,10 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
             intruder_diameter: 0.05,
             intruder_length: 0.07,
             grain_diameter: 6.0e-3,
-            material: GrainMaterial { shear_modulus: 10.0e6, ..table2_material() },
+            material: GrainMaterial {
+                shear_modulus: 10.0e6,
+                ..table2_material()
+            },
             rolling_friction: 0.02,
             rolling_friction_wall: 0.02,
             target_depth: 0.05,
@@ -216,4 +228,10 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
     })
 }
 
-pub const PRESET_NAMES: [&str; 5] = ["smoke", "quick", "reduced", "paper-fig2", "paper-experiment"];
+pub const PRESET_NAMES: [&str; 5] = [
+    "smoke",
+    "quick",
+    "reduced",
+    "paper-fig2",
+    "paper-experiment",
+];

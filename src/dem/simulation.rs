@@ -25,10 +25,25 @@ use rayon::prelude::*;
 /// Why a run stopped early. The step loop never panics on bad numbers; it returns one of these.
 #[derive(Clone, Debug, PartialEq)]
 pub enum KernelAbort {
-    NonFinite { step: u64, particle_id: u32 },
-    Overlap { step: u64, particle_id: u32, overlap_fraction: f64 },
-    Speed { step: u64, particle_id: u32, speed: f64 },
-    EnergyJump { step: u64, kinetic_before: f64, kinetic_after: f64 },
+    NonFinite {
+        step: u64,
+        particle_id: u32,
+    },
+    Overlap {
+        step: u64,
+        particle_id: u32,
+        overlap_fraction: f64,
+    },
+    Speed {
+        step: u64,
+        particle_id: u32,
+        speed: f64,
+    },
+    EnergyJump {
+        step: u64,
+        kinetic_before: f64,
+        kinetic_after: f64,
+    },
 }
 
 impl std::fmt::Display for KernelAbort {
@@ -190,7 +205,12 @@ impl Simulation {
         self.pool = if threads == 0 {
             None
         } else {
-            Some(rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("rayon pool"))
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("rayon pool"),
+            )
         };
     }
     pub fn threads(&self) -> usize {
@@ -215,13 +235,18 @@ impl Simulation {
     /// Starts moving the intruder at its current velocity from its current position.
     pub fn start_intruder_motion(&mut self) {
         if let Some(intruder) = &self.intruder {
-            self.intruder_motion = Some(IntruderMotion { start: intruder.bottom_centre, start_step: self.step_count });
+            self.intruder_motion = Some(IntruderMotion {
+                start: intruder.bottom_centre,
+                start_step: self.step_count,
+            });
         }
     }
 
     /// Adds a solid sphere. Returns the index.
     pub fn add_sphere(&mut self, position: Vec3, velocity: Vec3, radius: f64) -> usize {
-        let index = self.particles.push_sphere(position, velocity, radius, self.contact.material.density);
+        let index =
+            self.particles
+                .push_sphere(position, velocity, radius, self.contact.material.density);
         for w in 0..self.walls.len() {
             self.wall_history[w].push([0.0; 3]);
         }
@@ -274,9 +299,17 @@ impl Simulation {
         self.uniform_grains = match p.len() {
             0 => None,
             _ => {
-                let first = UniformGrain { radius: p.radius[0], mass: p.mass[0], inertia: p.inertia[0] };
+                let first = UniformGrain {
+                    radius: p.radius[0],
+                    mass: p.mass[0],
+                    inertia: p.inertia[0],
+                };
                 let same = first.mass.is_finite()
-                    && (0..p.len()).all(|i| p.radius[i] == first.radius && p.mass[i] == first.mass && p.inertia[i] == first.inertia);
+                    && (0..p.len()).all(|i| {
+                        p.radius[i] == first.radius
+                            && p.mass[i] == first.mass
+                            && p.inertia[i] == first.inertia
+                    });
                 same.then_some(first)
             }
         };
@@ -285,8 +318,14 @@ impl Simulation {
     fn precomputed(&self) -> Precomputed {
         let m = &self.contact.material;
         let beta = m.damping_beta().abs();
-        let (youngs_gg, shear_gg) = (m.effective_youngs_grain_grain(), m.effective_shear_grain_grain());
-        let (youngs_rigid, shear_rigid) = (m.effective_youngs_grain_rigid(), m.effective_shear_grain_rigid());
+        let (youngs_gg, shear_gg) = (
+            m.effective_youngs_grain_grain(),
+            m.effective_shear_grain_grain(),
+        );
+        let (youngs_rigid, shear_rigid) = (
+            m.effective_youngs_grain_rigid(),
+            m.effective_shear_grain_rigid(),
+        );
         Precomputed {
             dt: self.numerics.dt,
             gravity: self.numerics.gravity,
@@ -328,12 +367,20 @@ impl Simulation {
         let n = self.particles.len();
 
         // 1. Half kick + drift.
-        let (max_displacement2, worst_speed2, worst_speed_index, non_finite) = self.kick_and_drift(&k);
+        let (max_displacement2, worst_speed2, worst_speed_index, non_finite) =
+            self.kick_and_drift(&k);
         if non_finite != usize::MAX {
-            return Err(KernelAbort::NonFinite { step, particle_id: self.particles.id[non_finite] });
+            return Err(KernelAbort::NonFinite {
+                step,
+                particle_id: self.particles.id[non_finite],
+            });
         }
         if worst_speed2 > self.numerics.max_speed * self.numerics.max_speed {
-            return Err(KernelAbort::Speed { step, particle_id: self.particles.id[worst_speed_index], speed: worst_speed2.sqrt() });
+            return Err(KernelAbort::Speed {
+                step,
+                particle_id: self.particles.id[worst_speed_index],
+                speed: worst_speed2.sqrt(),
+            });
         }
 
         // 2. The intruder follows its prescribed path.
@@ -347,11 +394,19 @@ impl Simulation {
         if max_displacement2 > half_skin * half_skin || self.neighbours.row_start.len() != n + 1 {
             // Order decays slowly as grains move; re-sorting at every rebuild costs more than it
             // saves (measured: −8 % on the settled 38 000-grain bench bed).
-            if n >= self.numerics.spatial_sort_min_grains && self.neighbours.builds % SORT_EVERY_REBUILDS == 0 {
+            if n >= self.numerics.spatial_sort_min_grains
+                && self.neighbours.builds % SORT_EVERY_REBUILDS == 0
+            {
                 self.sort_spatially();
             }
-            self.neighbours.rebuild(&self.particles.position, &self.particles.radius, self.numerics.skin);
-            self.particles.reference_position.clone_from(&self.particles.position);
+            self.neighbours.rebuild(
+                &self.particles.position,
+                &self.particles.radius,
+                self.numerics.skin,
+            );
+            self.particles
+                .reference_position
+                .clone_from(&self.particles.position);
         }
 
         // 4. Pair pass.
@@ -383,7 +438,11 @@ impl Simulation {
         };
 
         // 5. Gather, boundaries, rolling, second half kick.
-        let sums = if diagnose { self.gather::<true>(&k) } else { self.gather::<false>(&k) };
+        let sums = if diagnose {
+            self.gather::<true>(&k)
+        } else {
+            self.gather::<false>(&k)
+        };
 
         // 6. Totals.
         self.wall_totals = sums.walls;
@@ -402,8 +461,14 @@ impl Simulation {
         let stats = PassStats::combine([pair_stats, sums.stats]);
         self.diagnostics.contacts_last_step = stats.contacts;
         self.diagnostics.sliding_last_step = stats.sliding;
-        self.diagnostics.max_stiffness_number = self.diagnostics.max_stiffness_number.max(stats.max_stiffness2.sqrt());
-        self.diagnostics.max_overlap_fraction = self.diagnostics.max_overlap_fraction.max(stats.max_overlap_fraction);
+        self.diagnostics.max_stiffness_number = self
+            .diagnostics
+            .max_stiffness_number
+            .max(stats.max_stiffness2.sqrt());
+        self.diagnostics.max_overlap_fraction = self
+            .diagnostics
+            .max_overlap_fraction
+            .max(stats.max_overlap_fraction);
         self.step_count += 1;
         if stats.max_overlap_fraction > self.numerics.max_overlap_fraction {
             return Err(KernelAbort::Overlap {
@@ -416,7 +481,11 @@ impl Simulation {
             let kinetic = self.particles.kinetic_energy();
             let floor = self.weight_energy_scale();
             if kinetic > 100.0 * self.last_energy_check.max(floor) {
-                return Err(KernelAbort::EnergyJump { step: self.step_count, kinetic_before: self.last_energy_check, kinetic_after: kinetic });
+                return Err(KernelAbort::EnergyJump {
+                    step: self.step_count,
+                    kinetic_before: self.last_energy_check,
+                    kinetic_after: kinetic,
+                });
             }
             self.last_energy_check = kinetic;
         }
@@ -425,7 +494,11 @@ impl Simulation {
 
     /// Reorders the grains into linked-cell order (only the order changes, never a value).
     fn sort_spatially(&mut self) {
-        let new_index = super::neighbours::spatial_order(&self.particles.position, &self.particles.radius, self.numerics.skin);
+        let new_index = super::neighbours::spatial_order(
+            &self.particles.position,
+            &self.particles.radius,
+            self.numerics.skin,
+        );
         if new_index.iter().enumerate().all(|(i, &k)| k as usize == i) {
             return;
         }
@@ -454,7 +527,13 @@ impl Simulation {
         let positions = DisjointSlice::new(&mut p.position);
         let velocities = DisjointSlice::new(&mut p.velocity);
         let spins = DisjointSlice::new(&mut p.angular_velocity);
-        let (force, torque, mass, inertia, reference) = (&p.force, &p.torque, &p.mass, &p.inertia, &p.reference_position);
+        let (force, torque, mass, inertia, reference) = (
+            &p.force,
+            &p.torque,
+            &p.mass,
+            &p.inertia,
+            &p.reference_position,
+        );
         let gravity = k.gravity;
         let chunks = n.div_ceil(REDUCTION_CHUNK);
         let partial: Vec<(f64, f64, usize, usize)> = (0..chunks)
@@ -477,7 +556,12 @@ impl Simulation {
                     }
                     let d2 = vec3::norm2(vec3::sub(*x, reference[i]));
                     let v2 = vec3::norm2(*v);
-                    if !(x[0].is_finite() && x[1].is_finite() && x[2].is_finite() && v2.is_finite() && vec3::norm2(*w).is_finite()) {
+                    if !(x[0].is_finite()
+                        && x[1].is_finite()
+                        && x[2].is_finite()
+                        && v2.is_finite()
+                        && vec3::norm2(*w).is_finite())
+                    {
                         bad = bad.min(i);
                     }
                     // A NaN reference (fresh grain) forces a rebuild.
@@ -507,7 +591,11 @@ impl Simulation {
     }
 
     /// Contact force and history of every listed pair, one writer per pair.
-    fn pair_pass<const UNIFORM: bool, const DIAGNOSE: bool, const CDT: bool>(&mut self, k: &Precomputed, uniform: Option<UniformGrain>) -> PassStats {
+    fn pair_pass<const UNIFORM: bool, const DIAGNOSE: bool, const CDT: bool>(
+        &mut self,
+        k: &Precomputed,
+        uniform: Option<UniformGrain>,
+    ) -> PassStats {
         let dt = k.dt;
         let n_pairs = self.neighbours.len();
         let p = &self.particles;
@@ -517,7 +605,11 @@ impl Simulation {
         let outputs = DisjointSlice::new(&mut self.pair_output);
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
-        let u = uniform.unwrap_or(UniformGrain { radius: 0.0, mass: 0.0, inertia: 0.0 });
+        let u = uniform.unwrap_or(UniformGrain {
+            radius: 0.0,
+            mass: 0.0,
+            inertia: 0.0,
+        });
         let uniform_reach = 2.0 * u.radius;
         let uniform_props = ContactProperties {
             effective_radius: 0.5 * u.radius,
@@ -540,7 +632,11 @@ impl Simulation {
                     let i = first[q] as usize;
                     let j = second[q] as usize;
                     let d = vec3::sub(p.position[i], p.position[j]);
-                    let reach = if UNIFORM { uniform_reach } else { p.radius[i] + p.radius[j] };
+                    let reach = if UNIFORM {
+                        uniform_reach
+                    } else {
+                        p.radius[i] + p.radius[j]
+                    };
                     let dist2 = vec3::norm2(d);
                     if dist2 >= reach * reach {
                         *pair_overlap = 0.0;
@@ -553,13 +649,20 @@ impl Simulation {
                     let dist = dist2.sqrt();
                     let overlap = reach - dist;
                     let normal = vec3::scale(d, 1.0 / dist);
-                    let (ri, rj) = if UNIFORM { (u.radius, u.radius) } else { (p.radius[i], p.radius[j]) };
+                    let (ri, rj) = if UNIFORM {
+                        (u.radius, u.radius)
+                    } else {
+                        (p.radius[i], p.radius[j])
+                    };
                     let lever_i = ri - 0.5 * overlap;
                     let lever_j = rj - 0.5 * overlap;
                     let wi = p.angular_velocity[i];
                     let wj = p.angular_velocity[j];
                     let spin_sum = vec3::add(vec3::scale(wi, lever_i), vec3::scale(wj, lever_j));
-                    let relative = vec3::sub(vec3::sub(p.velocity[i], p.velocity[j]), vec3::cross(spin_sum, normal));
+                    let relative = vec3::sub(
+                        vec3::sub(p.velocity[i], p.velocity[j]),
+                        vec3::cross(spin_sum, normal),
+                    );
                     let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
                     rotate_history(history, normal, twist);
                     let props = if UNIFORM {
@@ -582,20 +685,31 @@ impl Simulation {
                         let w_t_len = vec3::norm(w_t);
                         let torque_rolling = if w_t_len > 0.0 {
                             let inertia_eff = 1.0 / (1.0 / p.inertia[i] + 1.0 / p.inertia[j]);
-                            let magnitude = (k.grain_grain.rolling * cf.elastic_normal_force * props.effective_radius).min(inertia_eff * w_t_len / dt);
+                            let magnitude = (k.grain_grain.rolling
+                                * cf.elastic_normal_force
+                                * props.effective_radius)
+                                .min(inertia_eff * w_t_len / dt);
                             vec3::scale(w_t, -magnitude / w_t_len)
                         } else {
                             vec3::ZERO
                         };
                         unsafe { *rolling.get(q) = torque_rolling };
                     }
-                    let overlap_fraction = if UNIFORM { overlap * uniform_inverse_radius } else { overlap / ri.min(rj) };
+                    let overlap_fraction = if UNIFORM {
+                        overlap * uniform_inverse_radius
+                    } else {
+                        overlap / ri.min(rj)
+                    };
                     stats.count(i, overlap_fraction, cf.sliding);
                     if DIAGNOSE {
                         let inv_m = 1.0 / p.mass[i] + 1.0 / p.mass[j];
                         stats.stiffness(
                             dt * dt * cf.normal_stiffness * inv_m,
-                            dt * dt * cf.tangential_stiffness * (inv_m + lever_i * lever_i / p.inertia[i] + lever_j * lever_j / p.inertia[j]),
+                            dt * dt
+                                * cf.tangential_stiffness
+                                * (inv_m
+                                    + lever_i * lever_i / p.inertia[i]
+                                    + lever_j * lever_j / p.inertia[j]),
                         );
                     }
                 }
@@ -622,7 +736,11 @@ impl Simulation {
         let spins = DisjointSlice::new(&mut p.angular_velocity);
         let (position, radius, mass, inertia) = (&p.position, &p.radius, &p.mass, &p.inertia);
         let walls = &self.walls;
-        let wall_histories: Vec<DisjointSlice<Vec3>> = self.wall_history.iter_mut().map(|h| DisjointSlice::new(h.as_mut_slice())).collect();
+        let wall_histories: Vec<DisjointSlice<Vec3>> = self
+            .wall_history
+            .iter_mut()
+            .map(|h| DisjointSlice::new(h.as_mut_slice()))
+            .collect();
         let intruder = self.intruder.as_ref();
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let chunks = n.div_ceil(REDUCTION_CHUNK);
@@ -645,7 +763,8 @@ impl Simulation {
                             let lever = r - 0.5 * overlap;
                             vec3::add_assign(&mut force, out.force);
                             torque = vec3::axpy(torque, -lever, out.moment);
-                            rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
+                            rolling_capacity +=
+                                k.grain_grain.rolling * out.elastic_normal_force * lever;
                             if use_cdt {
                                 vec3::add_assign(&mut cdt_torque, rolling_pairs[q]);
                             }
@@ -659,7 +778,8 @@ impl Simulation {
                             let lever = r - 0.5 * overlap;
                             vec3::sub_assign(&mut force, out.force);
                             torque = vec3::axpy(torque, -lever, out.moment);
-                            rolling_capacity += k.grain_grain.rolling * out.elastic_normal_force * lever;
+                            rolling_capacity +=
+                                k.grain_grain.rolling * out.elastic_normal_force * lever;
                             if use_cdt {
                                 vec3::sub_assign(&mut cdt_torque, rolling_pairs[q]);
                             }
@@ -669,9 +789,18 @@ impl Simulation {
                     // A fixed grain feels no boundary (its m* would be infinite).
                     let movable = mass[i].is_finite();
                     // One boundary contact: returns the force on the grain.
-                    let mut boundary = |normal: Vec3, overlap: f64, surface_velocity: Vec3, surface: SurfaceFriction, history: &mut Vec3, stats: &mut PassStats| -> Vec3 {
+                    let mut boundary = |normal: Vec3,
+                                        overlap: f64,
+                                        surface_velocity: Vec3,
+                                        surface: SurfaceFriction,
+                                        history: &mut Vec3,
+                                        stats: &mut PassStats|
+                     -> Vec3 {
                         let lever = r - overlap;
-                        let contact_velocity = vec3::sub(vec3::sub(*v, vec3::scale(vec3::cross(*w, normal), lever)), surface_velocity);
+                        let contact_velocity = vec3::sub(
+                            vec3::sub(*v, vec3::scale(vec3::cross(*w, normal), lever)),
+                            surface_velocity,
+                        );
                         rotate_history(history, normal, 0.5 * vec3::dot(*w, normal) * dt);
                         let props = ContactProperties {
                             effective_radius: r,
@@ -682,15 +811,18 @@ impl Simulation {
                             damping_tangential: k.damping_rigid.1,
                             friction: surface.sliding,
                         };
-                        let cf = hertz_mindlin(&props, normal, overlap, contact_velocity, history, dt);
+                        let cf =
+                            hertz_mindlin(&props, normal, overlap, contact_velocity, history, dt);
                         let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
-                        torque = vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
+                        torque =
+                            vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
                         rolling_capacity += surface.rolling * cf.elastic_normal_force * lever;
                         if use_cdt {
                             let w_t = vec3::axpy(*w, -vec3::dot(*w, normal), normal);
                             let w_t_len = vec3::norm(w_t);
                             if w_t_len > 0.0 {
-                                let magnitude = (surface.rolling * cf.elastic_normal_force * r).min(inertia[i] * w_t_len / dt);
+                                let magnitude = (surface.rolling * cf.elastic_normal_force * r)
+                                    .min(inertia[i] * w_t_len / dt);
                                 cdt_torque = vec3::axpy(cdt_torque, -magnitude / w_t_len, w_t);
                             }
                         }
@@ -698,7 +830,9 @@ impl Simulation {
                         if DIAGNOSE {
                             stats.stiffness(
                                 dt * dt * cf.normal_stiffness / mass[i],
-                                dt * dt * cf.tangential_stiffness * (1.0 / mass[i] + lever * lever / inertia[i]),
+                                dt * dt
+                                    * cf.tangential_stiffness
+                                    * (1.0 / mass[i] + lever * lever / inertia[i]),
                             );
                         }
                         vec3::add_assign(&mut force, f);
@@ -712,7 +846,14 @@ impl Simulation {
                                     WallMaterial::Container => k.grain_wall,
                                     WallMaterial::IntruderLike => k.grain_intruder,
                                 };
-                                let f = boundary(contact.normal, contact.overlap, vec3::ZERO, surface, history, &mut sums.stats);
+                                let f = boundary(
+                                    contact.normal,
+                                    contact.overlap,
+                                    vec3::ZERO,
+                                    surface,
+                                    history,
+                                    &mut sums.stats,
+                                );
                                 vec3::add_assign(&mut sums.walls[wi], f);
                             }
                             None => *history = vec3::ZERO,
@@ -722,11 +863,25 @@ impl Simulation {
                         let history = unsafe { intruder_histories.get(i) };
                         match body.contact(x, r).filter(|_| movable) {
                             Some((contact, part)) => {
-                                let f = boundary(contact.normal, contact.overlap, body.velocity, k.grain_intruder, history, &mut sums.stats);
-                                let contact_point = vec3::axpy(x, -(r - contact.overlap), contact.normal);
+                                let f = boundary(
+                                    contact.normal,
+                                    contact.overlap,
+                                    body.velocity,
+                                    k.grain_intruder,
+                                    history,
+                                    &mut sums.stats,
+                                );
+                                let contact_point =
+                                    vec3::axpy(x, -(r - contact.overlap), contact.normal);
                                 let on_intruder = vec3::scale(f, -1.0);
                                 vec3::add_assign(&mut sums.intruder_force, on_intruder);
-                                vec3::add_assign(&mut sums.intruder_torque, vec3::cross(vec3::sub(contact_point, body.bottom_centre), on_intruder));
+                                vec3::add_assign(
+                                    &mut sums.intruder_torque,
+                                    vec3::cross(
+                                        vec3::sub(contact_point, body.bottom_centre),
+                                        on_intruder,
+                                    ),
+                                );
                                 let slot = part as usize - 1;
                                 vec3::add_assign(&mut sums.parts[slot], on_intruder);
                                 sums.part_counts[slot] += 1;
@@ -741,14 +896,17 @@ impl Simulation {
                         RollingModel::OwnSpin => {
                             if rolling_capacity > 0.0 {
                                 // Torque that would bring the spin to rest by the next force evaluation.
-                                let needed = vec3::scale(vec3::axpy(torque, inertia_over_dt, *w), -1.0);
+                                let needed =
+                                    vec3::scale(vec3::axpy(torque, inertia_over_dt, *w), -1.0);
                                 let needed_len = vec3::norm(needed);
                                 let spin = vec3::norm(*w);
                                 let rolling_torque = if needed_len <= rolling_capacity {
                                     needed
                                 } else if spin > 0.0 {
                                     let spin_dir = vec3::scale(*w, 1.0 / spin);
-                                    let limit = (inertia_over_dt * spin + vec3::dot(torque, spin_dir)).max(0.0);
+                                    let limit = (inertia_over_dt * spin
+                                        + vec3::dot(torque, spin_dir))
+                                    .max(0.0);
                                     vec3::scale(spin_dir, -rolling_capacity.min(limit))
                                 } else {
                                     vec3::scale(needed, rolling_capacity / needed_len)
@@ -820,7 +978,9 @@ impl Simulation {
             }
         }
         for i in 0..p.len() {
-            let rigid = |delta: f64| 8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt();
+            let rigid = |delta: f64| {
+                8.0 / 15.0 * k.youngs_rigid * p.radius[i].sqrt() * delta * delta * delta.sqrt()
+            };
             for wall in &self.walls {
                 if let Some(c) = wall.contact(p.position[i], p.radius[i]) {
                     total += rigid(c.overlap);
@@ -844,7 +1004,14 @@ impl Simulation {
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, f64)> + '_ {
         (0..self.neighbours.len().min(self.pair_overlap.len())).filter_map(move |q| {
             let overlap = self.pair_overlap[q];
-            (overlap > 0.0).then(|| (self.neighbours.pair_first[q] as usize, self.neighbours.pair_second[q] as usize, self.pair_output[q].force, overlap))
+            (overlap > 0.0).then(|| {
+                (
+                    self.neighbours.pair_first[q] as usize,
+                    self.neighbours.pair_second[q] as usize,
+                    self.pair_output[q].force,
+                    overlap,
+                )
+            })
         })
     }
 
@@ -870,16 +1037,29 @@ impl Simulation {
         let p = &self.particles;
         let v3 = size_of::<Vec3>();
         let mut total = p.id.capacity() * 4
-            + (p.position.capacity() + p.velocity.capacity() + p.angular_velocity.capacity() + p.force.capacity() + p.torque.capacity() + p.reference_position.capacity()) * v3
+            + (p.position.capacity()
+                + p.velocity.capacity()
+                + p.angular_velocity.capacity()
+                + p.force.capacity()
+                + p.torque.capacity()
+                + p.reference_position.capacity())
+                * v3
             + (p.radius.capacity() + p.mass.capacity() + p.inertia.capacity()) * 8;
         for w in 0..self.walls.len() {
             total += self.wall_history[w].capacity() * v3;
         }
         total += self.intruder_history.capacity() * v3;
         let nl = &self.neighbours;
-        total += (nl.pair_first.capacity() + nl.pair_second.capacity() + nl.row_start.capacity() + nl.transposed_start.capacity() + nl.transposed_pairs.capacity()) * 4
+        total += (nl.pair_first.capacity()
+            + nl.pair_second.capacity()
+            + nl.row_start.capacity()
+            + nl.transposed_start.capacity()
+            + nl.transposed_pairs.capacity())
+            * 4
             + nl.history.capacity() * v3;
-        total += self.pair_output.capacity() * size_of::<PairOutput>() + self.pair_overlap.capacity() * 8 + self.pair_rolling_torque.capacity() * v3;
+        total += self.pair_output.capacity() * size_of::<PairOutput>()
+            + self.pair_overlap.capacity() * 8
+            + self.pair_rolling_torque.capacity() * v3;
         total
     }
 }
@@ -895,7 +1075,13 @@ struct PassStats {
 
 impl Default for PassStats {
     fn default() -> Self {
-        PassStats { max_overlap_fraction: 0.0, max_overlap_particle: 0, max_stiffness2: 0.0, contacts: 0, sliding: 0 }
+        PassStats {
+            max_overlap_fraction: 0.0,
+            max_overlap_particle: 0,
+            max_stiffness2: 0.0,
+            contacts: 0,
+            sliding: 0,
+        }
     }
 }
 

@@ -86,9 +86,23 @@ pub struct JobProgress {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Event {
-    JobStarted { job_key: String, kind: String, attempt: i64, estimated_cost: f64, threads: usize },
-    Progress { job_key: String, progress: JobProgress },
-    JobFinished { job_key: String, outcome: String, detail: String, wall_seconds: f64 },
+    JobStarted {
+        job_key: String,
+        kind: String,
+        attempt: i64,
+        estimated_cost: f64,
+        threads: usize,
+    },
+    Progress {
+        job_key: String,
+        progress: JobProgress,
+    },
+    JobFinished {
+        job_key: String,
+        outcome: String,
+        detail: String,
+        wall_seconds: f64,
+    },
     Log(String),
 }
 
@@ -142,9 +156,17 @@ impl SchedulerOptions {
     pub fn new(checkpoint_dir: PathBuf) -> Self {
         let bed_dir = checkpoint_dir.with_file_name(format!(
             "{}-beds",
-            checkpoint_dir.file_name().map(|n| n.to_string_lossy().trim_end_matches("-checkpoints").to_string()).unwrap_or_else(|| "kphi".into())
+            checkpoint_dir
+                .file_name()
+                .map(|n| n
+                    .to_string_lossy()
+                    .trim_end_matches("-checkpoints")
+                    .to_string())
+                .unwrap_or_else(|| "kphi".into())
         ));
-        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let cores = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
         SchedulerOptions {
             workers: cores,
             campaign: None,
@@ -162,14 +184,18 @@ impl SchedulerOptions {
 }
 
 fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).unwrap_or_else(|_| "local".into())
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "local".into())
 }
 
 /// 80 % of physical memory (from /proc/meminfo), or 4 GiB if unknown.
 pub fn default_memory_budget() -> i64 {
-    let total_kib = std::fs::read_to_string("/proc/meminfo")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<i64>().ok()));
+    let total_kib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
+        s.lines()
+            .find(|l| l.starts_with("MemTotal:"))
+            .and_then(|l| l.split_whitespace().nth(1)?.parse::<i64>().ok())
+    });
     total_kib.map(|k| k * 1024 / 10 * 8).unwrap_or(4 << 30)
 }
 
@@ -197,7 +223,11 @@ impl ThreadBudget {
         if running.is_empty() {
             return;
         }
-        let share = if queued as usize >= self.cores { 1 } else { (self.cores / running.len()).max(1) };
+        let share = if queued as usize >= self.cores {
+            1
+        } else {
+            (self.cores / running.len()).max(1)
+        };
         for (_, t) in running.iter() {
             t.store(share, Ordering::Relaxed);
         }
@@ -213,7 +243,10 @@ pub struct Scheduler {
     events: tokio::sync::mpsc::UnboundedSender<Event>,
 }
 
-async fn with_db<T: Send + 'static>(db: &Arc<Mutex<Db>>, f: impl FnOnce(&mut Db) -> T + Send + 'static) -> T {
+async fn with_db<T: Send + 'static>(
+    db: &Arc<Mutex<Db>>,
+    f: impl FnOnce(&mut Db) -> T + Send + 'static,
+) -> T {
     let db = db.clone();
     tokio::task::spawn_blocking(move || {
         let mut guard = db.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
@@ -231,7 +264,14 @@ impl Scheduler {
         options: SchedulerOptions,
         events: tokio::sync::mpsc::UnboundedSender<Event>,
     ) -> Scheduler {
-        Scheduler { db, executor, clock, options, shutdown: Arc::new(AtomicBool::new(false)), events }
+        Scheduler {
+            db,
+            executor,
+            clock,
+            options,
+            shutdown: Arc::new(AtomicBool::new(false)),
+            events,
+        }
     }
 
     /// Setting this flag stops claiming and interrupts running jobs.
@@ -242,7 +282,10 @@ impl Scheduler {
     /// Reaps stale leases, then runs workers until nothing claimable is left or shutdown.
     pub async fn run(&self) -> Result<RunSummary, DbError> {
         let summary = Arc::new(Mutex::new(RunSummary::default()));
-        let budget = Arc::new(ThreadBudget { cores: self.options.cores.max(1), running: Mutex::new(Vec::new()) });
+        let budget = Arc::new(ThreadBudget {
+            cores: self.options.cores.max(1),
+            running: Mutex::new(Vec::new()),
+        });
         let memory_in_use = Arc::new(Mutex::new(0i64));
         let local_running = Arc::new(AtomicUsize::new(0));
         let mut handles = Vec::new();
@@ -267,7 +310,10 @@ impl Scheduler {
             match h.await {
                 Ok(Ok(())) => {}
                 Ok(Err(e)) => first_error = first_error.or(Some(e)),
-                Err(join) => first_error = first_error.or(Some(DbError::Query(format!("worker task failed: {join}")))),
+                Err(join) => {
+                    first_error =
+                        first_error.or(Some(DbError::Query(format!("worker task failed: {join}"))))
+                }
             }
         }
         if let Some(e) = first_error {
@@ -314,7 +360,11 @@ impl Worker {
             .await?;
             if !reaped.is_empty() {
                 self.summary.lock().unwrap().reaped += reaped.len();
-                let _ = self.events.send(Event::Log(format!("reaped {} stale job(s): {}", reaped.len(), reaped.join(", "))));
+                let _ = self.events.send(Event::Log(format!(
+                    "reaped {} stale job(s): {}",
+                    reaped.len(),
+                    reaped.join(", ")
+                )));
             }
             let Some(claim) = claim else {
                 if queued == 0 {
@@ -342,23 +392,37 @@ impl Worker {
         *self.memory_in_use.lock().unwrap() += claim.estimated_memory;
         let cancel = Arc::new(AtomicBool::new(false));
         let threads = Arc::new(AtomicUsize::new(1));
-        self.budget.running.lock().unwrap().push((claim.job_key.clone(), threads.clone()));
+        self.budget
+            .running
+            .lock()
+            .unwrap()
+            .push((claim.job_key.clone(), threads.clone()));
         self.budget.rebalance(queued);
         // One file per attempt: a worker that lost its lease never overwrites the live one's.
-        let checkpoint_path = self.options.checkpoint_dir.join(format!("{}-a{}.ckpt", claim.job_key, claim.attempt));
+        let checkpoint_path = self
+            .options
+            .checkpoint_dir
+            .join(format!("{}-a{}.ckpt", claim.job_key, claim.attempt));
         let key = claim.job_key.clone();
         let resume_from = with_db(&self.db, move |db| db.checkpoint_of(&key))
             .await?
-            .and_then(|(path, version)| (version == crate::dem::MODEL_VERSION).then(|| PathBuf::from(path)))
+            .and_then(|(path, version)| {
+                (version == crate::dem::MODEL_VERSION).then(|| PathBuf::from(path))
+            })
             .filter(|p| p.exists());
         let bed_path = match &claim.bed_key {
             Some(bed_key) => {
                 let key = bed_key.clone();
-                with_db(&self.db, move |db| db.bed_path(&key)).await?.map(PathBuf::from)
+                with_db(&self.db, move |db| db.bed_path(&key))
+                    .await?
+                    .map(PathBuf::from)
             }
             None => None,
         };
-        if let (Some(bed_key), true) = (&claim.bed_key, bed_path.as_ref().is_none_or(|p| !p.exists())) {
+        if let (Some(bed_key), true) = (
+            &claim.bed_key,
+            bed_path.as_ref().is_none_or(|p| !p.exists()),
+        ) {
             // The bed file is gone: prepare it again and put this job back, uncounted.
             let (clock, bed_key, claim_copy) = (self.clock.clone(), bed_key.clone(), claim.clone());
             with_db(&self.db, move |db| -> Result<(), DbError> {
@@ -368,8 +432,15 @@ impl Worker {
                 Ok(())
             })
             .await?;
-            let _ = self.events.send(Event::Log(format!("bed of {} missing: it will be prepared again", claim.job_key)));
-            self.budget.running.lock().unwrap().retain(|(k, _)| k != &claim.job_key);
+            let _ = self.events.send(Event::Log(format!(
+                "bed of {} missing: it will be prepared again",
+                claim.job_key
+            )));
+            self.budget
+                .running
+                .lock()
+                .unwrap()
+                .retain(|(k, _)| k != &claim.job_key);
             *self.memory_in_use.lock().unwrap() -= claim.estimated_memory;
             self.local_running.fetch_sub(1, Ordering::SeqCst);
             return Ok(());
@@ -446,27 +517,56 @@ impl Worker {
         let clock = self.clock.clone();
         let options = self.options.clone();
         let claim_for_db = claim.clone();
-        let (label, detail, committed) = with_db(&self.db, move |db| -> Result<(String, String, bool), DbError> {
-            let now = clock.now(db)?;
-            Ok(match outcome {
-                ExecOutcome::Done(record) => {
-                    let ok = db.complete(&claim_for_db, &record, now)?;
-                    ("done".into(), if ok { String::new() } else { "lease lost: result discarded".into() }, ok)
-                }
-                ExecOutcome::BedDone(bed) => {
-                    let ok = db.complete_bed(&claim_for_db, &bed, now)?;
-                    ("done".into(), if ok { "bed prepared".into() } else { "lease lost: bed discarded".into() }, ok)
-                }
-                ExecOutcome::Failed { error, deterministic } => {
-                    let ok = db.fail(&claim_for_db, &error, deterministic, options.max_counted_failures, wall, now)?;
-                    ("failed".into(), error, ok)
-                }
-                ExecOutcome::Interrupted => {
-                    let ok = db.interrupt(&claim_for_db, wall, now)?;
-                    ("interrupted".into(), String::new(), ok)
-                }
-            })
-        })
+        let (label, detail, committed) = with_db(
+            &self.db,
+            move |db| -> Result<(String, String, bool), DbError> {
+                let now = clock.now(db)?;
+                Ok(match outcome {
+                    ExecOutcome::Done(record) => {
+                        let ok = db.complete(&claim_for_db, &record, now)?;
+                        (
+                            "done".into(),
+                            if ok {
+                                String::new()
+                            } else {
+                                "lease lost: result discarded".into()
+                            },
+                            ok,
+                        )
+                    }
+                    ExecOutcome::BedDone(bed) => {
+                        let ok = db.complete_bed(&claim_for_db, &bed, now)?;
+                        (
+                            "done".into(),
+                            if ok {
+                                "bed prepared".into()
+                            } else {
+                                "lease lost: bed discarded".into()
+                            },
+                            ok,
+                        )
+                    }
+                    ExecOutcome::Failed {
+                        error,
+                        deterministic,
+                    } => {
+                        let ok = db.fail(
+                            &claim_for_db,
+                            &error,
+                            deterministic,
+                            options.max_counted_failures,
+                            wall,
+                            now,
+                        )?;
+                        ("failed".into(), error, ok)
+                    }
+                    ExecOutcome::Interrupted => {
+                        let ok = db.interrupt(&claim_for_db, wall, now)?;
+                        ("interrupted".into(), String::new(), ok)
+                    }
+                })
+            },
+        )
         .await?;
         {
             let mut s = self.summary.lock().unwrap();
@@ -483,11 +583,18 @@ impl Worker {
             detail,
             wall_seconds: wall,
         });
-        self.budget.running.lock().unwrap().retain(|(k, _)| k != &claim.job_key);
+        self.budget
+            .running
+            .lock()
+            .unwrap()
+            .retain(|(k, _)| k != &claim.job_key);
         *self.memory_in_use.lock().unwrap() -= claim.estimated_memory;
         self.local_running.fetch_sub(1, Ordering::SeqCst);
         let campaign = self.options.campaign.clone();
-        let queued = with_db(&self.db, move |db| db.count_in_state("queued", campaign.as_deref())).await?;
+        let queued = with_db(&self.db, move |db| {
+            db.count_in_state("queued", campaign.as_deref())
+        })
+        .await?;
         self.budget.rebalance(queued);
         Ok(())
     }

@@ -33,9 +33,17 @@ pub struct SweepError {
 impl fmt::Display for SweepError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.value.is_empty() {
-            write!(f, "{}:{}:{}: {}: {}", self.file, self.line, self.column, self.key, self.message)
+            write!(
+                f,
+                "{}:{}:{}: {}: {}",
+                self.file, self.line, self.column, self.key, self.message
+            )
         } else {
-            write!(f, "{}:{}:{}: {} = {}: {}", self.file, self.line, self.column, self.key, self.value, self.message)
+            write!(
+                f,
+                "{}:{}:{}: {} = {}: {}",
+                self.file, self.line, self.column, self.key, self.value, self.message
+            )
         }
     }
 }
@@ -72,7 +80,10 @@ impl Sweep {
     /// Distinct job keys, in first-appearance order.
     pub fn unique_job_count(&self) -> usize {
         let mut seen = std::collections::HashSet::new();
-        self.jobs.iter().filter(|j| seen.insert(j.key.clone())).count()
+        self.jobs
+            .iter()
+            .filter(|j| seen.insert(j.key.clone()))
+            .count()
     }
 }
 
@@ -90,7 +101,10 @@ pub fn canonical_identity(params: &Params) -> (String, String) {
         map.insert((*k).to_string(), v.to_json());
     }
     let mut root = serde_json::Map::new();
-    root.insert("model_version".into(), serde_json::Value::String(crate::dem::MODEL_VERSION.into()));
+    root.insert(
+        "model_version".into(),
+        serde_json::Value::String(crate::dem::MODEL_VERSION.into()),
+    );
     root.insert("params".into(), serde_json::Value::Object(map));
     let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
     let hash = blake3::hash(json.as_bytes());
@@ -98,17 +112,29 @@ pub fn canonical_identity(params: &Params) -> (String, String) {
 }
 
 /// Keys that do not shape the prepared bed: jobs differing only in these share one bed.
-pub const PENETRATION_ONLY_KEYS: [&str; 3] = ["intruder.speed", "penetration.target_depth", "penetration.fdr_interval"];
+pub const PENETRATION_ONLY_KEYS: [&str; 3] = [
+    "intruder.speed",
+    "penetration.target_depth",
+    "penetration.fdr_interval",
+];
 /// With protocol `insert` the intruder is absent while the bed forms, so these do not shape it
 /// either (sharing across μ_gi is possible only then).
-pub const INSERT_INTRUDER_KEYS: [&str; 4] = ["intruder.diameter", "intruder.length", "friction.grain_intruder", "preparation.immersion"];
+pub const INSERT_INTRUDER_KEYS: [&str; 4] = [
+    "intruder.diameter",
+    "intruder.length",
+    "friction.grain_intruder",
+    "preparation.immersion",
+];
 
 /// The parameters that shape a job's bed.
 pub fn bed_params(params: &Params) -> Params {
-    let insert = matches!(params.get("preparation.protocol"), Some(Value::Text(p)) if p == "insert");
+    let insert =
+        matches!(params.get("preparation.protocol"), Some(Value::Text(p)) if p == "insert");
     params
         .iter()
-        .filter(|(k, _)| !PENETRATION_ONLY_KEYS.contains(k) && !(insert && INSERT_INTRUDER_KEYS.contains(k)))
+        .filter(|(k, _)| {
+            !PENETRATION_ONLY_KEYS.contains(k) && !(insert && INSERT_INTRUDER_KEYS.contains(k))
+        })
         .map(|(k, v)| (*k, v.clone()))
         .collect()
 }
@@ -121,7 +147,10 @@ pub fn bed_identity(params: &Params) -> (String, String) {
     }
     let mut root = serde_json::Map::new();
     root.insert("kind".into(), serde_json::Value::String("bed".into()));
-    root.insert("model_version".into(), serde_json::Value::String(crate::dem::MODEL_VERSION.into()));
+    root.insert(
+        "model_version".into(),
+        serde_json::Value::String(crate::dem::MODEL_VERSION.into()),
+    );
     root.insert("params".into(), serde_json::Value::Object(map));
     let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
     (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
@@ -172,7 +201,13 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    fn error(&self, offset: usize, key: &str, value: &str, message: impl Into<String>) -> SweepError {
+    fn error(
+        &self,
+        offset: usize,
+        key: &str,
+        value: &str,
+        message: impl Into<String>,
+    ) -> SweepError {
         let before = &self.text[..offset.min(self.text.len())];
         let line = before.matches('\n').count() + 1;
         let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
@@ -215,19 +250,36 @@ fn type_name(item: &Item) -> &'static str {
 }
 
 /// Flattens nested tables into dotted keys: (key, item, span of the key).
-fn flatten<'a>(prefix: &str, table: &'a dyn toml_edit::TableLike, out: &mut Vec<(String, &'a Item, usize)>) {
+fn flatten<'a>(
+    prefix: &str,
+    table: &'a dyn toml_edit::TableLike,
+    out: &mut Vec<(String, &'a Item, usize)>,
+) {
     for (k, item) in table.iter() {
-        let key_span = table.get_key_value(k).and_then(|(key, _)| key.span()).map(|r| r.start);
-        let full = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+        let key_span = table
+            .get_key_value(k)
+            .and_then(|(key, _)| key.span())
+            .map(|r| r.start);
+        let full = if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        };
         match item.as_table_like() {
-            Some(sub) if !matches!(item, Item::Value(toml_edit::Value::Array(_))) => flatten(&full, sub, out),
+            Some(sub) if !matches!(item, Item::Value(toml_edit::Value::Array(_))) => {
+                flatten(&full, sub, out)
+            }
             _ => out.push((full, item, key_span.unwrap_or_else(|| item_span(item)))),
         }
     }
 }
 
 fn known_keys_hint() -> String {
-    params::PARAMS.iter().map(|p| p.key).collect::<Vec<_>>().join(", ")
+    params::PARAMS
+        .iter()
+        .map(|p| p.key)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Converts one TOML value for parameter `key`.
@@ -239,7 +291,15 @@ fn convert(ctx: &Ctx, key: &str, item: &Item, offset: usize) -> Result<Setting, 
             .find(|p| p.key.rsplit('.').next() == key.rsplit('.').next())
             .map(|p| format!(" (did you mean {}?)", p.key))
             .unwrap_or_default();
-        return Err(ctx.error(offset, key, &raw, format!("unknown parameter{suggestion}; known parameters: {}", known_keys_hint())));
+        return Err(ctx.error(
+            offset,
+            key,
+            &raw,
+            format!(
+                "unknown parameter{suggestion}; known parameters: {}",
+                known_keys_hint()
+            ),
+        ));
     };
     let value = match (&spec.kind, item) {
         (Kind::Number { dimension, .. }, Item::Value(v)) => {
@@ -249,11 +309,24 @@ fn convert(ctx: &Ctx, key: &str, item: &Item, offset: usize) -> Result<Setting, 
                 toml_edit::Value::String(s) => units::parse_quantity(s.value(), *dimension)
                     .map_err(|e| ctx.error(offset, key, &raw, e.0))?,
                 _ => {
-                    return Err(ctx.error(offset, key, &raw, format!("expected a number (SI) or a string with a unit, found {}", type_name(item))))
+                    return Err(ctx.error(
+                        offset,
+                        key,
+                        &raw,
+                        format!(
+                            "expected a number (SI) or a string with a unit, found {}",
+                            type_name(item)
+                        ),
+                    ))
                 }
             };
             if !in_range(&spec.kind, x) {
-                return Err(ctx.error(offset, key, &raw, format!("{} must be in {}", spec.doc, range_text(&spec.kind))));
+                return Err(ctx.error(
+                    offset,
+                    key,
+                    &raw,
+                    format!("{} must be in {}", spec.doc, range_text(&spec.kind)),
+                ));
             }
             Value::Number(x)
         }
@@ -265,33 +338,73 @@ fn convert(ctx: &Ctx, key: &str, item: &Item, offset: usize) -> Result<Setting, 
             };
             match n {
                 Some(n) if n >= *low && n <= *high => Value::Integer(n),
-                _ => return Err(ctx.error(offset, key, &raw, format!("{} must be an {}", spec.doc, range_text(&spec.kind)))),
+                _ => {
+                    return Err(ctx.error(
+                        offset,
+                        key,
+                        &raw,
+                        format!("{} must be an {}", spec.doc, range_text(&spec.kind)),
+                    ))
+                }
             }
         }
         (Kind::Choice(options), Item::Value(toml_edit::Value::String(s))) => {
             if !options.contains(&s.value().as_str()) {
-                return Err(ctx.error(offset, key, &raw, format!("{} must be {}", spec.doc, range_text(&spec.kind))));
+                return Err(ctx.error(
+                    offset,
+                    key,
+                    &raw,
+                    format!("{} must be {}", spec.doc, range_text(&spec.kind)),
+                ));
             }
             Value::Text(s.value().clone())
         }
         (kind, _) => {
-            return Err(ctx.error(offset, key, &raw, format!("expected {}, found {}", range_text(kind), type_name(item))));
+            return Err(ctx.error(
+                offset,
+                key,
+                &raw,
+                format!("expected {}, found {}", range_text(kind), type_name(item)),
+            ));
         }
     };
-    Ok(Setting { key: spec.key, value, span: offset, raw })
+    Ok(Setting {
+        key: spec.key,
+        value,
+        span: offset,
+        raw,
+    })
 }
 
 /// Reads a `base`-like table: returns (preset, its span, overrides).
-fn read_overrides(ctx: &Ctx, table: &dyn toml_edit::TableLike) -> Result<(Option<(String, usize)>, Vec<Setting>), SweepError> {
+fn read_overrides(
+    ctx: &Ctx,
+    table: &dyn toml_edit::TableLike,
+) -> Result<(Option<(String, usize)>, Vec<Setting>), SweepError> {
     let mut flat = Vec::new();
     flatten("", table, &mut flat);
     let mut preset = None;
     let mut settings = Vec::new();
     for (key, item, offset) in flat {
         if key == "preset" {
-            let name = item.as_str().ok_or_else(|| ctx.error(offset, "preset", &raw_text(item), "expected a preset name string"))?;
+            let name = item.as_str().ok_or_else(|| {
+                ctx.error(
+                    offset,
+                    "preset",
+                    &raw_text(item),
+                    "expected a preset name string",
+                )
+            })?;
             if scene::preset(name).is_none() {
-                return Err(ctx.error(offset, "preset", &raw_text(item), format!("unknown preset; allowed: {}", scene::PRESET_NAMES.join(", "))));
+                return Err(ctx.error(
+                    offset,
+                    "preset",
+                    &raw_text(item),
+                    format!(
+                        "unknown preset; allowed: {}",
+                        scene::PRESET_NAMES.join(", ")
+                    ),
+                ));
             }
             preset = Some((name.to_string(), offset));
             continue;
@@ -327,7 +440,11 @@ impl Point {
                 }
             }
         }
-        best.unwrap_or((self.preset_span, keys[0].to_string(), self.params[keys[0]].display()))
+        best.unwrap_or((
+            self.preset_span,
+            keys[0].to_string(),
+            self.params[keys[0]].display(),
+        ))
     }
 }
 
@@ -354,7 +471,10 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
         ));
     }
     if big_d / d1 < 6.0 {
-        warnings.push(format!("D/D₁ = {:.2} < 6 (the paper uses 6.7): side walls may affect the FDR", big_d / d1));
+        warnings.push(format!(
+            "D/D₁ = {:.2} < 6 (the paper uses 6.7): side walls may affect the FDR",
+            big_d / d1
+        ));
     }
     if immersion + depth >= length - 2.0 * d {
         return Err(fail(
@@ -385,12 +505,19 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
     }
     let packing = point.num("preparation.packing_fraction");
     if packing != 0.0 && packing < 0.50 {
-        return Err(fail(&["preparation.packing_fraction"], "a packing-fraction target must be 0 (not controlled) or in [0.50, 0.66] for spheres".into()));
+        return Err(fail(
+            &["preparation.packing_fraction"],
+            "a packing-fraction target must be 0 (not controlled) or in [0.50, 0.66] for spheres"
+                .into(),
+        ));
     }
     if point.num("penetration.fdr_interval") > depth / 10.0 {
         return Err(fail(
             &["penetration.fdr_interval", "penetration.target_depth"],
-            format!("the FDR interval must be at most a tenth of the target depth ({})", mm(depth / 10.0)),
+            format!(
+                "the FDR interval must be at most a tenth of the target depth ({})",
+                mm(depth / 10.0)
+            ),
         ));
     }
     let scene = params::scene_from_params(&point.params);
@@ -398,7 +525,12 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
     let m = scene.material.density * std::f64::consts::PI / 6.0 * d * d * d;
     let drop_height = 6.0 * d;
     let impact = (2.0 * GRAVITY * drop_height).sqrt() + scene.intruder_speed;
-    let t_hertz = timestep::hertz_collision_time(m, 0.5 * d, scene.material.effective_youngs_grain_rigid(), impact);
+    let t_hertz = timestep::hertz_collision_time(
+        m,
+        0.5 * d,
+        scene.material.effective_youngs_grain_rigid(),
+        impact,
+    );
     if t_hertz / dt < 5.0 {
         return Err(fail(
             &["numerics.dt_fraction", "grain.shear_modulus"],
@@ -406,7 +538,10 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
         ));
     }
     if t_hertz / dt < 10.0 {
-        warnings.push(format!("a {impact:.2} m/s impact lasts only {:.1} steps (10 advised)", t_hertz / dt));
+        warnings.push(format!(
+            "a {impact:.2} m/s impact lasts only {:.1} steps (10 advised)",
+            t_hertz / dt
+        ));
     }
     if scene.intruder_speed > scene.critical_speed() {
         warnings.push(format!(
@@ -419,11 +554,32 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
 }
 
 fn base_point(ctx: &Ctx, preset: &str, preset_span: usize) -> Result<Point, SweepError> {
-    let scene = scene::preset(preset).ok_or_else(|| ctx.error(preset_span, "preset", preset, format!("unknown preset; allowed: {}", scene::PRESET_NAMES.join(", "))))?;
-    Ok(Point { params: params::params_from_scene(&scene), origin: BTreeMap::new(), preset_span })
+    let scene = scene::preset(preset).ok_or_else(|| {
+        ctx.error(
+            preset_span,
+            "preset",
+            preset,
+            format!(
+                "unknown preset; allowed: {}",
+                scene::PRESET_NAMES.join(", ")
+            ),
+        )
+    })?;
+    Ok(Point {
+        params: params::params_from_scene(&scene),
+        origin: BTreeMap::new(),
+        preset_span,
+    })
 }
 
-const TOP_KEYS: &[&str] = &["name", "description", "replicas", "max_jobs", "base", "study"];
+const TOP_KEYS: &[&str] = &[
+    "name",
+    "description",
+    "replicas",
+    "max_jobs",
+    "base",
+    "study",
+];
 const STUDY_KEYS: &[&str] = &["name", "mode", "replicas", "base", "vary"];
 
 fn replicas_of(ctx: &Ctx, item: Option<&Item>, default: u32) -> Result<u32, SweepError> {
@@ -431,7 +587,12 @@ fn replicas_of(ctx: &Ctx, item: Option<&Item>, default: u32) -> Result<u32, Swee
         None => Ok(default),
         Some(item) => match item.as_integer() {
             Some(n) if (1..=1000).contains(&n) => Ok(n as u32),
-            _ => Err(ctx.error(item_span(item), "replicas", &raw_text(item), "replicas must be an integer in [1, 1000]")),
+            _ => Err(ctx.error(
+                item_span(item),
+                "replicas",
+                &raw_text(item),
+                "replicas must be an integer in [1, 1000]",
+            )),
         },
     }
 }
@@ -447,32 +608,73 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
     let root = document.as_table();
     for (k, item) in root.iter() {
         if !TOP_KEYS.contains(&k) {
-            let offset = root.key(k).and_then(|key| key.span()).map(|r| r.start).unwrap_or_else(|| item_span(item));
-            return Err(ctx.error(offset, k, &raw_text(item), format!("unknown top-level key; allowed: {}", TOP_KEYS.join(", "))));
+            let offset = root
+                .key(k)
+                .and_then(|key| key.span())
+                .map(|r| r.start)
+                .unwrap_or_else(|| item_span(item));
+            return Err(ctx.error(
+                offset,
+                k,
+                &raw_text(item),
+                format!("unknown top-level key; allowed: {}", TOP_KEYS.join(", ")),
+            ));
         }
     }
-    let name_item = root.get("name").ok_or_else(|| ctx.error(0, "name", "", "a sweep needs a campaign name"))?;
+    let name_item = root
+        .get("name")
+        .ok_or_else(|| ctx.error(0, "name", "", "a sweep needs a campaign name"))?;
     let name = name_item
         .as_str()
-        .filter(|n| !n.is_empty() && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
-        .ok_or_else(|| ctx.error(item_span(name_item), "name", &raw_text(name_item), "campaign name must be a non-empty string of letters, digits, '-' and '_'"))?
+        .filter(|n| {
+            !n.is_empty()
+                && n.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        })
+        .ok_or_else(|| {
+            ctx.error(
+                item_span(name_item),
+                "name",
+                &raw_text(name_item),
+                "campaign name must be a non-empty string of letters, digits, '-' and '_'",
+            )
+        })?
         .to_string();
     let description = match root.get("description") {
         None => String::new(),
-        Some(item) => item.as_str().ok_or_else(|| ctx.error(item_span(item), "description", &raw_text(item), "expected a string"))?.to_string(),
+        Some(item) => item
+            .as_str()
+            .ok_or_else(|| {
+                ctx.error(
+                    item_span(item),
+                    "description",
+                    &raw_text(item),
+                    "expected a string",
+                )
+            })?
+            .to_string(),
     };
     let max_jobs = match root.get("max_jobs") {
         None => DEFAULT_MAX_JOBS,
         Some(item) => match item.as_integer() {
             Some(n) if n >= 1 => n as usize,
-            _ => return Err(ctx.error(item_span(item), "max_jobs", &raw_text(item), "max_jobs must be a positive integer")),
+            _ => {
+                return Err(ctx.error(
+                    item_span(item),
+                    "max_jobs",
+                    &raw_text(item),
+                    "max_jobs must be a positive integer",
+                ))
+            }
         },
     };
     let top_replicas = replicas_of(&ctx, root.get("replicas"), 1)?;
     let (base_preset, base_settings) = match root.get("base") {
         None => (None, Vec::new()),
         Some(item) => {
-            let table = item.as_table_like().ok_or_else(|| ctx.error(item_span(item), "base", &raw_text(item), "expected a table"))?;
+            let table = item.as_table_like().ok_or_else(|| {
+                ctx.error(item_span(item), "base", &raw_text(item), "expected a table")
+            })?;
             read_overrides(&ctx, table)?
         }
     };
@@ -489,43 +691,106 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
     }
     let mut studies = Vec::new();
     if let Some(item) = root.get("study") {
-        let array = item.as_array_of_tables().ok_or_else(|| ctx.error(item_span(item), "study", &raw_text(item), "expected [[study]] tables"))?;
+        let array = item.as_array_of_tables().ok_or_else(|| {
+            ctx.error(
+                item_span(item),
+                "study",
+                &raw_text(item),
+                "expected [[study]] tables",
+            )
+        })?;
         for (index, table) in array.iter().enumerate() {
             let span = table.span().map(|r| r.start).unwrap_or(0);
             for (k, item) in table.iter() {
                 if !STUDY_KEYS.contains(&k) {
-                    let offset = table.key(k).and_then(|key| key.span()).map(|r| r.start).unwrap_or_else(|| item_span(item));
-                    return Err(ctx.error(offset, &format!("study.{k}"), &raw_text(item), format!("unknown study key; allowed: {}", STUDY_KEYS.join(", "))));
+                    let offset = table
+                        .key(k)
+                        .and_then(|key| key.span())
+                        .map(|r| r.start)
+                        .unwrap_or_else(|| item_span(item));
+                    return Err(ctx.error(
+                        offset,
+                        &format!("study.{k}"),
+                        &raw_text(item),
+                        format!("unknown study key; allowed: {}", STUDY_KEYS.join(", ")),
+                    ));
                 }
             }
             let study_name = match table.get("name") {
-                Some(item) => item.as_str().ok_or_else(|| ctx.error(item_span(item), "study.name", &raw_text(item), "expected a string"))?.to_string(),
+                Some(item) => item
+                    .as_str()
+                    .ok_or_else(|| {
+                        ctx.error(
+                            item_span(item),
+                            "study.name",
+                            &raw_text(item),
+                            "expected a string",
+                        )
+                    })?
+                    .to_string(),
                 None => format!("study{}", index + 1),
             };
             let (mode, mode_span) = match table.get("mode") {
                 Some(item) => (
-                    item.as_str().ok_or_else(|| ctx.error(item_span(item), "study.mode", &raw_text(item), "expected \"grid\", \"zip\" or \"one-at-a-time\""))?.to_string(),
+                    item.as_str()
+                        .ok_or_else(|| {
+                            ctx.error(
+                                item_span(item),
+                                "study.mode",
+                                &raw_text(item),
+                                "expected \"grid\", \"zip\" or \"one-at-a-time\"",
+                            )
+                        })?
+                        .to_string(),
                     item_span(item),
                 ),
                 None => ("grid".to_string(), span),
             };
             if !["grid", "zip", "one-at-a-time"].contains(&mode.as_str()) {
-                return Err(ctx.error(mode_span, "study.mode", &mode, "mode must be one of \"grid\", \"zip\", \"one-at-a-time\""));
+                return Err(ctx.error(
+                    mode_span,
+                    "study.mode",
+                    &mode,
+                    "mode must be one of \"grid\", \"zip\", \"one-at-a-time\"",
+                ));
             }
             let replicas = replicas_of(&ctx, table.get("replicas"), top_replicas)?;
             let (preset, settings) = match table.get("base") {
                 None => (None, Vec::new()),
                 Some(item) => {
-                    let t = item.as_table_like().ok_or_else(|| ctx.error(item_span(item), "study.base", &raw_text(item), "expected a table"))?;
+                    let t = item.as_table_like().ok_or_else(|| {
+                        ctx.error(
+                            item_span(item),
+                            "study.base",
+                            &raw_text(item),
+                            "expected a table",
+                        )
+                    })?;
                     read_overrides(&ctx, t)?
                 }
             };
             let mut vary = Vec::new();
             if let Some(item) = table.get("vary") {
-                let t = item.as_table_like().ok_or_else(|| ctx.error(item_span(item), "study.vary", &raw_text(item), "expected a table of value lists"))?;
+                let t = item.as_table_like().ok_or_else(|| {
+                    ctx.error(
+                        item_span(item),
+                        "study.vary",
+                        &raw_text(item),
+                        "expected a table of value lists",
+                    )
+                })?;
                 flatten("", t, &mut vary);
             }
-            studies.push(Study { name: study_name, mode, mode_span, replicas, preset, settings, vary, span });
+            studies.push(Study {
+                name: study_name,
+                mode,
+                mode_span,
+                replicas,
+                preset,
+                settings,
+                vary,
+                span,
+            });
         }
     }
     if studies.is_empty() {
@@ -544,7 +809,8 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
     let mut jobs = Vec::new();
     // Warning text → (points it applies to, the first point), in first-seen order.
     let mut warning_order: Vec<String> = Vec::new();
-    let mut warning_points: std::collections::HashMap<String, (usize, String)> = std::collections::HashMap::new();
+    let mut warning_points: std::collections::HashMap<String, (usize, String)> =
+        std::collections::HashMap::new();
     let mut checked: BTreeMap<String, ()> = BTreeMap::new();
     for study in &studies {
         let (preset, preset_span) = study
@@ -561,7 +827,14 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
         for (key, item, offset) in &study.vary {
             let array = match item {
                 Item::Value(toml_edit::Value::Array(a)) => a,
-                _ => return Err(ctx.error(*offset, key, &raw_text(item), "a varied parameter needs a list of values, e.g. [0.1, 0.3]")),
+                _ => {
+                    return Err(ctx.error(
+                        *offset,
+                        key,
+                        &raw_text(item),
+                        "a varied parameter needs a list of values, e.g. [0.1, 0.3]",
+                    ))
+                }
             };
             if array.is_empty() {
                 return Err(ctx.error(*offset, key, "[]", "the list of values is empty"));
@@ -589,13 +862,25 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                 let lengths: Vec<usize> = axes.iter().map(|(_, v)| v.len()).collect();
                 if lengths.iter().any(|&l| l != lengths[0]) {
                     let (key, values) = axes.iter().find(|(_, v)| v.len() != lengths[0]).unwrap();
-                    return Err(ctx.error(values[0].span, key, &values.iter().map(|v| v.raw.clone()).collect::<Vec<_>>().join(", "),
-                        format!("zip needs lists of equal length; lengths are {lengths:?}")));
+                    return Err(ctx.error(
+                        values[0].span,
+                        key,
+                        &values
+                            .iter()
+                            .map(|v| v.raw.clone())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                        format!("zip needs lists of equal length; lengths are {lengths:?}"),
+                    ));
                 }
                 let names = axes.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(",");
                 for i in 0..lengths.first().copied().unwrap_or(0) {
                     let settings: Vec<Setting> = axes.iter().map(|(_, v)| v[i].clone()).collect();
-                    let value = settings.iter().map(|s| s.value.display()).collect::<Vec<_>>().join(",");
+                    let value = settings
+                        .iter()
+                        .map(|s| s.value.display())
+                        .collect::<Vec<_>>()
+                        .join(",");
                     points.push((names.clone(), Some(value), settings));
                 }
                 if axes.is_empty() {
@@ -620,8 +905,22 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     }
                 }
                 for settings in combos {
-                    let value = (!settings.is_empty()).then(|| settings.iter().map(|s| s.value.display()).collect::<Vec<_>>().join(","));
-                    points.push((if settings.is_empty() { String::new() } else { names.clone() }, value, settings));
+                    let value = (!settings.is_empty()).then(|| {
+                        settings
+                            .iter()
+                            .map(|s| s.value.display())
+                            .collect::<Vec<_>>()
+                            .join(",")
+                    });
+                    points.push((
+                        if settings.is_empty() {
+                            String::new()
+                        } else {
+                            names.clone()
+                        },
+                        value,
+                        settings,
+                    ));
                 }
             }
         }
@@ -645,14 +944,20 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
             };
             for replica in 0..study.replicas {
                 let mut p = point.clone();
-                p.params.insert("seed", Value::Integer(replica_seed(base_seed, replica)));
+                p.params
+                    .insert("seed", Value::Integer(replica_seed(base_seed, replica)));
                 let (key, canonical_json) = canonical_identity(&p.params);
                 let (bed_key, bed_json) = bed_identity(&p.params);
                 if checked.insert(key.clone(), ()).is_none() {
                     let context = if parameter.is_empty() {
                         format!(" (study \"{}\" baseline)", study.name)
                     } else {
-                        format!(" (study \"{}\", {} = {})", study.name, parameter, value.clone().unwrap_or_default())
+                        format!(
+                            " (study \"{}\", {} = {})",
+                            study.name,
+                            parameter,
+                            value.clone().unwrap_or_default()
+                        )
                     };
                     for w in check_point(&ctx, &p, &context)? {
                         match warning_points.get_mut(&w) {
@@ -683,8 +988,19 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
         .into_iter()
         .map(|w| {
             let (count, first) = &warning_points[&w];
-            if *count == 1 { format!("{w} {first}") } else { format!("{w} {first} and {} more points", count - 1) }
+            if *count == 1 {
+                format!("{w} {first}")
+            } else {
+                format!("{w} {first} and {} more points", count - 1)
+            }
         })
         .collect();
-    Ok(Sweep { name, description, file: file.to_string(), text: text.to_string(), jobs, warnings })
+    Ok(Sweep {
+        name,
+        description,
+        file: file.to_string(),
+        text: text.to_string(),
+        jobs,
+        warnings,
+    })
 }

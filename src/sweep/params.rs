@@ -12,8 +12,17 @@ use std::collections::BTreeMap;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Kind {
     /// A real number in SI units with bounds; `open_low`/`open_high` exclude the bound itself.
-    Number { dimension: Dimension, low: f64, high: f64, open_low: bool, open_high: bool },
-    Integer { low: u64, high: u64 },
+    Number {
+        dimension: Dimension,
+        low: f64,
+        high: f64,
+        open_low: bool,
+        open_high: bool,
+    },
+    Integer {
+        low: u64,
+        high: u64,
+    },
     Choice(&'static [&'static str]),
 }
 
@@ -23,41 +32,168 @@ pub struct ParamSpec {
     pub doc: &'static str,
 }
 
-const fn number(dimension: Dimension, low: f64, high: f64, open_low: bool, open_high: bool) -> Kind {
-    Kind::Number { dimension, low, high, open_low, open_high }
+const fn number(
+    dimension: Dimension,
+    low: f64,
+    high: f64,
+    open_low: bool,
+    open_high: bool,
+) -> Kind {
+    Kind::Number {
+        dimension,
+        low,
+        high,
+        open_low,
+        open_high,
+    }
 }
 use Dimension::*;
 
 /// Every parameter of a job. Keys are the sweep-file names (dotted).
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec { key: "grain.diameter", kind: number(Length, 0.0, 1.0, true, false), doc: "grain diameter d" },
-    ParamSpec { key: "grain.density", kind: number(Density, 0.0, 1e5, true, false), doc: "grain density ρ_g" },
-    ParamSpec { key: "grain.shear_modulus", kind: number(Pressure, 0.0, 1e12, true, false), doc: "grain shear modulus G" },
-    ParamSpec { key: "grain.poisson_ratio", kind: number(Dimensionless, -1.0, 0.5, true, true), doc: "Poisson ratio ν" },
-    ParamSpec { key: "grain.restitution", kind: number(Dimensionless, 0.0, 1.0, true, false), doc: "coefficient of restitution e" },
-    ParamSpec { key: "grain.shape", kind: Kind::Choice(&["sphere"]), doc: "grain shape (dimers and trimers: not yet)" },
-    ParamSpec { key: "friction.grain_grain", kind: number(Dimensionless, 0.0, 10.0, false, false), doc: "sliding friction μ between grains" },
-    ParamSpec { key: "friction.grain_intruder", kind: number(Dimensionless, 0.0, 10.0, false, false), doc: "sliding friction μ_gi grain–intruder" },
-    ParamSpec { key: "friction.grain_wall", kind: number(Dimensionless, 0.0, 10.0, false, false), doc: "sliding friction grain–container" },
-    ParamSpec { key: "friction.rolling", kind: number(Dimensionless, 0.0, 1.0, false, false), doc: "rolling friction μ_r (grain–grain, grain–intruder)" },
-    ParamSpec { key: "friction.rolling_wall", kind: number(Dimensionless, 0.0, 1.0, false, false), doc: "rolling friction grain–container" },
-    ParamSpec { key: "friction.rolling_model", kind: Kind::Choice(&["own-spin", "relative-cdt"]), doc: "rolling law: paper eq 4 or LIGGGHTS cdt" },
-    ParamSpec { key: "container.diameter", kind: number(Length, 0.0, 10.0, true, false), doc: "container inner diameter D" },
-    ParamSpec { key: "container.height", kind: number(Length, 0.0, 10.0, true, false), doc: "container side-wall height" },
-    ParamSpec { key: "bed.height", kind: number(Length, 0.0, 10.0, true, false), doc: "target bed height H" },
-    ParamSpec { key: "intruder.diameter", kind: number(Length, 0.0, 10.0, true, false), doc: "intruder diameter D₁ = 2R" },
-    ParamSpec { key: "intruder.length", kind: number(Length, 0.0, 10.0, true, false), doc: "intruder length" },
-    ParamSpec { key: "intruder.speed", kind: number(Speed, 0.0, 10.0, true, false), doc: "penetration speed v" },
-    ParamSpec { key: "penetration.target_depth", kind: number(Length, 0.0, 10.0, true, false), doc: "final displacement h of the intruder" },
-    ParamSpec { key: "penetration.fdr_interval", kind: number(Length, 0.0, 1.0, true, false), doc: "depth interval of FDR averages" },
-    ParamSpec { key: "numerics.dt_fraction", kind: number(Dimensionless, 0.0, MAX_DT_FRACTION, true, false), doc: "time step / Rayleigh time" },
-    ParamSpec { key: "numerics.skin_fraction", kind: number(Dimensionless, 0.0, 1.0, true, false), doc: "Verlet skin / grain diameter" },
-    ParamSpec { key: "preparation.protocol", kind: Kind::Choice(&["paper", "insert"]), doc: "intruder standing during pouring (paper) or lowered after (insert)" },
-    ParamSpec { key: "preparation.immersion", kind: number(Dimensionless, 1.5, 3.5, false, false), doc: "intruder bottom below the surface, in grain diameters" },
-    ParamSpec { key: "preparation.settle_energy_ratio", kind: number(Dimensionless, 0.0, 1.0, true, true), doc: "settled when KE < ratio × KE after pouring" },
-    ParamSpec { key: "preparation.packing_fraction", kind: number(Dimensionless, 0.0, 0.66, false, false), doc: "target ψ_core of the bed, 0 = not controlled (else 0.50–0.66)" },
-    ParamSpec { key: "preparation.settle_time_cap", kind: number(Time, 0.0, 100.0, true, false), doc: "simulated-time cap of each settling stage" },
-    ParamSpec { key: "seed", kind: Kind::Integer { low: 0, high: u64::MAX }, doc: "seed of the ChaCha8 RNG that places the grains" },
+    ParamSpec {
+        key: "grain.diameter",
+        kind: number(Length, 0.0, 1.0, true, false),
+        doc: "grain diameter d",
+    },
+    ParamSpec {
+        key: "grain.density",
+        kind: number(Density, 0.0, 1e5, true, false),
+        doc: "grain density ρ_g",
+    },
+    ParamSpec {
+        key: "grain.shear_modulus",
+        kind: number(Pressure, 0.0, 1e12, true, false),
+        doc: "grain shear modulus G",
+    },
+    ParamSpec {
+        key: "grain.poisson_ratio",
+        kind: number(Dimensionless, -1.0, 0.5, true, true),
+        doc: "Poisson ratio ν",
+    },
+    ParamSpec {
+        key: "grain.restitution",
+        kind: number(Dimensionless, 0.0, 1.0, true, false),
+        doc: "coefficient of restitution e",
+    },
+    ParamSpec {
+        key: "grain.shape",
+        kind: Kind::Choice(&["sphere"]),
+        doc: "grain shape (dimers and trimers: not yet)",
+    },
+    ParamSpec {
+        key: "friction.grain_grain",
+        kind: number(Dimensionless, 0.0, 10.0, false, false),
+        doc: "sliding friction μ between grains",
+    },
+    ParamSpec {
+        key: "friction.grain_intruder",
+        kind: number(Dimensionless, 0.0, 10.0, false, false),
+        doc: "sliding friction μ_gi grain–intruder",
+    },
+    ParamSpec {
+        key: "friction.grain_wall",
+        kind: number(Dimensionless, 0.0, 10.0, false, false),
+        doc: "sliding friction grain–container",
+    },
+    ParamSpec {
+        key: "friction.rolling",
+        kind: number(Dimensionless, 0.0, 1.0, false, false),
+        doc: "rolling friction μ_r (grain–grain, grain–intruder)",
+    },
+    ParamSpec {
+        key: "friction.rolling_wall",
+        kind: number(Dimensionless, 0.0, 1.0, false, false),
+        doc: "rolling friction grain–container",
+    },
+    ParamSpec {
+        key: "friction.rolling_model",
+        kind: Kind::Choice(&["own-spin", "relative-cdt"]),
+        doc: "rolling law: paper eq 4 or LIGGGHTS cdt",
+    },
+    ParamSpec {
+        key: "container.diameter",
+        kind: number(Length, 0.0, 10.0, true, false),
+        doc: "container inner diameter D",
+    },
+    ParamSpec {
+        key: "container.height",
+        kind: number(Length, 0.0, 10.0, true, false),
+        doc: "container side-wall height",
+    },
+    ParamSpec {
+        key: "bed.height",
+        kind: number(Length, 0.0, 10.0, true, false),
+        doc: "target bed height H",
+    },
+    ParamSpec {
+        key: "intruder.diameter",
+        kind: number(Length, 0.0, 10.0, true, false),
+        doc: "intruder diameter D₁ = 2R",
+    },
+    ParamSpec {
+        key: "intruder.length",
+        kind: number(Length, 0.0, 10.0, true, false),
+        doc: "intruder length",
+    },
+    ParamSpec {
+        key: "intruder.speed",
+        kind: number(Speed, 0.0, 10.0, true, false),
+        doc: "penetration speed v",
+    },
+    ParamSpec {
+        key: "penetration.target_depth",
+        kind: number(Length, 0.0, 10.0, true, false),
+        doc: "final displacement h of the intruder",
+    },
+    ParamSpec {
+        key: "penetration.fdr_interval",
+        kind: number(Length, 0.0, 1.0, true, false),
+        doc: "depth interval of FDR averages",
+    },
+    ParamSpec {
+        key: "numerics.dt_fraction",
+        kind: number(Dimensionless, 0.0, MAX_DT_FRACTION, true, false),
+        doc: "time step / Rayleigh time",
+    },
+    ParamSpec {
+        key: "numerics.skin_fraction",
+        kind: number(Dimensionless, 0.0, 1.0, true, false),
+        doc: "Verlet skin / grain diameter",
+    },
+    ParamSpec {
+        key: "preparation.protocol",
+        kind: Kind::Choice(&["paper", "insert"]),
+        doc: "intruder standing during pouring (paper) or lowered after (insert)",
+    },
+    ParamSpec {
+        key: "preparation.immersion",
+        kind: number(Dimensionless, 1.5, 3.5, false, false),
+        doc: "intruder bottom below the surface, in grain diameters",
+    },
+    ParamSpec {
+        key: "preparation.settle_energy_ratio",
+        kind: number(Dimensionless, 0.0, 1.0, true, true),
+        doc: "settled when KE < ratio × KE after pouring",
+    },
+    ParamSpec {
+        key: "preparation.packing_fraction",
+        kind: number(Dimensionless, 0.0, 0.66, false, false),
+        doc: "target ψ_core of the bed, 0 = not controlled (else 0.50–0.66)",
+    },
+    ParamSpec {
+        key: "preparation.settle_time_cap",
+        kind: number(Time, 0.0, 100.0, true, false),
+        doc: "simulated-time cap of each settling stage",
+    },
+    ParamSpec {
+        key: "seed",
+        kind: Kind::Integer {
+            low: 0,
+            high: u64::MAX,
+        },
+        doc: "seed of the ChaCha8 RNG that places the grains",
+    },
 ];
 
 pub fn spec(key: &str) -> Option<&'static ParamSpec> {
@@ -137,8 +273,14 @@ pub fn params_from_scene(s: &SceneDescription) -> Params {
     n("preparation.settle_time_cap", s.settle_time_cap);
     n("preparation.packing_fraction", s.packing_fraction_target);
     p.insert("grain.shape", Value::Text("sphere".into()));
-    p.insert("friction.rolling_model", Value::Text(rolling_name(s.rolling_model).into()));
-    p.insert("preparation.protocol", Value::Text(s.protocol.name().into()));
+    p.insert(
+        "friction.rolling_model",
+        Value::Text(rolling_name(s.rolling_model).into()),
+    );
+    p.insert(
+        "preparation.protocol",
+        Value::Text(s.protocol.name().into()),
+    );
     p.insert("seed", Value::Integer(s.seed));
     p
 }
@@ -146,7 +288,11 @@ pub fn params_from_scene(s: &SceneDescription) -> Params {
 /// Builds the kernel's scene from a resolved parameter set (the inverse of
 /// [`params_from_scene`]). Panics only if `params` was not produced by this module.
 pub fn scene_from_params(p: &Params) -> SceneDescription {
-    let n = |k: &str| p.get(k).map(Value::as_f64).unwrap_or_else(|| panic!("parameter {k} missing"));
+    let n = |k: &str| {
+        p.get(k)
+            .map(Value::as_f64)
+            .unwrap_or_else(|| panic!("parameter {k} missing"))
+    };
     let t = |k: &str| match p.get(k) {
         Some(Value::Text(s)) => s.clone(),
         _ => panic!("parameter {k} missing"),
@@ -169,11 +315,19 @@ pub fn scene_from_params(p: &Params) -> SceneDescription {
         friction_grain_wall: n("friction.grain_wall"),
         rolling_friction: n("friction.rolling"),
         rolling_friction_wall: n("friction.rolling_wall"),
-        rolling_model: if t("friction.rolling_model") == "relative-cdt" { RollingModel::RelativeCdt } else { RollingModel::OwnSpin },
+        rolling_model: if t("friction.rolling_model") == "relative-cdt" {
+            RollingModel::RelativeCdt
+        } else {
+            RollingModel::OwnSpin
+        },
         intruder_speed: n("intruder.speed"),
         target_depth: n("penetration.target_depth"),
         dt_fraction: n("numerics.dt_fraction"),
-        protocol: if t("preparation.protocol") == "insert" { Protocol::Insert } else { Protocol::Paper },
+        protocol: if t("preparation.protocol") == "insert" {
+            Protocol::Insert
+        } else {
+            Protocol::Paper
+        },
         immersion_target: n("preparation.immersion"),
         seed: match p.get("seed") {
             Some(Value::Integer(s)) => *s,
@@ -191,9 +345,19 @@ pub fn scene_from_params(p: &Params) -> SceneDescription {
 /// Describes the allowed range of a number kind, for error messages.
 pub fn range_text(kind: &Kind) -> String {
     match kind {
-        Kind::Number { dimension, low, high, open_low, open_high } => {
+        Kind::Number {
+            dimension,
+            low,
+            high,
+            open_low,
+            open_high,
+        } => {
             let unit = dimension.si_unit();
-            let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+            let unit = if unit.is_empty() {
+                String::new()
+            } else {
+                format!(" {unit}")
+            };
             format!(
                 "{}{low}, {high}{}{unit}",
                 if *open_low { "(" } else { "[" },
@@ -201,13 +365,26 @@ pub fn range_text(kind: &Kind) -> String {
             )
         }
         Kind::Integer { low, high } => format!("integer in [{low}, {high}]"),
-        Kind::Choice(options) => format!("one of {}", options.iter().map(|o| format!("\"{o}\"")).collect::<Vec<_>>().join(", ")),
+        Kind::Choice(options) => format!(
+            "one of {}",
+            options
+                .iter()
+                .map(|o| format!("\"{o}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
     }
 }
 
 pub fn in_range(kind: &Kind, x: f64) -> bool {
     match kind {
-        Kind::Number { low, high, open_low, open_high, .. } => {
+        Kind::Number {
+            low,
+            high,
+            open_low,
+            open_high,
+            ..
+        } => {
             x.is_finite()
                 && (if *open_low { x > *low } else { x >= *low })
                 && (if *open_high { x < *high } else { x <= *high })
@@ -230,8 +407,12 @@ const BED_PLACEHOLDERS: [(&str, f64); 7] = [
 
 /// Like [`params_from_json`] for a bed's JSON, filling the keys that do not shape a bed.
 pub fn bed_params_from_json(json: &str) -> Result<Params, String> {
-    let mut root: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("bed parameters are not JSON: {e}"))?;
-    let object = root.get_mut("params").and_then(|p| p.as_object_mut()).ok_or("bed parameters lack a 'params' object")?;
+    let mut root: serde_json::Value =
+        serde_json::from_str(json).map_err(|e| format!("bed parameters are not JSON: {e}"))?;
+    let object = root
+        .get_mut("params")
+        .and_then(|p| p.as_object_mut())
+        .ok_or("bed parameters lack a 'params' object")?;
     for (k, v) in BED_PLACEHOLDERS {
         object.entry(k.to_string()).or_insert(serde_json::json!(v));
     }
@@ -240,15 +421,34 @@ pub fn bed_params_from_json(json: &str) -> Result<Params, String> {
 
 /// Reads a resolved parameter set back from its canonical JSON (`{"model_version", "params"}`).
 pub fn params_from_json(json: &str) -> Result<Params, String> {
-    let root: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("parameters are not JSON: {e}"))?;
-    let object = root.get("params").and_then(|p| p.as_object()).ok_or("parameters lack a 'params' object")?;
+    let root: serde_json::Value =
+        serde_json::from_str(json).map_err(|e| format!("parameters are not JSON: {e}"))?;
+    let object = root
+        .get("params")
+        .and_then(|p| p.as_object())
+        .ok_or("parameters lack a 'params' object")?;
     let mut params = Params::new();
     for spec in PARAMS {
-        let value = object.get(spec.key).ok_or_else(|| format!("parameter {} missing", spec.key))?;
+        let value = object
+            .get(spec.key)
+            .ok_or_else(|| format!("parameter {} missing", spec.key))?;
         let v = match spec.kind {
-            Kind::Number { .. } => Value::Number(value.as_f64().ok_or_else(|| format!("parameter {} is not a number", spec.key))?),
-            Kind::Integer { .. } => Value::Integer(value.as_u64().ok_or_else(|| format!("parameter {} is not an integer", spec.key))?),
-            Kind::Choice(_) => Value::Text(value.as_str().ok_or_else(|| format!("parameter {} is not a string", spec.key))?.to_string()),
+            Kind::Number { .. } => Value::Number(
+                value
+                    .as_f64()
+                    .ok_or_else(|| format!("parameter {} is not a number", spec.key))?,
+            ),
+            Kind::Integer { .. } => Value::Integer(
+                value
+                    .as_u64()
+                    .ok_or_else(|| format!("parameter {} is not an integer", spec.key))?,
+            ),
+            Kind::Choice(_) => Value::Text(
+                value
+                    .as_str()
+                    .ok_or_else(|| format!("parameter {} is not a string", spec.key))?
+                    .to_string(),
+            ),
         };
         params.insert(spec.key, v);
     }

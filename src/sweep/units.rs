@@ -39,7 +39,12 @@ impl Dimension {
         }
     }
     pub fn unit_list(&self) -> String {
-        self.units().iter().map(|(u, _)| *u).filter(|u| !u.is_empty()).collect::<Vec<_>>().join(", ")
+        self.units()
+            .iter()
+            .map(|(u, _)| *u)
+            .filter(|u| !u.is_empty())
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
@@ -70,14 +75,20 @@ impl Decimal {
         if whole.is_empty() && fraction.is_empty() {
             return None;
         }
-        if !whole.chars().all(|c| c.is_ascii_digit()) || !fraction.chars().all(|c| c.is_ascii_digit()) {
+        if !whole.chars().all(|c| c.is_ascii_digit())
+            || !fraction.chars().all(|c| c.is_ascii_digit())
+        {
             return None;
         }
         let mut digits = format!("{whole}{fraction}");
         let mut exponent = exponent - fraction.len() as i64;
         // Canonical form: no leading zeros, no trailing zeros.
         let trimmed = digits.trim_start_matches('0');
-        digits = if trimmed.is_empty() { "0".to_string() } else { trimmed.to_string() };
+        digits = if trimmed.is_empty() {
+            "0".to_string()
+        } else {
+            trimmed.to_string()
+        };
         while digits.len() > 1 && digits.ends_with('0') {
             digits.pop();
             exponent += 1;
@@ -85,7 +96,11 @@ impl Decimal {
         if digits == "0" {
             exponent = 0;
         }
-        Some(Decimal { negative: negative && digits != "0", digits, exponent })
+        Some(Decimal {
+            negative: negative && digits != "0",
+            digits,
+            exponent,
+        })
     }
 
     pub fn scaled(&self, power_of_ten: i32) -> Decimal {
@@ -99,7 +114,9 @@ impl Decimal {
     /// The correctly rounded f64 value.
     pub fn to_f64(&self) -> f64 {
         let sign = if self.negative { "-" } else { "" };
-        format!("{sign}{}e{}", self.digits, self.exponent).parse::<f64>().unwrap_or(f64::NAN)
+        format!("{sign}{}e{}", self.digits, self.exponent)
+            .parse::<f64>()
+            .unwrap_or(f64::NAN)
     }
 }
 
@@ -120,7 +137,11 @@ pub fn parse_quantity(text: &str, dimension: Dimension) -> Result<f64, QuantityE
     let unit = unit.trim();
     let decimal = Decimal::parse(number)
         .ok_or_else(|| QuantityError(format!("'{text}' is not a number with a unit")))?;
-    let factor = dimension.units().iter().find(|(u, _)| *u == unit).map(|(_, f)| *f);
+    let factor = dimension
+        .units()
+        .iter()
+        .find(|(u, _)| *u == unit)
+        .map(|(_, f)| *f);
     match factor {
         Some(f) => Ok(decimal.scaled(f).to_f64()),
         None if unit.is_empty() => Err(QuantityError(format!(
@@ -131,7 +152,11 @@ pub fn parse_quantity(text: &str, dimension: Dimension) -> Result<f64, QuantityE
         None => Err(QuantityError(format!(
             "unit '{unit}' is not a unit of {:?}; allowed: {}",
             dimension,
-            if dimension == Dimension::Dimensionless { "none".to_string() } else { dimension.unit_list() }
+            if dimension == Dimension::Dimensionless {
+                "none".to_string()
+            } else {
+                dimension.unit_list()
+            }
         ))),
     }
 }

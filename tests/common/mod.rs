@@ -4,17 +4,41 @@
 use kphi::dem::*;
 
 pub fn material(shear_modulus: f64, restitution: f64) -> GrainMaterial {
-    GrainMaterial { density: 2500.0, shear_modulus, poisson_ratio: 0.3, restitution }
+    GrainMaterial {
+        density: 2500.0,
+        shear_modulus,
+        poisson_ratio: 0.3,
+        restitution,
+    }
 }
 
 pub fn contact(material: GrainMaterial, friction: f64, rolling: f64) -> ContactParams {
-    let surface = SurfaceFriction { sliding: friction, rolling };
-    ContactParams { material, grain_grain: surface, grain_intruder: surface, grain_wall: surface, rolling_model: RollingModel::OwnSpin }
+    let surface = SurfaceFriction {
+        sliding: friction,
+        rolling,
+    };
+    ContactParams {
+        material,
+        grain_grain: surface,
+        grain_intruder: surface,
+        grain_wall: surface,
+        rolling_model: RollingModel::OwnSpin,
+    }
 }
 
 pub fn simulation(contact: ContactParams, dt: f64, gravity: [f64; 3], skin: f64) -> Simulation {
     // Insertion order is kept so tests can address grains by index.
-    Simulation::new(contact, NumericsParams { dt, skin, gravity, max_overlap_fraction: 0.5, max_speed: 100.0, spatial_sort_min_grains: usize::MAX })
+    Simulation::new(
+        contact,
+        NumericsParams {
+            dt,
+            skin,
+            gravity,
+            max_overlap_fraction: 0.5,
+            max_speed: 100.0,
+            spatial_sort_min_grains: usize::MAX,
+        },
+    )
 }
 
 /// A floor at z = 0.
