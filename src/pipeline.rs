@@ -54,23 +54,7 @@ pub fn record_from_result(
     let p: Vec<f64> = fdr.iter().map(|r| r.p).collect();
     let mut fits = Vec::new();
     if let Some(fit) = fit_steady_state(&h, &p, None) {
-        let dh = scene.fdr_interval / radius;
-        fits.push(FitRow {
-            method: "auto".into(),
-            k_phi: Some(fit.line.slope),
-            k_phi_stderr: Some(fit.line.slope_stderr),
-            k_phi_stderr_naive: Some(fit.line.slope_stderr_naive),
-            p0: Some(fit.line.intercept),
-            r2: Some(fit.line.r2),
-            h_a: fit.regimes.h_a,
-            h_b: fit.regimes.h_b,
-            fit_h_min: Some(fit.h_min),
-            fit_h_max: Some(fit.h_max),
-            n_points: Some(fit.line.n as i64),
-            correlation_length: Some(fit.line.tau_int * dh),
-            psi_used: Some(psi),
-            ..Default::default()
-        });
+        fits.push(linear_fit_row(&fit, Some(psi), scene.fdr_interval / radius));
     }
     let seconds = |phase: Phase| {
         result
@@ -106,6 +90,30 @@ pub fn record_from_result(
         packing_tries: result.bed.packing_tries.clone(),
         fdr,
         fits,
+    }
+}
+
+/// The stored row of the automatic linear fit; `dh` is the FDR interval in units of R.
+pub fn linear_fit_row(
+    fit: &crate::analysis::fdr_fit::SteadyFit,
+    psi: Option<f64>,
+    dh: f64,
+) -> FitRow {
+    FitRow {
+        method: "auto".into(),
+        k_phi: Some(fit.line.slope),
+        k_phi_stderr: Some(fit.line.slope_stderr),
+        k_phi_stderr_naive: Some(fit.line.slope_stderr_naive),
+        p0: Some(fit.line.intercept),
+        r2: Some(fit.line.r2),
+        h_a: fit.regimes.h_a,
+        h_b: fit.regimes.h_b,
+        fit_h_min: Some(fit.h_min),
+        fit_h_max: Some(fit.h_max),
+        n_points: Some(fit.line.n as i64),
+        correlation_length: Some(fit.line.tau_int * dh),
+        psi_used: psi,
+        ..Default::default()
     }
 }
 

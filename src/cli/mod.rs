@@ -529,21 +529,8 @@ fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
                 rusqlite::types::Value::Real(x) => Some(x),
                 _ => None,
             });
-            rows.push(crate::db::FitRow {
-                method: "auto".into(),
-                k_phi: Some(fit.line.slope),
-                k_phi_stderr: Some(fit.line.slope_stderr),
-                k_phi_stderr_naive: Some(fit.line.slope_stderr_naive),
-                p0: Some(fit.line.intercept),
-                r2: Some(fit.line.r2),
-                h_a: fit.regimes.h_a,
-                h_b: fit.regimes.h_b,
-                fit_h_min: Some(fit.h_min),
-                fit_h_max: Some(fit.h_max),
-                n_points: Some(fit.line.n as i64),
-                psi_used: psi,
-                ..Default::default()
-            });
+            let dh = if h.len() > 1 { h[1] - h[0] } else { 0.0 };
+            rows.push(crate::pipeline::linear_fit_row(fit, psi, dh));
         }
         rows.extend(crate::pipeline::unified_fits(
             &h,
