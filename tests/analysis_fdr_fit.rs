@@ -77,6 +77,27 @@ fn regimes_and_slope_are_recovered_from_a_noisy_three_regime_curve() {
     assert_eq!((ranged.h_min, ranged.h_max), (1.0, 2.0));
 }
 
+/// precision-notes §4.2: 200 curves, AR(1) noise with a correlation length of 20 samples.
+#[test]
+fn coverage_holds_for_long_correlations() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (trials, n, k) = (200, 200, 23.0);
+    let rho = (-1.0f64 / 20.0).exp();
+    let h: Vec<f64> = (0..n).map(|i| 0.8 + 1.7 * i as f64 / n as f64).collect();
+    let (mut two, mut one) = (0, 0);
+    for _ in 0..trials {
+        let noise = ar1(&mut rng, n, rho, 0.5);
+        let p: Vec<f64> = h.iter().zip(&noise).map(|(x, e)| k * x + 4.0 + e).collect();
+        let fit = fit_line(&h, &p).unwrap();
+        two += ((fit.slope - k).abs() <= 2.0 * fit.slope_stderr) as usize;
+        one += ((fit.slope - k).abs() <= fit.slope_stderr) as usize;
+    }
+    let (two, one) = (two as f64 / trials as f64, one as f64 / trials as f64);
+    println!("correlation length 20: ±2σ̂ {two:.3}, ±1σ̂ {one:.3}");
+    assert!((0.90..=0.98).contains(&two), "±2σ̂ coverage {two}");
+    assert!((0.60..=0.76).contains(&one), "±1σ̂ coverage {one}");
+}
+
 #[test]
 fn two_sigma_interval_covers_the_true_slope_at_the_nominal_rate() {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
@@ -84,17 +105,20 @@ fn two_sigma_interval_covers_the_true_slope_at_the_nominal_rate() {
     let n = 200;
     let k = 23.0;
     let h: Vec<f64> = (0..n).map(|i| 0.8 + 1.7 * i as f64 / n as f64).collect();
-    let (mut covered, mut covered_naive) = (0, 0);
+    let (mut covered, mut covered_naive, mut covered_one) = (0, 0, 0);
     for _ in 0..trials {
         let noise = ar1(&mut rng, n, 0.85, 0.5);
         let p: Vec<f64> = h.iter().zip(&noise).map(|(x, e)| k * x + 4.0 + e).collect();
         let fit = fit_line(&h, &p).unwrap();
         covered += ((fit.slope - k).abs() <= 2.0 * fit.slope_stderr) as usize;
         covered_naive += ((fit.slope - k).abs() <= 2.0 * fit.slope_stderr_naive) as usize;
+        covered_one += ((fit.slope - k).abs() <= fit.slope_stderr) as usize;
     }
     let rate = covered as f64 / trials as f64;
     let naive = covered_naive as f64 / trials as f64;
-    println!("±2σ̂ coverage: {rate:.3} (naive regression error: {naive:.3})");
+    let one = covered_one as f64 / trials as f64;
+    println!("±2σ̂ coverage: {rate:.3} (naive regression error: {naive:.3}); ±1σ̂: {one:.3}");
+    assert!((0.60..=0.76).contains(&one), "±1σ̂ coverage {one}");
     assert!((0.90..=0.98).contains(&rate), "coverage {rate}");
     assert!(
         naive < 0.85,

@@ -6,7 +6,7 @@
 //! estimator is β̂ − β = Σ wᵢ εᵢ with wᵢ = (xᵢ − x̄)/Sₓₓ, so Var β̂ = Σᵢⱼ wᵢ wⱼ C(i − j). Two
 //! estimates of C are used and the larger variance is reported:
 //! 1. non-parametric: residual autocovariances up to a window W chosen by Sokal's rule (smallest
-//!    W ≥ 5 τ_int(W)), flat kernel, × n/(n − 2) and × n_eff/(n_eff − 2), n_eff = n/(2τ_int);
+//!    W ≥ 5 τ_int(W)), flat kernel, × n/(n − 2) and × n_eff/(n_eff − 3), n_eff = n/(2τ_int);
 //! 2. AR(1): C(k) = s² ρᵏ with the lag-1 estimate bias-corrected for trend residuals,
 //!    ρ = ρ̂ + (1 + 4ρ̂)/n, s² inflated by (1 + 2τ/n), and the same n_eff factor.
 //!
@@ -101,10 +101,12 @@ pub fn integrated_autocorrelation(e: &[f64]) -> (f64, usize) {
     (tau.max(0.5), max_window)
 }
 
-/// Small-sample factor n_eff/(n_eff − 2) for n_eff = n/(2τ) (floored at 4 samples).
+/// Small-sample factor n_eff/(n_eff − 3) for n_eff = n/(2τ) (floored at 4 samples): one more
+/// than the t distribution's ν/(ν − 2), for the estimated correlation time (calibrated so ±2σ̂
+/// covers 90–98 % from n_eff ≈ 5 to 16, `tests/analysis_fdr_fit.rs`).
 fn effective_dof_factor(n: usize, tau: f64) -> f64 {
     let n_eff = (n as f64 / (2.0 * tau)).max(4.0);
-    n_eff / (n_eff - 2.0)
+    n_eff / (n_eff - 3.0)
 }
 
 fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f64, f64) {
