@@ -603,7 +603,13 @@ fn theory(what: TheoryCommand) -> anyhow::Result<i32> {
 }
 
 fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
-    let db = Db::open_read_only(db_path)?;
+    if !db_path.exists() {
+        eprintln!("error: database {} does not exist", db_path.display());
+        return Ok(2);
+    }
+    // Opened read-write so a database from an older kphi is migrated first: status relies on
+    // the covering index of migration 0004.
+    let db = Db::open(db_path)?;
     let rows = db.status(campaign)?;
     if rows.is_empty() {
         println!(
