@@ -178,6 +178,25 @@ fn a_bad_sweep_exits_2_and_writes_nothing() {
     assert!(!db.exists(), "no database may be created on bad input");
 }
 
+/// SIGSTOPs `pid` at a moment it holds no SQLite write lock: a process frozen inside a write
+/// transaction would block every other writer for the busy timeout, which no lease scheme can
+/// prevent (transactions are kept to milliseconds so this window is rare, but a test must not
+/// depend on luck).
+#[cfg(unix)]
+fn freeze_outside_a_transaction(pid: i32, db: &std::path::Path) {
+    for _ in 0..100 {
+        unsafe { libc::kill(pid, libc::SIGSTOP) };
+        let conn = rusqlite::Connection::open(db).unwrap();
+        conn.busy_timeout(Duration::from_millis(0)).unwrap();
+        if conn.execute_batch("BEGIN IMMEDIATE; ROLLBACK;").is_ok() {
+            return;
+        }
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("could not freeze the process outside a transaction");
+}
+
 #[cfg(unix)]
 #[test]
 fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
@@ -204,7 +223,7 @@ fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let pid = first.id() as i32;
-    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    freeze_outside_a_transaction(pid, &db);
     std::thread::sleep(Duration::from_secs(3));
     let second = kphi()
         .args(["--db", &db_arg, "resume", "--grace", "2", "--workers", "1"])
