@@ -9,6 +9,25 @@ fn kphi() -> Command {
     Command::new(env!("CARGO_BIN_EXE_kphi"))
 }
 
+/// Like [`query`], but None while the database is not ready (the file may exist before its
+/// migrations have run).
+fn try_query(db: &std::path::Path, sql: &str) -> Option<String> {
+    let out = kphi()
+        .args([
+            "--db",
+            db.to_str().unwrap(),
+            "query",
+            "--format",
+            "csv",
+            sql,
+        ])
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8(out.stdout).unwrap())
+}
+
 fn query(db: &std::path::Path, sql: &str) -> String {
     let out = kphi()
         .args([
@@ -215,7 +234,9 @@ fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
         .spawn()
         .unwrap();
     let start = Instant::now();
-    while !query(&db, "SELECT state FROM jobs WHERE kind = 'bed'").contains("running") {
+    while !try_query(&db, "SELECT state FROM jobs WHERE kind = 'bed'")
+        .is_some_and(|s| s.contains("running"))
+    {
         assert!(
             start.elapsed() < Duration::from_secs(20),
             "first process never claimed the job"
@@ -275,8 +296,8 @@ fn ctrl_c_checkpoints_requeues_and_resume_continues_from_the_checkpoint() {
         .unwrap();
     let start = Instant::now();
     // Wait until the penetration job itself runs (its bed comes first).
-    while !db.exists()
-        || !query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'").contains("running")
+    while !try_query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'")
+        .is_some_and(|s| s.contains("running"))
     {
         assert!(
             start.elapsed() < Duration::from_secs(60),
