@@ -456,10 +456,12 @@ async fn a_worker_that_lost_its_lease_discards_its_result() {
         other_clock.advance(120.0);
         tokio::task::spawn_blocking(move || {
             let mut db = Db::open(&other_path).unwrap();
-            let reaped = db.reap_stale(2120.0, 60.0, 3).unwrap();
-            // (the bed finished long before; only the penetration job is stale)
+            let reaped = db.reap_stale(2200.0, 60.0, 3).unwrap();
+            // (the bed finished long before; only the penetration job is stale). The rival's
+            // clock is ahead of the worker's last possible heartbeat (2120), so the lease is
+            // stale whatever the interleaving.
             assert_eq!(reaped.len(), 1);
-            let claim = db.claim("rival", 2120.0, None, i64::MAX).unwrap().unwrap();
+            let claim = db.claim("rival", 2200.0, None, i64::MAX).unwrap().unwrap();
             assert_eq!(claim.attempt, 2);
             claim
         })
@@ -471,7 +473,7 @@ async fn a_worker_that_lost_its_lease_discards_its_result() {
     assert_eq!(summary.lost, 1, "the first worker's result is discarded");
     assert_eq!(summary.done, 1, "only the bed");
     let mut db = Db::open(&path).unwrap();
-    assert!(db.complete(&rival_claim, &record(), 2130.0).unwrap());
+    assert!(db.complete(&rival_claim, &record(), 2210.0).unwrap());
     let rows = db.query("SELECT attempt FROM results").unwrap();
     assert_eq!(
         rows.rows,
