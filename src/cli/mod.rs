@@ -639,6 +639,13 @@ fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
             remaining
         );
     }
+    for s in &rows {
+        let total = s.queued + s.running + s.done + s.failed + s.cancelled;
+        println!(
+            "{}: {} jobs, of which {} are prepared beds shared by the others",
+            s.campaign, total, s.beds
+        );
+    }
     let failed = db.failed_jobs(campaign)?;
     if !failed.is_empty() {
         println!("\nfailed jobs:");

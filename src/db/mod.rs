@@ -191,6 +191,8 @@ pub struct CampaignStatus {
     pub done: i64,
     pub failed: i64,
     pub cancelled: i64,
+    /// How many of the counted jobs are prepared beds (kind `bed`).
+    pub beds: i64,
     /// Wall seconds spent on finished attempts.
     pub spent_seconds: f64,
     /// Estimated cost (grains × steps) of the jobs not yet done.
@@ -977,7 +979,8 @@ impl Db {
             .conn
             .prepare(
                 "SELECT SUM(state = 'queued'), SUM(state = 'running'), SUM(state = 'done'), SUM(state = 'failed'), SUM(state = 'cancelled'),
-                        SUM(CASE WHEN state IN ('queued', 'running') THEN estimated_cost ELSE 0 END)
+                        SUM(CASE WHEN state IN ('queued', 'running') THEN estimated_cost ELSE 0 END),
+                        (SELECT COUNT(*) FROM campaign_jobs b WHERE b.campaign = ?1 AND b.study = '(beds)')
                  FROM (SELECT DISTINCT job_key FROM campaign_jobs WHERE campaign = ?1) c
                  JOIN jobs j INDEXED BY jobs_status_cover ON j.job_key = c.job_key",
             )
@@ -1001,6 +1004,7 @@ impl Db {
                         failed: r.get::<_, Option<i64>>(3)?.unwrap_or(0),
                         cancelled: r.get::<_, Option<i64>>(4)?.unwrap_or(0),
                         remaining_cost: r.get::<_, Option<f64>>(5)?.unwrap_or(0.0),
+                        beds: r.get::<_, Option<i64>>(6)?.unwrap_or(0),
                         ..Default::default()
                     })
                 })
