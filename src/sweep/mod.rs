@@ -597,6 +597,32 @@ fn replicas_of(ctx: &Ctx, item: Option<&Item>, default: u32) -> Result<u32, Swee
     }
 }
 
+/// Errors on the first key of `table` outside `allowed`, pointing at that key.
+fn reject_unknown_keys(
+    ctx: &Ctx,
+    table: &toml_edit::Table,
+    allowed: &[&str],
+    prefix: &str,
+    what: &str,
+) -> Result<(), SweepError> {
+    for (k, item) in table.iter() {
+        if !allowed.contains(&k) {
+            let offset = table
+                .key(k)
+                .and_then(|key| key.span())
+                .map(|r| r.start)
+                .unwrap_or_else(|| item_span(item));
+            return Err(ctx.error(
+                offset,
+                &format!("{prefix}{k}"),
+                &raw_text(item),
+                format!("unknown {what} key; allowed: {}", allowed.join(", ")),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Parses, validates and expands a sweep. Nothing is written anywhere.
 pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, SweepError> {
     let ctx = Ctx { file, text };
@@ -606,21 +632,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
         ctx.error(offset, "syntax", "", format!("invalid TOML: {message}"))
     })?;
     let root = document.as_table();
-    for (k, item) in root.iter() {
-        if !TOP_KEYS.contains(&k) {
-            let offset = root
-                .key(k)
-                .and_then(|key| key.span())
-                .map(|r| r.start)
-                .unwrap_or_else(|| item_span(item));
-            return Err(ctx.error(
-                offset,
-                k,
-                &raw_text(item),
-                format!("unknown top-level key; allowed: {}", TOP_KEYS.join(", ")),
-            ));
-        }
-    }
+    reject_unknown_keys(&ctx, root, TOP_KEYS, "", "top-level")?;
     let name_item = root
         .get("name")
         .ok_or_else(|| ctx.error(0, "name", "", "a sweep needs a campaign name"))?;
@@ -701,21 +713,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
         })?;
         for (index, table) in array.iter().enumerate() {
             let span = table.span().map(|r| r.start).unwrap_or(0);
-            for (k, item) in table.iter() {
-                if !STUDY_KEYS.contains(&k) {
-                    let offset = table
-                        .key(k)
-                        .and_then(|key| key.span())
-                        .map(|r| r.start)
-                        .unwrap_or_else(|| item_span(item));
-                    return Err(ctx.error(
-                        offset,
-                        &format!("study.{k}"),
-                        &raw_text(item),
-                        format!("unknown study key; allowed: {}", STUDY_KEYS.join(", ")),
-                    ));
-                }
-            }
+            reject_unknown_keys(&ctx, table, STUDY_KEYS, "study.", "study")?;
             let study_name = match table.get("name") {
                 Some(item) => item
                     .as_str()
