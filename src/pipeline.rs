@@ -2,9 +2,18 @@
 //! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
+use crate::analysis::coarse_grain::{
+    coarse_grain, Contact, Estimator, FieldGrid, Grain, RingGrid, Snapshot,
+};
 use crate::analysis::fdr_fit::fit_steady_state;
-use crate::db::{BedRecord, FdrRow, FitRow, ResultRecord};
-use crate::dem::penetration::{JobResult, Phase, RunControl, RunStatus, SceneRun};
+use crate::analysis::field_frame::FieldFrame;
+use crate::analysis::friction_angle::{frame_phi, friction_angle, FrameGeometry, RuleSet};
+use crate::db::{
+    BedRecord, FdrRow, FieldFrameRow, FieldSummaryRow, FitRow, PhiRow, ResultRecord,
+};
+use crate::dem::measure::measure_bed;
+use crate::dem::penetration::{FieldSampler, JobResult, Phase, RunControl, RunStatus, SceneRun};
+use crate::dem::Simulation;
 use crate::dem::scene::{SceneDescription, GRAVITY};
 use crate::sched::{Event, ExecContext, ExecFuture, ExecOutcome, Executor, JobProgress, JobTicket};
 use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params};
@@ -16,14 +25,200 @@ pub const CHECKPOINT_INTERVAL: Duration = Duration::from_secs(180);
 
 pub struct DemExecutor {
     pub checkpoint_interval: Duration,
+    /// Keep the full coarse-grained grids of every frame in the database (summaries always).
+    pub store_field_grids: bool,
 }
 
 impl Default for DemExecutor {
     fn default() -> Self {
         DemExecutor {
             checkpoint_interval: CHECKPOINT_INTERVAL,
+            store_field_grids: false,
         }
     }
+}
+
+/// Depths at which fields are recorded: h̃ = 0.2, 0.3, … up to the target depth.
+pub fn field_depths(scene: &SceneDescription) -> Vec<f64> {
+    let radius = scene.intruder_radius();
+    (0..)
+        .map(|k| (0.2 + 0.1 * k as f64) * radius)
+        .take_while(|h| *h <= scene.target_depth * (1.0 + 1e-9))
+        .collect()
+}
+
+/// The estimators of every frame: `paper` (eq 9) and `gauss` at w = d/2 (the defaults), and
+/// `gauss` at d/4 and d for the width sensitivity.
+pub fn field_estimators(scene: &SceneDescription) -> Vec<Estimator> {
+    let d = scene.grain_diameter;
+    vec![
+        Estimator::Paper { grain_diameter: d },
+        Estimator::Gauss { width: 0.5 * d },
+        Estimator::Gauss { width: 0.25 * d },
+        Estimator::Gauss { width: d },
+    ]
+}
+
+/// The kernel's state as the coarse-graining sees it: grains, pair contacts (force on the first
+/// grain, acting at the middle of the overlap) and boundary contacts of the last step (which
+/// must have run with `record_boundary_contacts`).
+pub fn contact_snapshot(sim: &Simulation) -> Snapshot {
+    let p = &sim.particles;
+    let grains = (0..p.len())
+        .map(|i| Grain {
+            position: p.position[i],
+            velocity: p.velocity[i],
+            mass: if p.mass[i].is_finite() { p.mass[i] } else { 0.0 },
+            radius: p.radius[i],
+        })
+        .collect();
+    let mut contacts: Vec<Contact> = sim
+        .pair_contacts()
+        .map(|(i, j, force, overlap)| {
+            let (xi, xj) = (p.position[i], p.position[j]);
+            let d = [xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]];
+            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let to_point = (p.radius[i] - 0.5 * overlap) / dist;
+            Contact {
+                grain: i as u32,
+                other: Some(j as u32),
+                point: [
+                    xi[0] + to_point * d[0],
+                    xi[1] + to_point * d[1],
+                    xi[2] + to_point * d[2],
+                ],
+                force,
+            }
+        })
+        .collect();
+    contacts.extend(sim.boundary_contacts().iter().map(|b| Contact {
+        grain: b.grain as u32,
+        other: None,
+        point: b.point,
+        force: b.force,
+    }));
+    Snapshot { grains, contacts }
+}
+
+/// Coarse-grains the current state of a penetration run into one frame.
+pub fn record_field_frame(sim: &Simulation, scene: &SceneDescription, depth: f64) -> FieldFrame {
+    let d = scene.grain_diameter;
+    let container_radius = 0.5 * scene.container_diameter;
+    let (bottom, radius, length) = sim
+        .intruder
+        .as_ref()
+        .map(|b| (b.bottom_centre[2], b.radius, b.length))
+        .unwrap_or((f64::INFINITY, 0.0, 0.0));
+    let bed = measure_bed(&sim.particles, container_radius, radius, Some(bottom), d);
+    let spacing = 0.5 * d;
+    let grid = RingGrid {
+        dr: spacing,
+        dz: spacing,
+        n_r: (container_radius / spacing).ceil() as usize,
+        n_z: ((scene.bed_height + 3.0 * d) / spacing).ceil() as usize,
+        z0: 0.0,
+        azimuth_spacing: d,
+    };
+    let snapshot = contact_snapshot(sim);
+    let fields = field_estimators(scene)
+        .into_iter()
+        .map(|e| coarse_grain(&snapshot, &grid, e, d))
+        .collect();
+    FieldFrame {
+        geometry: FrameGeometry {
+            depth,
+            surface_height: bed.surface_height,
+            intruder_bottom: bottom,
+            intruder_radius: radius,
+            intruder_length: length,
+            container_radius,
+            grain_diameter: d,
+            lithostatic_gradient: scene.material.density * bed.psi_core.max(0.5) * GRAVITY,
+        },
+        fields,
+    }
+}
+
+/// Thresholds and averaging windows of the φ sensitivity table.
+pub const PHI_THRESHOLDS: [f64; 3] = [0.995, 0.99, 0.98];
+pub const PHI_WINDOWS: [i64; 2] = [1, 3];
+
+/// Frame summaries and φ estimates from the recorded frames; regime C starts at
+/// `regime_c_start` (m of intruder displacement).
+pub fn analyse_field_frames(
+    frames: &[FieldFrame],
+    regime_c_start: f64,
+    scene: &SceneDescription,
+    store_grids: bool,
+    encoded: &[Vec<u8>],
+) -> (Vec<FieldFrameRow>, Vec<PhiRow>) {
+    let radius = scene.intruder_radius();
+    let d = scene.grain_diameter;
+    let rules = RuleSet::default();
+    let rows = frames
+        .iter()
+        .enumerate()
+        .map(|(index, frame)| FieldFrameRow {
+            frame: index as i64,
+            depth_m: frame.geometry.depth,
+            h: frame.geometry.depth / radius,
+            surface_m: frame.geometry.surface_height,
+            intruder_bottom_m: frame.geometry.intruder_bottom,
+            grid: store_grids.then(|| encoded[index].clone()),
+            summaries: frame
+                .fields
+                .iter()
+                .map(|field| {
+                    let phi = frame_phi(field, &frame.geometry, &rules);
+                    FieldSummaryRow {
+                        estimator: field.estimator.label(d),
+                        kappa_max: phi.map(|f| f.kappa_max),
+                        sin_phi: phi.map(|f| f.sin_phi),
+                        phi_deg: phi.map(|f| f.phi_deg),
+                        cells_yielding: phi.map(|f| f.cells_yielding as i64),
+                        cells_admissible: phi.map(|f| f.cells_admissible as i64),
+                        max_speed: field
+                            .cells
+                            .iter()
+                            .map(|c| c.velocity.iter().map(|v| v * v).sum::<f64>().sqrt())
+                            .reduce(f64::max),
+                    }
+                })
+                .collect(),
+        })
+        .collect();
+    let mut estimates = Vec::new();
+    let estimators: Vec<Estimator> = frames
+        .first()
+        .map(|f| f.fields.iter().map(|g| g.estimator).collect())
+        .unwrap_or_default();
+    for (slot, estimator) in estimators.iter().enumerate() {
+        let series: Vec<(&FieldGrid, FrameGeometry)> = frames
+            .iter()
+            .filter_map(|f| f.fields.get(slot).map(|g| (g, f.geometry)))
+            .collect();
+        for threshold in PHI_THRESHOLDS {
+            for window in PHI_WINDOWS {
+                let rules = RuleSet {
+                    threshold,
+                    ..RuleSet::default()
+                };
+                if let Some(e) = friction_angle(&series, regime_c_start, window as usize, &rules) {
+                    estimates.push(PhiRow {
+                        estimator: estimator.label(d),
+                        threshold,
+                        window,
+                        phi_deg: e.phi_deg,
+                        spread_deg: e.spread_deg,
+                        frames: e.frames.len() as i64,
+                        k_theory: crate::analysis::malt::k_of_phi_deg(e.phi_deg).ok(),
+                        regime_c_start_h: regime_c_start / radius,
+                    });
+                }
+            }
+        }
+    }
+    (rows, estimates)
 }
 
 /// Converts a finished run into the stored record: p̃ = F/(ρ_g ψ_core g π R³), h̃ = h/R.
@@ -31,6 +226,7 @@ pub fn record_from_result(
     scene: &SceneDescription,
     result: &JobResult,
     wall_seconds: f64,
+    store_field_grids: bool,
 ) -> ResultRecord {
     let radius = scene.intruder_radius();
     let psi = result.bed.measurement.psi_core;
@@ -53,8 +249,37 @@ pub fn record_from_result(
     let h: Vec<f64> = fdr.iter().map(|r| r.h).collect();
     let p: Vec<f64> = fdr.iter().map(|r| r.p).collect();
     let mut fits = Vec::new();
-    if let Some(fit) = fit_steady_state(&h, &p, None) {
-        fits.push(linear_fit_row(&fit, Some(psi), scene.fdr_interval / radius));
+    let steady = fit_steady_state(&h, &p, None);
+    if let Some(fit) = &steady {
+        fits.push(linear_fit_row(fit, Some(psi), scene.fdr_interval / radius));
+    }
+    // Regime C: from h_B when the regimes were found, else from the fallback fit's start.
+    let regime_c_start = steady
+        .as_ref()
+        .map(|f| f.regimes.h_b.unwrap_or(f.h_min))
+        .unwrap_or(0.8)
+        * radius;
+    let decoded: Vec<FieldFrame> = result
+        .field_frames
+        .iter()
+        .filter_map(|bytes| FieldFrame::decode(bytes).ok())
+        .collect();
+    let (field_frames, phi_estimates) = analyse_field_frames(
+        &decoded,
+        regime_c_start,
+        scene,
+        store_field_grids,
+        &result.field_frames,
+    );
+    if let (Some(auto), Some(phi)) = (
+        fits.first_mut(),
+        phi_estimates
+            .iter()
+            .find(|e| e.estimator == "paper" && e.threshold == 0.995 && e.window == 1),
+    ) {
+        auto.phi_deg = Some(phi.phi_deg);
+        auto.phi_spread_deg = Some(phi.spread_deg);
+        auto.k_theory = phi.k_theory;
     }
     let seconds = |phase: Phase| {
         result
@@ -90,6 +315,8 @@ pub fn record_from_result(
         packing_tries: result.bed.packing_tries.clone(),
         fdr,
         fits,
+        field_frames,
+        phi_estimates,
     }
 }
 
@@ -170,9 +397,11 @@ pub fn unified_fits(h: &[f64], p: &[f64], k_guess: Option<f64>) -> Vec<FitRow> {
 impl Executor for DemExecutor {
     fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture {
         let interval = self.checkpoint_interval;
+        let store_grids = self.store_field_grids;
         Box::pin(async move {
-            let blocking =
-                tokio::task::spawn_blocking(move || run_blocking(ticket, context, interval));
+            let blocking = tokio::task::spawn_blocking(move || {
+                run_blocking(ticket, context, interval, store_grids)
+            });
             match blocking.await {
                 Ok(outcome) => outcome,
                 Err(e) if e.is_panic() => ExecOutcome::Failed {
@@ -188,7 +417,12 @@ impl Executor for DemExecutor {
     }
 }
 
-fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> ExecOutcome {
+fn run_blocking(
+    ticket: JobTicket,
+    context: ExecContext,
+    interval: Duration,
+    store_grids: bool,
+) -> ExecOutcome {
     let is_bed = ticket.kind == "bed";
     let params = match if is_bed {
         bed_params_from_json(&ticket.params_json)
@@ -280,6 +514,7 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
         stop_after_steps: None,
         on_checkpoint: None,
         stop_at_preparation_end: is_bed,
+        field_sampler: None,
     };
     let db = context.db.clone();
     let clock = context.clock.clone();
@@ -293,6 +528,16 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
         }
     };
     control.on_checkpoint = Some(&mut register);
+    let field_scene = scene.clone();
+    let mut sample = move |sim: &Simulation, depth: f64| {
+        record_field_frame(sim, &field_scene, depth).encode()
+    };
+    if !is_bed {
+        control.field_sampler = Some(FieldSampler {
+            depths: field_depths(&scene),
+            sample: &mut sample,
+        });
+    }
     let outcome = run.run(&mut control);
     let wall = started.elapsed().as_secs_f64();
     let remove_checkpoints = || {
@@ -303,7 +548,7 @@ fn run_blocking(ticket: JobTicket, context: ExecContext, interval: Duration) -> 
     };
     match outcome {
         Ok(RunStatus::Finished(result)) => {
-            let mut record = record_from_result(&scene, &result, wall);
+            let mut record = record_from_result(&scene, &result, wall, store_grids);
             record.particle_steps -= particle_steps_before as i64;
             remove_checkpoints();
             ExecOutcome::Done(Box::new(record))

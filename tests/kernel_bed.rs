@@ -31,6 +31,7 @@ fn advance(
         stop_after_steps: Some(steps),
         on_checkpoint: None,
         stop_at_preparation_end: false,
+        field_sampler: None,
     };
     match run.run(&mut control).expect("run") {
         RunStatus::Finished(r) => Some(r),

@@ -30,6 +30,7 @@ fn prepare(target: f64) -> Result<RunStatus, RunFailure> {
         stop_after_steps: None,
         on_checkpoint: None,
         stop_at_preparation_end: true,
+        field_sampler: None,
     };
     run.run(&mut control)
 }

@@ -86,6 +86,7 @@ fn paper_fig2_builds_and_runs_a_short_slice() {
         stop_after_steps: Some(30),
         on_checkpoint: None,
         stop_at_preparation_end: false,
+        field_sampler: None,
     };
     assert!(matches!(
         run.run(&mut control).unwrap(),

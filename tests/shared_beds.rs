@@ -86,6 +86,7 @@ fn two_speeds_share_one_bed_prepared_once_with_unchanged_results() {
         stop_after_steps: None,
         on_checkpoint: None,
         stop_at_preparation_end: false,
+        field_sampler: None,
     };
     let Ok(RunStatus::Finished(result)) = run.run(&mut control) else {
         panic!("run failed")

@@ -1,7 +1,11 @@
-//! From curves to physics: pure functions on FDR data (fits, regimes) and the MALT theory curve.
-//! Nothing here runs a simulation or touches the database.
+//! From curves and fields to physics: pure functions on FDR data (fits, regimes), coarse-grained
+//! stress and velocity fields of contact snapshots, the friction angle φ, and the MALT theory
+//! curve. Nothing here runs a simulation or touches the database.
 
+pub mod coarse_grain;
 pub mod fdr_fit;
+pub mod field_frame;
+pub mod friction_angle;
 pub mod malt;
 pub mod quadrature;
 pub mod unified_fit;

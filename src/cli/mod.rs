@@ -486,6 +486,7 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
                 stop_after_steps: Some(1),
                 on_checkpoint: None,
                 stop_at_preparation_end: false,
+                field_sampler: None,
             };
             if let RunStatus::Finished(_) = run.run(&mut control)? {
                 break;

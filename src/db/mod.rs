@@ -34,6 +34,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
         "0005_unified_fit.sql",
         include_str!("../../migrations/0005_unified_fit.sql"),
     ),
+    (
+        "0006_fields.sql",
+        include_str!("../../migrations/0006_fields.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]
@@ -123,6 +127,42 @@ pub struct FitRow {
 }
 
 /// Estimates of one penetration job and its bed.
+/// One recorded field frame: where it was taken, the per-estimator κ summary, and (optionally)
+/// the encoded grids.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FieldFrameRow {
+    pub frame: i64,
+    pub depth_m: f64,
+    pub h: f64,
+    pub surface_m: f64,
+    pub intruder_bottom_m: f64,
+    pub grid: Option<Vec<u8>>,
+    pub summaries: Vec<FieldSummaryRow>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FieldSummaryRow {
+    pub estimator: String,
+    pub kappa_max: Option<f64>,
+    pub sin_phi: Option<f64>,
+    pub phi_deg: Option<f64>,
+    pub cells_yielding: Option<i64>,
+    pub cells_admissible: Option<i64>,
+    pub max_speed: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PhiRow {
+    pub estimator: String,
+    pub threshold: f64,
+    pub window: i64,
+    pub phi_deg: f64,
+    pub spread_deg: f64,
+    pub frames: i64,
+    pub k_theory: Option<f64>,
+    pub regime_c_start_h: f64,
+}
+
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct JobEstimate {
     /// grains × penetration steps
@@ -181,6 +221,8 @@ pub struct ResultRecord {
     pub packing_tries: Vec<(f64, f64)>,
     pub fdr: Vec<FdrRow>,
     pub fits: Vec<FitRow>,
+    pub field_frames: Vec<FieldFrameRow>,
+    pub phi_estimates: Vec<PhiRow>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -665,8 +707,10 @@ impl Db {
         let key = &claim.job_key;
         tx.execute("DELETE FROM fdr_samples WHERE job_key = ?1", [key])
             .map_err(&w)?;
-        tx.execute("DELETE FROM fits WHERE job_key = ?1", [key])
-            .map_err(&w)?;
+        for table in ["fits", "field_frames", "field_summaries", "phi_estimates"] {
+            tx.execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])
+                .map_err(&w)?;
+        }
         tx.execute(
             "INSERT OR REPLACE INTO results (job_key, attempt, grains, surface_height_m, surface_footprint_m, intruder_start_m, immersion_d,
                 psi_global, psi_core, settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, pour_seconds,
@@ -725,6 +769,58 @@ impl Db {
         }
         for f in &record.fits {
             insert_fit(&tx, key, f).map_err(&w)?;
+        }
+        for frame in &record.field_frames {
+            tx.execute(
+                "INSERT INTO field_frames (job_key, frame, depth_m, h, surface_m, intruder_bottom_m, grid)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    key,
+                    frame.frame,
+                    frame.depth_m,
+                    frame.h,
+                    frame.surface_m,
+                    frame.intruder_bottom_m,
+                    frame.grid
+                ],
+            )
+            .map_err(&w)?;
+            for s in &frame.summaries {
+                tx.execute(
+                    "INSERT INTO field_summaries (job_key, frame, estimator, kappa_max, sin_phi, phi_deg, cells_yielding, cells_admissible, max_speed)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                    params![
+                        key,
+                        frame.frame,
+                        s.estimator,
+                        s.kappa_max,
+                        s.sin_phi,
+                        s.phi_deg,
+                        s.cells_yielding,
+                        s.cells_admissible,
+                        s.max_speed
+                    ],
+                )
+                .map_err(&w)?;
+            }
+        }
+        for e in &record.phi_estimates {
+            tx.execute(
+                "INSERT INTO phi_estimates (job_key, estimator, threshold, window, phi_deg, spread_deg, frames, k_theory, regime_c_start_h)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                params![
+                    key,
+                    e.estimator,
+                    e.threshold,
+                    e.window,
+                    e.phi_deg,
+                    e.spread_deg,
+                    e.frames,
+                    e.k_theory,
+                    e.regime_c_start_h
+                ],
+            )
+            .map_err(&w)?;
         }
         tx.execute(
             "UPDATE attempts SET outcome = 'done', ended_at = ?3, wall_seconds = ?4, steps = ?5, particle_steps = ?6
@@ -1235,6 +1331,21 @@ impl Db {
     }
 
     /// Replaces stored fits of one method (used when re-analysing without re-running).
+    /// The stored field grids of a job: (frame, depth, encoded grid), in frame order.
+    pub fn field_grids(&self, job_key: &str) -> Result<Vec<(i64, f64, Vec<u8>)>> {
+        let w = self.err();
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT frame, depth_m, grid FROM field_frames WHERE job_key = ?1 AND grid IS NOT NULL ORDER BY frame",
+            )
+            .map_err(&w)?;
+        let rows = stmt
+            .query_map([job_key], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(&w)?;
+        rows.collect::<rusqlite::Result<Vec<_>>>().map_err(&w)
+    }
+
     pub fn store_fit(&mut self, job_key: &str, fit: &FitRow) -> Result<()> {
         let path = self.path.clone();
         let w = wrap(&path);

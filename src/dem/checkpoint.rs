@@ -164,6 +164,10 @@ impl<'a> StateReader<'a> {
         let n = self.len()?;
         Ok(self.take(n)?.to_vec())
     }
+    /// True when everything has been read (optional trailing sections are absent).
+    pub fn at_end(&self) -> bool {
+        self.position == self.data.len()
+    }
 }
 
 /// Writes `payload` atomically with header and checksum.

@@ -117,6 +117,8 @@ pub struct BedSummary {
 #[derive(Clone, Debug, PartialEq)]
 pub struct JobResult {
     pub fdr: Vec<FdrSample>,
+    /// Field frames recorded by the run's [`FieldSampler`] (opaque to the kernel).
+    pub field_frames: Vec<Vec<u8>>,
     pub bed: BedSummary,
     pub warnings: Vec<String>,
     pub timings: Vec<(Phase, PhaseTiming)>,
@@ -165,6 +167,15 @@ pub struct Progress {
     pub particle_steps_per_second: f64,
 }
 
+/// Records coarse-grained fields during penetration: after the first step whose depth reaches
+/// each of `depths` (ascending, m), with that step's boundary contacts kept, `sample` is called
+/// with the simulation and the depth and returns an opaque frame that the run keeps (and
+/// checkpoints) in order. The kernel does not interpret frames.
+pub struct FieldSampler<'a> {
+    pub depths: Vec<f64>,
+    pub sample: &'a mut dyn FnMut(&Simulation, f64) -> Vec<u8>,
+}
+
 pub struct RunControl<'a> {
     pub cancel: &'a AtomicBool,
     /// Rayon threads for the next steps (0 = global pool); read at every step boundary.
@@ -178,6 +189,7 @@ pub struct RunControl<'a> {
     pub on_checkpoint: Option<&'a mut dyn FnMut(&str, u64)>,
     /// Stop (with a checkpoint at the checkpoint path) when preparation ends: a shared bed.
     pub stop_at_preparation_end: bool,
+    pub field_sampler: Option<FieldSampler<'a>>,
 }
 
 pub struct SceneRun {
@@ -202,6 +214,8 @@ pub struct SceneRun {
     timings: Vec<(Phase, PhaseTiming)>,
     particle_steps: u64,
     pub packing: PackingSearch,
+    /// Frames returned by the [`FieldSampler`], in depth order.
+    pub field_frames: Vec<Vec<u8>>,
 }
 
 fn seed_bytes(seed: u64) -> [u8; 32] {
@@ -297,6 +311,7 @@ impl SceneRun {
             timings: Vec::new(),
             particle_steps: 0,
             packing,
+            field_frames: Vec::new(),
         }
     }
 
@@ -811,6 +826,19 @@ impl SceneRun {
         }
     }
 
+    /// The next sampling depth, if the coming step reaches it.
+    fn field_depth_due(&self, control: &RunControl) -> Option<f64> {
+        let sampler = control.field_sampler.as_ref()?;
+        if self.phase != Phase::Penetrate {
+            return None;
+        }
+        let next = *sampler.depths.get(self.field_frames.len())?;
+        let depth_after = (self.sim.step_count + 1 - self.penetration_start_step) as f64
+            * self.sim.numerics.dt
+            * self.scene.intruder_speed;
+        (depth_after >= next).then_some(depth_after)
+    }
+
     fn progress(&self, rate: f64) -> Progress {
         let phase_fraction = match self.phase {
             Phase::Pour => self.sim.particles.len() as f64 / self.grains_target.max(1) as f64,
@@ -872,8 +900,15 @@ impl SceneRun {
                     return Ok(RunStatus::BedReady(Box::new(bed)));
                 }
             }
+            let sample_depth = self.field_depth_due(control);
+            self.sim.record_boundary_contacts = sample_depth.is_some();
             self.sim.step().map_err(RunFailure::Kernel)?;
             self.record_step();
+            if let (Some(depth), Some(sampler)) = (sample_depth, control.field_sampler.as_mut()) {
+                self.sim.record_boundary_contacts = false;
+                let frame = (sampler.sample)(&self.sim, depth);
+                self.field_frames.push(frame);
+            }
             let phase_before = self.phase;
             self.after_step();
             if self.phase != phase_before {
@@ -920,6 +955,7 @@ impl SceneRun {
             .ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
         Ok(RunStatus::Finished(Box::new(JobResult {
             fdr: self.fdr.clone(),
+            field_frames: self.field_frames.clone(),
             bed,
             warnings: self.warnings.clone(),
             timings: self.timings.clone(),
@@ -1039,6 +1075,11 @@ impl SceneRun {
         if let Some(b) = &self.bed {
             write_pairs(&mut w, &b.packing_tries);
         }
+        // Optional trailing section (absent in checkpoints written before field sampling).
+        w.u64(self.field_frames.len() as u64);
+        for frame in &self.field_frames {
+            w.u8s(frame);
+        }
         checkpoint::write_file(path, "scene-run", super::MODEL_VERSION, &w.bytes)?;
         Ok(())
     }
@@ -1080,6 +1121,7 @@ impl SceneRun {
             timings: Vec::new(),
             particle_steps: 0,
             packing: PackingSearch::default(),
+            field_frames: Vec::new(),
         };
         let n = r.u64()? as usize;
         for _ in 0..n {
@@ -1138,6 +1180,12 @@ impl SceneRun {
         };
         if let Some(b) = &mut run.bed {
             b.packing_tries = read_pairs(&mut r)?;
+        }
+        if !r.at_end() {
+            let n = r.u64()? as usize;
+            for _ in 0..n {
+                run.field_frames.push(r.u8s()?);
+            }
         }
         Ok(run)
     }

@@ -133,6 +133,22 @@ pub struct Simulation {
     uniform_grains: Option<UniformGrain>,
     pool: Option<rayon::ThreadPool>,
     threads: usize,
+    /// When set, each step keeps its boundary contacts (for stress coarse-graining); off in
+    /// ordinary steps so they pay nothing for it.
+    pub record_boundary_contacts: bool,
+    boundary_contacts: Vec<BoundaryContactRecord>,
+}
+
+/// One grain–boundary contact of the last recorded step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoundaryContactRecord {
+    pub grain: usize,
+    /// Where the force acts: on the boundary surface, `r − δ` from the grain centre.
+    pub point: Vec3,
+    /// Force of the boundary on the grain \[N\].
+    pub force: Vec3,
+    /// Index of the wall, or `None` for the intruder.
+    pub wall: Option<usize>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -192,6 +208,8 @@ impl Simulation {
             uniform_grains: None,
             pool: None,
             threads: 0,
+            record_boundary_contacts: false,
+            boundary_contacts: Vec::new(),
         }
     }
 
@@ -744,10 +762,12 @@ impl Simulation {
         let intruder = self.intruder.as_ref();
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let chunks = n.div_ceil(REDUCTION_CHUNK);
-        let partial: Vec<GatherSums> = (0..chunks)
+        let record = self.record_boundary_contacts;
+        let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = (0..chunks)
             .into_par_iter()
             .map(|c| {
                 let mut sums = GatherSums::default();
+                let mut records = Vec::new();
                 for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
                     // SAFETY: grain i is handled by exactly one chunk.
                     let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
@@ -855,6 +875,18 @@ impl Simulation {
                                     &mut sums.stats,
                                 );
                                 vec3::add_assign(&mut sums.walls[wi], f);
+                                if record {
+                                    records.push(BoundaryContactRecord {
+                                        grain: i,
+                                        point: vec3::axpy(
+                                            x,
+                                            -(r - contact.overlap),
+                                            contact.normal,
+                                        ),
+                                        force: f,
+                                        wall: Some(wi),
+                                    });
+                                }
                             }
                             None => *history = vec3::ZERO,
                         }
@@ -885,6 +917,14 @@ impl Simulation {
                                 let slot = part as usize - 1;
                                 vec3::add_assign(&mut sums.parts[slot], on_intruder);
                                 sums.part_counts[slot] += 1;
+                                if record {
+                                    records.push(BoundaryContactRecord {
+                                        grain: i,
+                                        point: contact_point,
+                                        force: f,
+                                        wall: None,
+                                    });
+                                }
                             }
                             None => *history = vec3::ZERO,
                         }
@@ -928,11 +968,13 @@ impl Simulation {
                         w[a] += half_dt_over_i * torque[a];
                     }
                 }
-                sums
+                (sums, records)
             })
             .collect();
         let mut total = GatherSums::default();
-        for s in partial {
+        self.boundary_contacts.clear();
+        for (s, records) in partial {
+            self.boundary_contacts.extend_from_slice(&records);
             for wi in 0..MAX_WALLS {
                 vec3::add_assign(&mut total.walls[wi], s.walls[wi]);
             }
@@ -998,6 +1040,11 @@ impl Simulation {
     /// Force each wall exerted on the grains in the last step, wall by wall.
     pub fn wall_force_totals(&self) -> Vec<Vec3> {
         self.wall_totals[..self.walls.len()].to_vec()
+    }
+
+    /// Boundary contacts of the last step, if it ran with `record_boundary_contacts` (grain order).
+    pub fn boundary_contacts(&self) -> &[BoundaryContactRecord] {
+        &self.boundary_contacts
     }
 
     /// Pair contact forces of the last step: (first, second, force on first, overlap).
