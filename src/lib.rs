@@ -6,6 +6,7 @@ pub mod cli;
 pub mod db;
 pub mod dem;
 pub mod pipeline;
+pub mod plots;
 pub mod sched;
 pub mod sweep;
 pub mod vtk;

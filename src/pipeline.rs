@@ -8,13 +8,11 @@ use crate::analysis::coarse_grain::{
 use crate::analysis::fdr_fit::fit_steady_state;
 use crate::analysis::field_frame::FieldFrame;
 use crate::analysis::friction_angle::{frame_phi, friction_angle, FrameGeometry, RuleSet};
-use crate::db::{
-    BedRecord, FdrRow, FieldFrameRow, FieldSummaryRow, FitRow, PhiRow, ResultRecord,
-};
+use crate::db::{BedRecord, FdrRow, FieldFrameRow, FieldSummaryRow, FitRow, PhiRow, ResultRecord};
 use crate::dem::measure::measure_bed;
 use crate::dem::penetration::{FieldSampler, JobResult, Phase, RunControl, RunStatus, SceneRun};
-use crate::dem::Simulation;
 use crate::dem::scene::{SceneDescription, GRAVITY};
+use crate::dem::Simulation;
 use crate::sched::{Event, ExecContext, ExecFuture, ExecOutcome, Executor, JobProgress, JobTicket};
 use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params};
 use std::sync::atomic::Ordering;
@@ -68,7 +66,11 @@ pub fn contact_snapshot(sim: &Simulation) -> Snapshot {
         .map(|i| Grain {
             position: p.position[i],
             velocity: p.velocity[i],
-            mass: if p.mass[i].is_finite() { p.mass[i] } else { 0.0 },
+            mass: if p.mass[i].is_finite() {
+                p.mass[i]
+            } else {
+                0.0
+            },
             radius: p.radius[i],
         })
         .collect();
@@ -344,51 +346,72 @@ pub fn linear_fit_row(
     }
 }
 
-/// Both readings of the unified fit (eqs 12–16), K free with H̃_ss from φ(K), started from the
-/// linear fit's slope; stored as methods `unified-printed` and `unified-plus-k` by
-/// `kphi analyse` (not at job completion: a fit takes seconds and can land in local minima on
-/// noisy small-scale curves, so it is an explicit, re-runnable step).
-pub fn unified_fits(h: &[f64], p: &[f64], k_guess: Option<f64>) -> Vec<FitRow> {
+/// Both readings of the unified fit (eqs 12–16), started from the linear fit's slope: with K free
+/// (methods `unified-printed`, `unified-plus-k`; H̃_ss = tan(π/4 + φ/2) from the stress φ when
+/// given, else from φ(K)) and, when the stress φ is given, with K = K(φ) as well
+/// (`…-tied`). Run by `kphi analyse`, not at job completion: a fit takes seconds and can land in
+/// local minima on noisy small-scale curves, so it is an explicit, re-runnable step.
+pub fn unified_fits(
+    h: &[f64],
+    p: &[f64],
+    k_guess: Option<f64>,
+    phi_stress_deg: Option<f64>,
+) -> Vec<FitRow> {
     use crate::analysis::unified_fit::{fit_unified, Reading, Tie, UnifiedParams};
     let Some(&p_first) = p.first() else {
         return Vec::new();
     };
     let k = k_guess.filter(|k| *k > 1.5 && *k < 1500.0).unwrap_or(20.0);
+    let phi_stress = phi_stress_deg.filter(|phi| *phi > 0.0 && *phi < 50.0);
+    let mut ties = vec![(
+        match phi_stress {
+            Some(phi) => Tie::KFreeHss(phi),
+            None => Tie::KFree,
+        },
+        "",
+    )];
+    if let Some(phi) = phi_stress {
+        ties.push((Tie::Phi(phi), "-tied"));
+    }
     let mut out = Vec::new();
-    for (reading, method) in [
-        (Reading::Printed, "unified-printed"),
-        (Reading::PlusK, "unified-plus-k"),
-    ] {
-        let start = UnifiedParams {
-            h_a: 0.16,
-            h_b: 0.61,
-            k_a: 3.0 * k,
-            k,
-            delta: 0.05,
-            h_ss: 1.6,
-            p_start: p_first,
-            reading,
-            clamped: false,
-        };
-        if let Some(fit) = fit_unified(h, p, reading, Tie::KFree, start) {
-            let q = fit.params;
-            out.push(FitRow {
-                method: method.into(),
-                k_phi: Some(q.k),
-                p0: Some(q.p_start),
-                r2: Some(fit.r2),
-                h_a: Some(q.h_a),
-                h_b: Some(q.h_b),
-                fit_h_min: h.first().copied(),
-                fit_h_max: h.last().copied(),
-                n_points: Some(h.len() as i64),
-                k_a: Some(q.k_a),
-                delta: Some(q.delta),
-                h_ss: Some(q.h_ss),
-                rms_residual: Some(fit.rms_residual),
-                phi_deg: crate::analysis::malt::phi_of_k_deg(q.k).ok(),
-                ..Default::default()
-            });
+    for (tie, suffix) in ties {
+        for (reading, method) in [
+            (Reading::Printed, "unified-printed"),
+            (Reading::PlusK, "unified-plus-k"),
+        ] {
+            let start = UnifiedParams {
+                h_a: 0.16,
+                h_b: 0.61,
+                k_a: 3.0 * k,
+                k,
+                delta: 0.05,
+                h_ss: 1.6,
+                p_start: p_first,
+                reading,
+                clamped: false,
+            };
+            if let Some(fit) = fit_unified(h, p, reading, tie, start) {
+                let q = fit.params;
+                out.push(FitRow {
+                    method: format!("{method}{suffix}"),
+                    k_phi: Some(q.k),
+                    p0: Some(q.p_start),
+                    r2: Some(fit.r2),
+                    h_a: Some(q.h_a),
+                    h_b: Some(q.h_b),
+                    fit_h_min: h.first().copied(),
+                    fit_h_max: h.last().copied(),
+                    n_points: Some(h.len() as i64),
+                    k_a: Some(q.k_a),
+                    delta: Some(q.delta),
+                    h_ss: Some(q.h_ss),
+                    rms_residual: Some(fit.rms_residual),
+                    phi_deg: phi_stress.or_else(|| crate::analysis::malt::phi_of_k_deg(q.k).ok()),
+                    k_theory: phi_stress
+                        .and_then(|phi| crate::analysis::malt::k_of_phi_deg(phi).ok()),
+                    ..Default::default()
+                });
+            }
         }
     }
     out
@@ -529,9 +552,8 @@ fn run_blocking(
     };
     control.on_checkpoint = Some(&mut register);
     let field_scene = scene.clone();
-    let mut sample = move |sim: &Simulation, depth: f64| {
-        record_field_frame(sim, &field_scene, depth).encode()
-    };
+    let mut sample =
+        move |sim: &Simulation, depth: f64| record_field_frame(sim, &field_scene, depth).encode();
     if !is_bed {
         control.field_sampler = Some(FieldSampler {
             depths: field_depths(&scene),

@@ -110,3 +110,83 @@ pub fn write_intruder(
     };
     write(path, title, piece)
 }
+
+/// One field frame as a 2-D VTK image in the (r, z) plane (x = r, y = z, metres): for every
+/// estimator its κ, σ₁, σ₃, σ_zz, mean stress, density and speed as point data named
+/// `<quantity>_<estimator>`.
+pub fn write_field_frame(
+    path: &Path,
+    frame: &crate::analysis::field_frame::FieldFrame,
+    title: &str,
+) -> anyhow::Result<()> {
+    use crate::analysis::coarse_grain::principal;
+    use vtkio::model::{Extent, ImageDataPiece, Piece};
+    let Some(first) = frame.fields.first() else {
+        anyhow::bail!("frame has no fields");
+    };
+    let grid = first.grid;
+    let d = frame.geometry.grain_diameter;
+    let mut point = Vec::new();
+    for field in &frame.fields {
+        if field.grid != grid {
+            anyhow::bail!("estimators of one frame differ in grid");
+        }
+        let label = field.estimator.label(d).replace(['.', '-'], "_");
+        let p: Vec<_> = field.cells.iter().map(|c| principal(&c.stress)).collect();
+        let column = |name: &str, values: Vec<f64>| {
+            Attribute::scalars(format!("{name}_{label}"), 1).with_data(values)
+        };
+        point.push(column("kappa", p.iter().map(|x| x.kappa).collect()));
+        point.push(column("sigma1", p.iter().map(|x| x.sigma1).collect()));
+        point.push(column("sigma3", p.iter().map(|x| x.sigma3).collect()));
+        point.push(column(
+            "sigma_zz",
+            field.cells.iter().map(|c| c.stress[8]).collect(),
+        ));
+        point.push(column(
+            "mean_stress",
+            p.iter()
+                .map(|x| (x.sigma1 + x.sigma2 + x.sigma3) / 3.0)
+                .collect(),
+        ));
+        point.push(column(
+            "density",
+            field.cells.iter().map(|c| c.density).collect(),
+        ));
+        point.push(column(
+            "speed",
+            field
+                .cells
+                .iter()
+                .map(|c| c.velocity.iter().map(|v| v * v).sum::<f64>().sqrt())
+                .collect(),
+        ));
+    }
+    let extent = Extent::Dims([grid.n_r as u32, grid.n_z as u32, 1]);
+    let vtk = Vtk {
+        version: Version::new((4, 2)),
+        title: title.to_string(),
+        byte_order: ByteOrder::BigEndian,
+        data: DataSet::ImageData {
+            extent: extent.clone(),
+            origin: [
+                (0.5 * grid.dr) as f32,
+                (grid.z0 + 0.5 * grid.dz) as f32,
+                0.0,
+            ],
+            spacing: [grid.dr as f32, grid.dz as f32, 1.0],
+            meta: None,
+            pieces: vec![Piece::Inline(Box::new(ImageDataPiece {
+                extent,
+                data: Attributes {
+                    point,
+                    cell: vec![],
+                },
+            }))],
+        },
+        file_path: None,
+    };
+    vtk.export_ascii(path)
+        .map_err(|e| anyhow::anyhow!("writing {}: {e:?}", path.display()))?;
+    Ok(())
+}

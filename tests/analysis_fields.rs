@@ -106,7 +106,8 @@ fn grid_for(run: &SceneRun, width: f64) -> RingGrid {
 }
 
 #[test]
-fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_with_frictional_ones() {
+fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_with_frictional_ones()
+{
     for wall_friction in [0.0, 0.3] {
         let run = settled_bed(wall_friction);
         let d = run.scene.grain_diameter;
@@ -118,14 +119,9 @@ fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_wit
         let seconds = started.elapsed().as_secs_f64();
         let profile = planar_profile(&field);
         let p = &run.sim.particles;
-        let surface = kphi::dem::measure::measure_bed(
-            p,
-            0.5 * run.scene.container_diameter,
-            0.0,
-            None,
-            d,
-        )
-        .surface_height;
+        let surface =
+            kphi::dem::measure::measure_bed(p, 0.5 * run.scene.container_diameter, 0.0, None, d)
+                .surface_height;
         let wall_contacts: Vec<_> = run
             .sim
             .boundary_contacts()
@@ -159,7 +155,10 @@ fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_wit
             snapshot.contacts.len()
         );
         assert!(checked >= 5);
-        assert!(worst_balance < 0.01, "momentum balance residual {worst_balance}");
+        assert!(
+            worst_balance < 0.01,
+            "momentum balance residual {worst_balance}"
+        );
         if wall_friction == 0.0 {
             assert!(worst_weight < 0.02, "σ_zz vs weight {worst_weight}");
         } else {
@@ -187,4 +186,139 @@ fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_wit
             assert!((mean / PAPER_SCALE - 1.0).abs() < 0.15, "{mean}");
         }
     }
+}
+
+fn kphi(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// A finished job has φ from its stress field in `fits` and `fig7_points`, a sensitivity table,
+/// exportable grids (CSV + VTK read back), and `kphi fig7` writes its files.
+#[test]
+fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("k.sqlite");
+    let db = db.to_str().unwrap();
+    let sweep = concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/smoke.toml");
+    let out = kphi(&["--db", db, "run", sweep, "--field-grids"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = kphi(&[
+        "--db",
+        db,
+        "query",
+        "--format",
+        "csv",
+        "SELECT phi_deg, phi_spread_deg, k_theory, k_residual FROM fig7_points",
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    let row: Vec<f64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(row[0] > 5.0 && row[0] < 50.0, "φ = {}", row[0]);
+    let k_theory = kphi::analysis::malt::k_of_phi_deg(row[0]).unwrap();
+    assert!((row[2] - k_theory).abs() < 1e-9 * k_theory);
+    let out = kphi(&[
+        "--db",
+        db,
+        "query",
+        "--format",
+        "csv",
+        "SELECT COUNT(*), COUNT(DISTINCT estimator) FROM phi_estimates",
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    let counts: Vec<i64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(counts[0] >= 12 && counts[1] >= 2, "{counts:?}");
+
+    let job = {
+        let out = kphi(&[
+            "--db",
+            db,
+            "query",
+            "--format",
+            "csv",
+            "SELECT job_key FROM fig7_points",
+        ]);
+        String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .nth(1)
+            .unwrap()
+            .to_string()
+    };
+    let fields = dir.path().join("fields");
+    let out = kphi(&[
+        "--db",
+        db,
+        "export",
+        "fields",
+        &job[..10],
+        "--out",
+        fields.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let vtk = vtkio::Vtk::import(fields.join("fields_000.vtk")).unwrap();
+    match vtk.data {
+        vtkio::model::DataSet::ImageData { extent, .. } => {
+            assert!(matches!(extent, vtkio::model::Extent::Dims([nr, nz, 1]) if nr > 5 && nz > 5))
+        }
+        other => panic!("not an image: {other:?}"),
+    }
+    let csv = std::fs::read_to_string(fields.join("fields_000_paper.csv")).unwrap();
+    assert!(csv.starts_with("r_m,z_m,sigma_rr"));
+    assert!(csv.lines().count() > 50);
+
+    let fig = dir.path().join("fig7");
+    let out = kphi(&["--db", db, "fig7", "--out", fig.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for name in [
+        "fig7_points.csv",
+        "theory_curve.csv",
+        "fig7.svg",
+        "fig7.png",
+        "fdr_base.svg",
+        "fdr_base.png",
+    ] {
+        let len = std::fs::metadata(fig.join(name))
+            .map(|m| m.len())
+            .unwrap_or(0);
+        assert!(len > 100, "{name}: {len} bytes");
+    }
+    let svg = std::fs::read_to_string(fig.join("fig7.svg")).unwrap();
+    assert!(svg.contains("MALT"), "the legend text is rendered");
+    // A job without stored grids says how to get them.
+    let out = kphi(&[
+        "--db",
+        db,
+        "export",
+        "fields",
+        "nosuchjob",
+        "--out",
+        fields.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
 }

@@ -345,7 +345,12 @@ struct ProbeSums {
 
 /// Coarse-grains one snapshot onto the grid. Each cell is computed independently (in parallel,
 /// each sum in a fixed order), so the result does not depend on the thread count.
-pub fn coarse_grain(snapshot: &Snapshot, grid: &RingGrid, estimator: Estimator, grain_diameter: f64) -> FieldGrid {
+pub fn coarse_grain(
+    snapshot: &Snapshot,
+    grid: &RingGrid,
+    estimator: Estimator,
+    grain_diameter: f64,
+) -> FieldGrid {
     let grains = &snapshot.grains;
     let positions: Vec<[f64; 3]> = grains.iter().map(|g| g.position).collect();
     // Contacts per grain (both ends of a pair), for the per-grain form.
@@ -431,7 +436,12 @@ pub fn coarse_grain(snapshot: &Snapshot, grid: &RingGrid, estimator: Estimator, 
                     for &(force, point) in
                         &per_grain[per_grain_start[i] as usize..per_grain_start[i + 1] as usize]
                     {
-                        add_outer(&mut sums.stress, force, sub(g.position, point), 1.0 / volume);
+                        add_outer(
+                            &mut sums.stress,
+                            force,
+                            sub(g.position, point),
+                            1.0 / volume,
+                        );
                     }
                     let dv = sub(g.velocity, mean_velocity);
                     add_outer(&mut sums.stress, dv, dv, g.mass / volume);

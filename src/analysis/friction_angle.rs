@@ -112,7 +112,11 @@ pub struct FramePhi {
 
 pub fn frame_phi(field: &FieldGrid, geometry: &FrameGeometry, rules: &RuleSet) -> Option<FramePhi> {
     let cells = cell_kappas(field, geometry, rules);
-    let admissible: Vec<f64> = cells.iter().filter(|c| c.admissible).map(|c| c.kappa).collect();
+    let admissible: Vec<f64> = cells
+        .iter()
+        .filter(|c| c.admissible)
+        .map(|c| c.kappa)
+        .collect();
     let kappa_max = admissible.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     if !kappa_max.is_finite() {
         return None;
@@ -178,8 +182,10 @@ pub fn friction_angle(
     window: usize,
     rules: &RuleSet,
 ) -> Option<PhiEstimate> {
-    let chosen: Vec<&(&FieldGrid, FrameGeometry)> =
-        frames.iter().filter(|(_, g)| g.depth >= regime_c_start).collect();
+    let chosen: Vec<&(&FieldGrid, FrameGeometry)> = frames
+        .iter()
+        .filter(|(_, g)| g.depth >= regime_c_start)
+        .collect();
     let window = window.max(1);
     let mut results = Vec::new();
     for group in chosen.chunks(window) {
@@ -200,7 +206,12 @@ pub fn friction_angle(
     let n = results.len() as f64;
     let mean = results.iter().map(|f| f.phi_deg).sum::<f64>() / n;
     let spread = if results.len() > 1 {
-        (results.iter().map(|f| (f.phi_deg - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        (results
+            .iter()
+            .map(|f| (f.phi_deg - mean).powi(2))
+            .sum::<f64>()
+            / (n - 1.0))
+            .sqrt()
     } else {
         0.0
     };
@@ -209,4 +220,100 @@ pub fn friction_angle(
         spread_deg: spread,
         frames: results,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::coarse_grain::{CellField, Estimator, RingGrid};
+
+    /// A synthetic axisymmetric field: lithostatic σ_zz = γ(H − z), σ_rr = σ_θθ = K₀σ_zz, plus a
+    /// shear band of known κ in the bulk; the surface layer has κ → 1 and must be masked.
+    #[test]
+    fn the_rule_finds_the_planted_band_and_ignores_the_surface() {
+        let d = 1.0e-3;
+        let grid = RingGrid {
+            dr: d,
+            dz: d,
+            n_r: 40,
+            n_z: 40,
+            z0: 0.0,
+            azimuth_spacing: d,
+        };
+        let gamma = 2500.0 * 0.6 * 9.81;
+        let surface = 38.0 * d;
+        let mut cells = Vec::new();
+        for l in 0..grid.n_z {
+            for k in 0..grid.n_r {
+                let z = grid.z_centre(l);
+                let depth = (surface - z).max(0.0);
+                let szz = gamma * depth;
+                let mut stress = [0.0; 9];
+                if depth < 1.5 * d {
+                    // Near the free surface: a uniaxial, κ = 1 state.
+                    stress[8] = szz;
+                } else {
+                    stress[0] = 0.5 * szz;
+                    stress[4] = 0.5 * szz;
+                    stress[8] = szz;
+                    if (10..13).contains(&k) && (10..14).contains(&l) {
+                        // κ = (σ₁ − σ₃)/(σ₁ + σ₃) = 0.5 exactly: σ₃ = σ₁/3.
+                        stress[0] = szz / 3.0;
+                    }
+                }
+                cells.push(CellField {
+                    stress,
+                    density: 1500.0,
+                    velocity: [0.0; 3],
+                    contacts: 20.0,
+                });
+            }
+        }
+        let field = FieldGrid {
+            grid,
+            estimator: Estimator::Gauss { width: 0.5 * d },
+            cells,
+        };
+        let geometry = FrameGeometry {
+            depth: 0.01,
+            surface_height: surface,
+            intruder_bottom: 30.0 * d,
+            intruder_radius: 5.0 * d,
+            intruder_length: 20.0 * d,
+            container_radius: 40.0 * d,
+            grain_diameter: d,
+            lithostatic_gradient: gamma,
+        };
+        let rules = RuleSet::default();
+        let phi = frame_phi(&field, &geometry, &rules).unwrap();
+        assert!((phi.sin_phi - 0.5).abs() < 1e-12, "{phi:?}");
+        assert_eq!(phi.cells_yielding, 12);
+        assert!((phi.phi_deg - 30.0).abs() < 1e-9);
+        // Unmasked, the surface layer would win with κ = 1.
+        let all = cell_kappas(&field, &geometry, &rules);
+        assert!(all
+            .iter()
+            .any(|c| !c.admissible && (c.kappa - 1.0).abs() < 1e-12));
+        // Averaging a frame with itself changes nothing; φ over two frames has zero spread.
+        let frames = [
+            (&field, geometry),
+            (
+                &field,
+                FrameGeometry {
+                    depth: 0.02,
+                    ..geometry
+                },
+            ),
+        ];
+        let e = friction_angle(&frames, 0.0, 1, &rules).unwrap();
+        assert_eq!(e.frames.len(), 2);
+        assert!(e.spread_deg.abs() < 1e-9 && (e.phi_deg - 30.0).abs() < 1e-9);
+        assert!(
+            friction_angle(&frames, 0.015, 1, &rules)
+                .unwrap()
+                .frames
+                .len()
+                == 1
+        );
+    }
 }

@@ -132,6 +132,9 @@ pub enum Tie {
     KFree,
     /// K = K(φ) and H̃_ss = tan(π/4 + φ/2) for a given φ (degrees), e.g. from the stress field.
     Phi(f64),
+    /// K free; H̃_ss = tan(π/4 + φ/2) for a given φ (degrees): the default when the stress field
+    /// gave φ.
+    KFreeHss(f64),
 }
 
 fn h_ss_of_phi_deg(phi_deg: f64) -> f64 {
@@ -153,14 +156,14 @@ pub fn fit_unified(
     }
     let k_fixed = match tie {
         Tie::Phi(phi) => Some(malt::k_of_phi_deg(phi).ok()?),
-        Tie::KFree => None,
+        Tie::KFree | Tie::KFreeHss(_) => None,
     };
     let h_max = h[n - 1];
     // With K free, H̃_ss follows φ(K); the MALT inversion is costly, so H̃_ss is refreshed once
     // per iteration (the fixed point is self-consistent at convergence).
     let h_ss_for = |k: f64| -> Option<f64> {
         Some(match tie {
-            Tie::Phi(phi) => h_ss_of_phi_deg(phi),
+            Tie::Phi(phi) | Tie::KFreeHss(phi) => h_ss_of_phi_deg(phi),
             Tie::KFree => h_ss_of_phi_deg(malt::phi_of_k_deg_fast(k.clamp(1.0, 1800.0)).ok()?),
         })
     };

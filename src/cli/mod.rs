@@ -72,8 +72,14 @@ enum Command {
         #[arg(long, value_enum, default_value = "table")]
         format: Format,
     },
-    /// Write CSV files of FDR curves and fits.
+    /// Write CSV files of FDR curves and fits (`kphi export`), or the coarse-grained fields of
+    /// one job as CSV and VTK (`kphi export fields JOB`, needs a run with `--field-grids`).
     Export {
+        /// `fields` for the field grids of JOB; omitted: curves and fits.
+        #[arg(value_enum)]
+        what: Option<ExportWhat>,
+        /// A job key or a unique prefix (with `fields`).
+        job: Option<String>,
         #[arg(long)]
         campaign: Option<String>,
         #[arg(long, default_value = "export")]
@@ -113,6 +119,14 @@ enum Command {
     Analyse {
         #[arg(long)]
         campaign: Option<String>,
+    },
+    /// The paper's Fig. 7 dataset: fig7_points.csv, theory_curve.csv, fig7.svg/.png (φ–K_φ points
+    /// by study on the MALT curve) and Fig. 3-style FDR panels per study (fdr_<study>.svg/.png).
+    Fig7 {
+        #[arg(long)]
+        campaign: Option<String>,
+        #[arg(long, default_value = "fig7")]
+        out: PathBuf,
     },
     /// The MALT theory curve K_φ(φ) (paper eqs 10–11) and its inverse.
     Theory {
@@ -168,6 +182,15 @@ struct RunArgs {
     /// Seconds without heartbeat after which another run may reclaim a job.
     #[arg(long, default_value_t = 60.0)]
     grace: f64,
+    /// Keep the full coarse-grained (r, z) grids of every field frame in the database (≈1 MB a
+    /// frame at `reduced` scale), for `kphi export fields`; κ summaries and φ are always kept.
+    #[arg(long)]
+    field_grids: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ExportWhat {
+    Fields,
 }
 
 /// Usage or setup error: exit code 2.
@@ -325,7 +348,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                 }
             }
         }
-        Command::Export { campaign, out } => export(&db_path, campaign.as_deref(), &out),
+        Command::Export {
+            what: Some(ExportWhat::Fields),
+            job,
+            out,
+            ..
+        } => export_fields(&db_path, job.as_deref(), &out),
+        Command::Export { campaign, out, .. } => export(&db_path, campaign.as_deref(), &out),
         Command::Cancel { campaign, job } => {
             if campaign.is_none() && job.is_none() {
                 eprintln!("error: cancel needs --campaign NAME or a JOB key");
@@ -393,6 +422,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             }
         }
         Command::Theory { what } => theory(what),
+        Command::Fig7 { campaign, out } => fig7(&db_path, campaign.as_deref(), &out),
         Command::Analyse { campaign } => analyse(&db_path, campaign.as_deref()),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
         Command::Bench {
@@ -522,21 +552,46 @@ fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
     for (key, h, p) in curves {
         let linear = crate::analysis::fdr_fit::fit_steady_state(&h, &p, None);
         let mut rows = Vec::new();
+        let real = |sql: String| -> anyhow::Result<Vec<Option<f64>>> {
+            let result = db.query(&sql)?;
+            Ok(result
+                .rows
+                .first()
+                .map(|r| {
+                    r.iter()
+                        .map(|v| match v {
+                            rusqlite::types::Value::Real(x) => Some(*x),
+                            _ => None,
+                        })
+                        .collect()
+                })
+                .unwrap_or_default())
+        };
+        let psi = real(format!(
+            "SELECT psi_used FROM fits WHERE job_key = '{key}' AND method = 'auto'"
+        ))?
+        .first()
+        .copied()
+        .flatten();
+        // The stress φ of the paper's rule, recorded when the job finished.
+        let phi = real(format!(
+            "SELECT phi_deg, spread_deg, k_theory FROM phi_estimates
+             WHERE job_key = '{key}' AND estimator = 'paper' AND threshold = 0.995 AND window = 1"
+        ))?;
+        let phi_deg = phi.first().copied().flatten();
         if let Some(fit) = &linear {
-            let old = db.query(&format!(
-                "SELECT psi_used FROM fits WHERE job_key = '{key}' AND method = 'auto'"
-            ))?;
-            let psi = old.rows.first().and_then(|r| match r[0] {
-                rusqlite::types::Value::Real(x) => Some(x),
-                _ => None,
-            });
             let dh = if h.len() > 1 { h[1] - h[0] } else { 0.0 };
-            rows.push(crate::pipeline::linear_fit_row(fit, psi, dh));
+            let mut row = crate::pipeline::linear_fit_row(fit, psi, dh);
+            row.phi_deg = phi_deg;
+            row.phi_spread_deg = phi.get(1).copied().flatten();
+            row.k_theory = phi.get(2).copied().flatten();
+            rows.push(row);
         }
         rows.extend(crate::pipeline::unified_fits(
             &h,
             &p,
             linear.as_ref().map(|f| f.line.slope),
+            phi_deg,
         ));
         for row in rows {
             let fmt = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
@@ -666,6 +721,211 @@ fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
     Ok(0)
 }
 
+fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow::Result<i32> {
+    use crate::plots::{Curve, PhiKPoint};
+    use rusqlite::types::Value;
+    let db = Db::open_read_only(db_path)?;
+    if let Some(c) = campaign {
+        if !db.campaign_exists(c)? {
+            eprintln!(
+                "error: --campaign {c:?}: no such campaign in {}",
+                db_path.display()
+            );
+            return Ok(2);
+        }
+    }
+    std::fs::create_dir_all(out)?;
+    let filter = campaign
+        .map(|c| format!("WHERE campaign = '{}'", c.replace('\'', "''")))
+        .unwrap_or_default();
+    let points = db.query(&format!(
+        "SELECT campaign, study, parameter, value, replica, job_key, phi_deg, phi_spread_deg, k_phi, k_phi_stderr, k_theory, k_residual, psi_used
+         FROM fig7_points {filter} ORDER BY campaign, study, value, replica"
+    ))?;
+    std::fs::write(
+        out.join("fig7_points.csv"),
+        table::render(&points, Format::Csv),
+    )?;
+    let mut theory = Vec::new();
+    let mut csv = String::from("phi_deg,k_phi\n");
+    for i in 0..=100 {
+        let phi = 0.5 * i as f64;
+        let k = crate::analysis::malt::k_of_phi_deg(phi)?;
+        csv.push_str(&format!("{phi},{k}\n"));
+        theory.push((phi, k));
+    }
+    std::fs::write(out.join("theory_curve.csv"), csv)?;
+    let real = |v: &Value| match v {
+        Value::Real(x) => Some(*x),
+        Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    };
+    let text = |v: &Value| match v {
+        Value::Text(t) => t.clone(),
+        Value::Integer(i) => i.to_string(),
+        Value::Real(x) => x.to_string(),
+        _ => String::new(),
+    };
+    let mut plotted = Vec::new();
+    let mut without_phi = 0;
+    for row in &points.rows {
+        match (real(&row[6]), real(&row[8])) {
+            (Some(phi), Some(k)) => plotted.push(PhiKPoint {
+                study: text(&row[1]),
+                label: format!("{}={}", text(&row[2]), text(&row[3])),
+                phi_deg: phi,
+                phi_spread_deg: real(&row[7]).unwrap_or(0.0),
+                k_phi: k,
+                k_error: real(&row[9]).unwrap_or(0.0),
+            }),
+            _ => without_phi += 1,
+        }
+    }
+    crate::plots::fig7(&out.join("fig7"), &plotted, &theory)?;
+    let mut studies: Vec<String> = points.rows.iter().map(|r| text(&r[1])).collect();
+    studies.sort();
+    studies.dedup();
+    for study in &studies {
+        let mut curves = Vec::new();
+        for row in points.rows.iter().filter(|r| text(&r[1]) == *study) {
+            let key = text(&row[5]);
+            let samples = db.query(&format!(
+                "SELECT h, p FROM fdr_samples WHERE job_key = '{key}' ORDER BY sample"
+            ))?;
+            let parameter = text(&row[2]);
+            curves.push(Curve {
+                label: format!(
+                    "{}{} (K_φ {})",
+                    if parameter.is_empty() {
+                        String::new()
+                    } else {
+                        format!("{parameter} = {} ", text(&row[3]))
+                    },
+                    format!("#{}", text(&row[4])),
+                    real(&row[8])
+                        .map(|k| format!("{k:.1}"))
+                        .unwrap_or("-".into())
+                ),
+                h: samples.rows.iter().filter_map(|r| real(&r[0])).collect(),
+                p: samples.rows.iter().filter_map(|r| real(&r[1])).collect(),
+            });
+        }
+        let safe: String = study
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        crate::plots::fdr_panel(
+            &out.join(format!("fdr_{safe}")),
+            &format!("FDR, study {study}"),
+            &curves,
+        )?;
+    }
+    println!(
+        "wrote {} points ({} without φ, not plotted), the theory curve, fig7.svg/.png and {} FDR panels to {}",
+        points.rows.len(),
+        without_phi,
+        studies.len(),
+        out.display()
+    );
+    Ok(0)
+}
+
+fn export_fields(db_path: &Path, job: Option<&str>, out: &Path) -> anyhow::Result<i32> {
+    use crate::analysis::coarse_grain::principal;
+    use crate::analysis::field_frame::FieldFrame;
+    use crate::analysis::friction_angle::{cell_kappas, RuleSet};
+    use std::fmt::Write as _;
+    let Some(prefix) = job else {
+        eprintln!("error: kphi export fields needs a job key (or a unique prefix)");
+        return Ok(2);
+    };
+    let db = Db::open_read_only(db_path)?;
+    let matches = db.job_with_bed(prefix)?;
+    let key = match matches.as_slice() {
+        [(key, _, _)] => key.clone(),
+        [] => {
+            eprintln!("error: no job matches {prefix:?}");
+            return Ok(2);
+        }
+        _ => {
+            eprintln!(
+                "error: {prefix:?} matches {} jobs; give more of the key",
+                matches.len()
+            );
+            return Ok(2);
+        }
+    };
+    let grids = db.field_grids(&key)?;
+    if grids.is_empty() {
+        eprintln!(
+            "error: job {key} has no stored field grids (run it with `kphi run --field-grids`; its κ summaries are in field_summaries)"
+        );
+        return Ok(2);
+    }
+    std::fs::create_dir_all(out)?;
+    let rules = RuleSet::default();
+    let mut written = 0;
+    for (frame_index, depth, bytes) in &grids {
+        let frame =
+            FieldFrame::decode(bytes).map_err(|e| anyhow::anyhow!("frame {frame_index}: {e}"))?;
+        let d = frame.geometry.grain_diameter;
+        for field in &frame.fields {
+            let label = field.estimator.label(d);
+            let masks = cell_kappas(field, &frame.geometry, &rules);
+            let mut csv = String::from("r_m,z_m,sigma_rr,sigma_tt,sigma_zz,sigma_rz,sigma_rt,sigma_tz,sigma1,sigma2,sigma3,kappa,admissible,antisymmetry,density,v_r,v_theta,v_z,contacts\n");
+            for (cell, mask) in field.cells.iter().zip(&masks) {
+                let p = principal(&cell.stress);
+                let s = &cell.stress;
+                let _ = writeln!(
+                    csv,
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    field.grid.r_centre(mask.k),
+                    field.grid.z_centre(mask.l),
+                    s[0],
+                    s[4],
+                    s[8],
+                    0.5 * (s[2] + s[6]),
+                    0.5 * (s[1] + s[3]),
+                    0.5 * (s[5] + s[7]),
+                    p.sigma1,
+                    p.sigma2,
+                    p.sigma3,
+                    p.kappa,
+                    mask.admissible as i32,
+                    p.antisymmetry,
+                    cell.density,
+                    cell.velocity[0],
+                    cell.velocity[1],
+                    cell.velocity[2],
+                    cell.contacts
+                );
+            }
+            std::fs::write(
+                out.join(format!("fields_{frame_index:03}_{label}.csv")),
+                csv,
+            )?;
+            written += 1;
+        }
+        crate::vtk::write_field_frame(
+            &out.join(format!("fields_{frame_index:03}.vtk")),
+            &frame,
+            &format!("kphi fields of job {key} at depth {:.3} mm", depth * 1e3),
+        )?;
+    }
+    println!(
+        "wrote {} frames ({written} CSV files, one VTK image per frame) of job {key} to {}",
+        grids.len(),
+        out.display()
+    );
+    Ok(0)
+}
+
 fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow::Result<i32> {
     let db = Db::open_read_only(db_path)?;
     std::fs::create_dir_all(out)?;
@@ -756,7 +1016,10 @@ fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
     let (sender, receiver) = tokio::sync::mpsc::unbounded_channel();
     let scheduler = Scheduler::new(
         db.clone(),
-        Arc::new(DemExecutor::default()),
+        Arc::new(DemExecutor {
+            store_field_grids: args.field_grids,
+            ..DemExecutor::default()
+        }),
         Arc::new(DatabaseClock),
         options,
         sender,

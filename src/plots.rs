@@ -1,0 +1,227 @@
+//! Figures as SVG and PNG (plotters, with the DejaVu Sans font embedded so a bare machine renders
+//! text): the φ–K_φ scatter of the paper's Fig. 7 on the MALT curve, and Fig. 3-style FDR panels.
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+
+/// One Fig. 7 point.
+#[derive(Clone, Debug)]
+pub struct PhiKPoint {
+    pub study: String,
+    pub label: String,
+    pub phi_deg: f64,
+    pub phi_spread_deg: f64,
+    pub k_phi: f64,
+    pub k_error: f64,
+}
+
+/// One curve of an FDR panel.
+#[derive(Clone, Debug)]
+pub struct Curve {
+    pub label: String,
+    pub h: Vec<f64>,
+    pub p: Vec<f64>,
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+    });
+}
+
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+fn draw_fig7<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    points: &[PhiKPoint],
+    theory: &[(f64, f64)],
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let phi_max = points
+        .iter()
+        .map(|p| p.phi_deg + p.phi_spread_deg)
+        .fold(35.0, f64::max)
+        .min(50.0);
+    let k_max = points
+        .iter()
+        .map(|p| p.k_phi + p.k_error)
+        .chain(
+            theory
+                .iter()
+                .filter(|(phi, _)| *phi <= phi_max)
+                .map(|t| t.1),
+        )
+        .fold(10.0, f64::max)
+        * 1.05;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "φ–K_φ: DEM jobs on the MALT curve (paper Fig. 7)",
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..phi_max, 0.0..k_max)?;
+    chart
+        .configure_mesh()
+        .x_desc("φ from the stress field (deg)")
+        .y_desc("K_φ")
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    chart
+        .draw_series(LineSeries::new(
+            theory.iter().cloned().filter(|(phi, _)| *phi <= phi_max),
+            BLACK.stroke_width(2),
+        ))?
+        .label("MALT, eqs 10–11")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2)));
+    let mut studies: Vec<&str> = points.iter().map(|p| p.study.as_str()).collect();
+    studies.dedup();
+    studies.sort();
+    studies.dedup();
+    for (s, study) in studies.iter().enumerate() {
+        let colour = COLOURS[s % COLOURS.len()];
+        let mine: Vec<&PhiKPoint> = points.iter().filter(|p| p.study == *study).collect();
+        for p in &mine {
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![
+                    (p.phi_deg, p.k_phi - p.k_error),
+                    (p.phi_deg, p.k_phi + p.k_error),
+                ],
+                colour.stroke_width(1),
+            )))?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![
+                    (p.phi_deg - p.phi_spread_deg, p.k_phi),
+                    (p.phi_deg + p.phi_spread_deg, p.k_phi),
+                ],
+                colour.stroke_width(1),
+            )))?;
+        }
+        chart
+            .draw_series(
+                mine.iter()
+                    .map(|p| Circle::new((p.phi_deg, p.k_phi), 4, colour.filled())),
+            )?
+            .label(study.to_string())
+            .legend(move |(x, y)| Circle::new((x + 9, y), 4, colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn draw_fdr<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    curves: &[Curve],
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let h_max = curves
+        .iter()
+        .flat_map(|c| c.h.iter().cloned())
+        .fold(0.5, f64::max);
+    let p_max = curves
+        .iter()
+        .flat_map(|c| c.p.iter().cloned())
+        .fold(1.0, f64::max)
+        * 1.05;
+    let p_min = curves
+        .iter()
+        .flat_map(|c| c.p.iter().cloned())
+        .fold(0.0, f64::min);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..h_max, p_min..p_max)?;
+    chart
+        .configure_mesh()
+        .x_desc("h̃ = h/R")
+        .y_desc("p̃ = F/(ρ_g ψ g π R³)")
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    for (i, c) in curves.iter().enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                c.h.iter().cloned().zip(c.p.iter().cloned()),
+                colour.stroke_width(2),
+            ))?
+            .label(c.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Writes `<stem>.svg` and `<stem>.png`.
+fn both(
+    stem: &Path,
+    draw_svg: impl FnOnce(DrawingArea<SVGBackend, Shift>) -> DrawResult,
+    draw_png: impl FnOnce(DrawingArea<BitMapBackend, Shift>) -> DrawResult,
+) -> anyhow::Result<()> {
+    register_font();
+    let svg = stem.with_extension("svg");
+    let png = stem.with_extension("png");
+    draw_svg(SVGBackend::new(&svg, (900, 650)).into_drawing_area())
+        .map_err(|e| anyhow::anyhow!("drawing {}: {e}", svg.display()))?;
+    draw_png(BitMapBackend::new(&png, (900, 650)).into_drawing_area())
+        .map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))?;
+    Ok(())
+}
+
+pub fn fig7(stem: &Path, points: &[PhiKPoint], theory: &[(f64, f64)]) -> anyhow::Result<()> {
+    both(
+        stem,
+        |a| draw_fig7(a, points, theory),
+        |a| draw_fig7(a, points, theory),
+    )
+}
+
+pub fn fdr_panel(stem: &Path, title: &str, curves: &[Curve]) -> anyhow::Result<()> {
+    both(
+        stem,
+        |a| draw_fdr(a, title, curves),
+        |a| draw_fdr(a, title, curves),
+    )
+}
