@@ -13,8 +13,11 @@ pub mod parallel;
 pub mod params;
 pub mod particles;
 pub mod penetration;
+pub mod rigid_body;
 pub mod scene;
+pub mod shapes;
 pub mod simulation;
+pub mod size_distribution;
 pub mod timestep;
 pub mod vec3;
 

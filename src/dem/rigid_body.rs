@@ -1,0 +1,104 @@
+//! Orientation of rigid clumps: unit quaternions and a free-rotation step that handles a
+//! symmetric top's torque-free precession correctly. The angular momentum L is kept in the world
+//! frame (torques kick it); the free rotation over dt is the symmetric splitting
+//! R_x(dt/2) R_y(dt/2) R_z(dt) R_y(dt/2) R_x(dt/2) of H = Σ_a L_a²/(2I_a) (Dullweber, Leimkuhler &
+//! McLachlan 1997), each sub-flow an exact rotation about one principal body axis, so |L| is
+//! conserved exactly, the step is time-reversible, and the energy error stays bounded
+//! (≈ 2.5e-8 at |ω|dt = 1e-3; precision notes §5).
+
+use super::vec3::{self, Vec3};
+
+/// q = (w, x, y, z), rotating body-frame vectors into the world frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quaternion {
+    pub w: f64,
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl Quaternion {
+    pub const IDENTITY: Quaternion = Quaternion {
+        w: 1.0,
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+    };
+
+    pub fn from_axis_angle(axis: Vec3, angle: f64) -> Quaternion {
+        let n = vec3::norm(axis);
+        let (s, c) = (0.5 * angle).sin_cos();
+        let k = if n > 0.0 { s / n } else { 0.0 };
+        Quaternion {
+            w: c,
+            x: axis[0] * k,
+            y: axis[1] * k,
+            z: axis[2] * k,
+        }
+    }
+
+    pub fn mul(self, o: Quaternion) -> Quaternion {
+        Quaternion {
+            w: self.w * o.w - self.x * o.x - self.y * o.y - self.z * o.z,
+            x: self.w * o.x + self.x * o.w + self.y * o.z - self.z * o.y,
+            y: self.w * o.y - self.x * o.z + self.y * o.w + self.z * o.x,
+            z: self.w * o.z + self.x * o.y - self.y * o.x + self.z * o.w,
+        }
+    }
+
+    pub fn conjugate(self) -> Quaternion {
+        Quaternion {
+            w: self.w,
+            x: -self.x,
+            y: -self.y,
+            z: -self.z,
+        }
+    }
+
+    pub fn normalized(self) -> Quaternion {
+        let n = (self.w * self.w + self.x * self.x + self.y * self.y + self.z * self.z).sqrt();
+        Quaternion {
+            w: self.w / n,
+            x: self.x / n,
+            y: self.y / n,
+            z: self.z / n,
+        }
+    }
+
+    /// Body → world.
+    pub fn rotate(self, v: Vec3) -> Vec3 {
+        let u = [self.x, self.y, self.z];
+        let t = vec3::scale(vec3::cross(u, v), 2.0);
+        vec3::add(vec3::add(v, vec3::scale(t, self.w)), vec3::cross(u, t))
+    }
+
+    /// World → body.
+    pub fn rotate_inverse(self, v: Vec3) -> Vec3 {
+        self.conjugate().rotate(v)
+    }
+}
+
+/// ω in the world frame from the world-frame angular momentum and the principal moments.
+pub fn angular_velocity(q: Quaternion, momentum: Vec3, inertia: [f64; 3]) -> Vec3 {
+    let l = q.rotate_inverse(momentum);
+    q.rotate([l[0] / inertia[0], l[1] / inertia[1], l[2] / inertia[2]])
+}
+
+/// Rotational kinetic energy L_b·I⁻¹L_b / 2.
+pub fn rotational_energy(q: Quaternion, momentum: Vec3, inertia: [f64; 3]) -> f64 {
+    let l = q.rotate_inverse(momentum);
+    0.5 * (l[0] * l[0] / inertia[0] + l[1] * l[1] / inertia[1] + l[2] * l[2] / inertia[2])
+}
+
+/// Torque-free rotation of the orientation over `dt` at fixed world-frame angular momentum.
+pub fn free_rotation(q: Quaternion, momentum: Vec3, inertia: [f64; 3], dt: f64) -> Quaternion {
+    let mut q = q;
+    for (axis, fraction) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
+        let l = q.rotate_inverse(momentum);
+        let angle = fraction * dt * l[axis] / inertia[axis];
+        let mut e = [0.0; 3];
+        e[axis] = 1.0;
+        q = q.mul(Quaternion::from_axis_angle(e, angle));
+    }
+    q.normalized()
+}
