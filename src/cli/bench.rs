@@ -49,9 +49,11 @@ pub fn bench_container_diameter(grains: usize) -> f64 {
 /// Builds (or loads from the cache) a settled bed of `grains` spheres.
 pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simulation, bool)> {
     let cache = PathBuf::from("target/kphi-bench").join(format!("bed-{grains}.ckpt"));
-    if let Ok((_, payload)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
+    if let Ok((_, payload, format)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
         // A cache from an older build that no longer parses is simply rebuilt.
-        if let Ok(mut sim) = Simulation::load_state(&mut StateReader::new(&payload)) {
+        let mut reader = StateReader::new(&payload);
+        reader.format = format;
+        if let Ok(mut sim) = Simulation::load_state(&mut reader) {
             sim.contact.rolling_model = rolling;
             return Ok((sim, true));
         }

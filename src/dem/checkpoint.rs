@@ -16,7 +16,10 @@ use std::io::Write;
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"KPHICKPT";
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 added the clump section of the kernel state; version 1 files (spheres only) are
+/// still read.
+pub const FORMAT_VERSION: u32 = 2;
+const OLDEST_READABLE_FORMAT: u32 = 1;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -102,13 +105,19 @@ impl StateWriter {
 pub struct StateReader<'a> {
     data: &'a [u8],
     position: usize,
+    /// Format version of the file the data came from.
+    pub format: u32,
 }
 
 type R<T> = Result<T, CheckpointError>;
 
 impl<'a> StateReader<'a> {
     pub fn new(data: &'a [u8]) -> Self {
-        StateReader { data, position: 0 }
+        StateReader {
+            data,
+            position: 0,
+            format: FORMAT_VERSION,
+        }
     }
     fn take(&mut self, n: usize) -> R<&'a [u8]> {
         if self.position + n > self.data.len() {
@@ -198,8 +207,9 @@ pub fn write_file(path: &Path, kind: &str, model_version: &str, payload: &[u8]) 
     Ok(())
 }
 
-/// Reads a checkpoint, checking magic, checksum, format and model version; returns (kind, payload).
-pub fn read_file(path: &Path, model_version: &str) -> R<(String, Vec<u8>)> {
+/// Reads a checkpoint, checking magic, checksum, format and model version; returns (kind,
+/// payload, format version).
+pub fn read_file(path: &Path, model_version: &str) -> R<(String, Vec<u8>, u32)> {
     let name = path.display().to_string();
     let data = std::fs::read(path).map_err(|source| CheckpointError::Io {
         path: name.clone(),
@@ -214,7 +224,7 @@ pub fn read_file(path: &Path, model_version: &str) -> R<(String, Vec<u8>)> {
     }
     let mut r = StateReader::new(&body[8..]);
     let format = r.u32()?;
-    if format != FORMAT_VERSION {
+    if !(OLDEST_READABLE_FORMAT..=FORMAT_VERSION).contains(&format) {
         return Err(CheckpointError::Format {
             path: name,
             found: format,
@@ -231,7 +241,7 @@ pub fn read_file(path: &Path, model_version: &str) -> R<(String, Vec<u8>)> {
     }
     let kind = r.str()?;
     let n = r.len()?;
-    Ok((kind, r.take(n)?.to_vec()))
+    Ok((kind, r.take(n)?.to_vec(), format))
 }
 
 fn write_friction(w: &mut StateWriter, f: &SurfaceFriction) {
@@ -348,6 +358,31 @@ impl Simulation {
         w.u32(load.contacts);
         for c in load.contacts_per_part {
             w.u32(c);
+        }
+        w.bool(self.clumps.is_some());
+        if let Some(c) = &self.clumps {
+            w.u32s(&c.body_of);
+            w.vec3s(&c.offset);
+            w.vec3s(&c.arm);
+            w.f64s(&c.rolling_capacity);
+            w.u32s(&c.first_member);
+            w.u32s(&c.member_count);
+            w.vec3s(&c.position);
+            w.vec3s(&c.velocity);
+            w.u64(c.orientation.len() as u64);
+            for q in &c.orientation {
+                for x in [q.w, q.x, q.y, q.z] {
+                    w.f64(x);
+                }
+            }
+            w.vec3s(&c.momentum);
+            w.f64s(&c.mass);
+            w.u64(c.inertia.len() as u64);
+            for i in &c.inertia {
+                w.vec3(*i);
+            }
+            w.vec3s(&c.force);
+            w.vec3s(&c.torque);
         }
     }
 
@@ -470,6 +505,37 @@ impl Simulation {
             contacts: r.u32()?,
             contacts_per_part: [r.u32()?, r.u32()?, r.u32()?, r.u32()?],
         };
+        if r.format >= 2 && r.bool()? {
+            let mut c = super::clumps::Clumps {
+                body_of: r.u32s()?,
+                offset: r.vec3s()?,
+                arm: r.vec3s()?,
+                rolling_capacity: r.f64s()?,
+                first_member: r.u32s()?,
+                member_count: r.u32s()?,
+                position: r.vec3s()?,
+                velocity: r.vec3s()?,
+                ..Default::default()
+            };
+            let n = r.len()?;
+            for _ in 0..n {
+                c.orientation.push(super::rigid_body::Quaternion {
+                    w: r.f64()?,
+                    x: r.f64()?,
+                    y: r.f64()?,
+                    z: r.f64()?,
+                });
+            }
+            c.momentum = r.vec3s()?;
+            c.mass = r.f64s()?;
+            let n = r.len()?;
+            for _ in 0..n {
+                c.inertia.push(r.vec3()?);
+            }
+            c.force = r.vec3s()?;
+            c.torque = r.vec3s()?;
+            sim.clumps = Some(c);
+        }
         sim.after_load();
         Ok(sim)
     }

@@ -6,6 +6,7 @@
 
 pub mod boundaries;
 pub mod checkpoint;
+pub mod clumps;
 pub mod hertz_mindlin;
 pub mod measure;
 pub mod neighbours;

@@ -33,7 +33,9 @@ impl NeighbourList {
     }
 
     /// Rebuilds the list for cut-off r_i + r_j + skin, carrying histories of surviving pairs.
-    pub fn rebuild(&mut self, positions: &[Vec3], radii: &[f64], skin: f64) {
+    /// With `group`, pairs of particles in the same group (members of one clump; `u32::MAX` =
+    /// no group) are left out.
+    pub fn rebuild(&mut self, positions: &[Vec3], radii: &[f64], skin: f64, group: Option<&[u32]>) {
         let n = positions.len();
         let grid = Grid::new(positions, radii, skin);
         let Grid { dims, .. } = grid;
@@ -73,6 +75,11 @@ impl NeighbourList {
                             {
                                 if (j as usize) <= i {
                                     continue;
+                                }
+                                if let Some(g) = group {
+                                    if g[i] != u32::MAX && g[i] == g[j as usize] {
+                                        continue;
+                                    }
                                 }
                                 let q = positions[j as usize];
                                 let cutoff = radii[i] + radii[j as usize] + skin;

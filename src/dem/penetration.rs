@@ -534,7 +534,7 @@ impl SceneRun {
                     } else {
                         if self.kinetic_reference == 0.0 {
                             self.kinetic_reference =
-                                self.sim.particles.kinetic_energy().max(f64::MIN_POSITIVE);
+                                self.sim.kinetic_energy().max(f64::MIN_POSITIVE);
                         }
                         self.settle_start_step = self.sim.step_count;
                         self.phase = Phase::Settle;
@@ -544,7 +544,7 @@ impl SceneRun {
             Phase::Settle => {
                 let elapsed = self.sim.step_count - self.settle_start_step;
                 if elapsed % SETTLE_CHECK_INTERVAL == 0 && elapsed > 0 {
-                    let kinetic = self.sim.particles.kinetic_energy();
+                    let kinetic = self.sim.kinetic_energy();
                     let converged =
                         kinetic < self.scene.settle_energy_ratio * self.kinetic_reference;
                     let capped =
@@ -843,8 +843,8 @@ impl SceneRun {
         let phase_fraction = match self.phase {
             Phase::Pour => self.sim.particles.len() as f64 / self.grains_target.max(1) as f64,
             Phase::Settle => {
-                let ratio = self.sim.particles.kinetic_energy()
-                    / self.kinetic_reference.max(f64::MIN_POSITIVE);
+                let ratio =
+                    self.sim.kinetic_energy() / self.kinetic_reference.max(f64::MIN_POSITIVE);
                 (ratio.max(1e-300).log10() / self.scene.settle_energy_ratio.log10()).clamp(0.0, 1.0)
             }
             Phase::Lower => 0.0,
@@ -1086,8 +1086,9 @@ impl SceneRun {
 
     /// Restores a run from [`SceneRun::save`]; refuses checkpoints of another kernel model.
     pub fn load(path: &Path) -> Result<SceneRun, RunFailure> {
-        let (_, payload) = checkpoint::read_file(path, super::MODEL_VERSION)?;
+        let (_, payload, format) = checkpoint::read_file(path, super::MODEL_VERSION)?;
         let mut r = StateReader::new(&payload);
+        r.format = format;
         let scene = read_scene(&mut r)?;
         let sim = Simulation::load_state(&mut r)?;
         let phase = Phase::from_code(r.u8()?);

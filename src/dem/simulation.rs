@@ -14,11 +14,14 @@
 //! of threads.
 
 use super::boundaries::{Intruder, IntruderLoad, Wall, WallMaterial};
+use super::clumps::{body_rolling_torque, Clumps, NO_BODY};
 use super::hertz_mindlin::{damping_prefactors, hertz_mindlin, rotate_history, ContactProperties};
 use super::neighbours::NeighbourList;
 use super::parallel::{DisjointSlice, REDUCTION_CHUNK};
 use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
 use super::particles::Particles;
+use super::rigid_body::{angular_velocity, free_rotation, Quaternion};
+use super::shapes::{mass_properties, GrainShape};
 use super::vec3::{self, Vec3};
 use rayon::prelude::*;
 
@@ -137,6 +140,8 @@ pub struct Simulation {
     /// ordinary steps so they pay nothing for it.
     pub record_boundary_contacts: bool,
     boundary_contacts: Vec<BoundaryContactRecord>,
+    /// Rigid clumps, if the scene has any (see `clumps.rs`).
+    pub clumps: Option<Clumps>,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -210,6 +215,7 @@ impl Simulation {
             threads: 0,
             record_boundary_contacts: false,
             boundary_contacts: Vec::new(),
+            clumps: None,
         }
     }
 
@@ -273,6 +279,130 @@ impl Simulation {
         index
     }
 
+    /// Adds a rigid clump of `shape` with member radius `radius`, centre of mass `position` and
+    /// orientation `orientation` (body z = the clump's axis), at rest. Returns the body index.
+    pub fn add_clump(
+        &mut self,
+        position: Vec3,
+        orientation: Quaternion,
+        shape: GrainShape,
+        radius: f64,
+    ) -> usize {
+        let props = mass_properties(shape, radius, self.contact.material.density);
+        let clumps = self.clumps.get_or_insert_with(Clumps::default);
+        // Members of earlier free spheres get no body.
+        while clumps.body_of.len() < self.particles.len() {
+            clumps.body_of.push(NO_BODY);
+            clumps.offset.push(vec3::ZERO);
+            clumps.arm.push(vec3::ZERO);
+            clumps.rolling_capacity.push(0.0);
+        }
+        let body = clumps.position.len();
+        let first = self.particles.len();
+        let offsets = shape.member_offsets(radius);
+        for &z in &offsets {
+            let offset = [0.0, 0.0, z - props.centre];
+            let arm = orientation.rotate(offset);
+            let index = self.particles.push_sphere(
+                vec3::add(position, arm),
+                [0.0; 3],
+                radius,
+                self.contact.material.density,
+            );
+            // m* of a member's contacts uses the clump's mass; its inertia only bounds the
+            // relative-cdt rolling torque.
+            self.particles.mass[index] = props.mass;
+            self.particles.inertia[index] = props.inertia[0];
+            clumps.body_of.push(body as u32);
+            clumps.offset.push(offset);
+            clumps.arm.push(arm);
+            clumps.rolling_capacity.push(0.0);
+            for w in 0..self.walls.len() {
+                self.wall_history[w].push([0.0; 3]);
+            }
+            self.intruder_history.push([0.0; 3]);
+        }
+        clumps.first_member.push(first as u32);
+        clumps.member_count.push(offsets.len() as u32);
+        clumps.position.push(position);
+        clumps.velocity.push(vec3::ZERO);
+        clumps.orientation.push(orientation);
+        clumps.momentum.push(vec3::ZERO);
+        clumps.mass.push(props.mass);
+        clumps.inertia.push(props.inertia);
+        clumps.force.push(vec3::ZERO);
+        clumps.torque.push(vec3::ZERO);
+        self.refresh_uniformity();
+        body
+    }
+
+    /// Sets a clump's velocity and (world-frame) angular velocity; its members follow.
+    pub fn set_clump_motion(&mut self, body: usize, velocity: Vec3, omega: Vec3) {
+        let Some(c) = self.clumps.as_mut() else {
+            return;
+        };
+        let q = c.orientation[body];
+        let w = q.rotate_inverse(omega);
+        let i = c.inertia[body];
+        c.velocity[body] = velocity;
+        c.momentum[body] = q.rotate([i[0] * w[0], i[1] * w[1], i[2] * w[2]]);
+        let start = c.first_member[body] as usize;
+        for m in start..start + c.member_count[body] as usize {
+            self.particles.velocity[m] = vec3::add(velocity, vec3::cross(omega, c.arm[m]));
+            self.particles.angular_velocity[m] = omega;
+        }
+    }
+
+    /// Grains as a physicist counts them: free spheres plus clumps.
+    pub fn grain_count(&self) -> usize {
+        match &self.clumps {
+            None => self.particles.len(),
+            Some(c) => {
+                let members: usize = c.member_count.iter().map(|&m| m as usize).sum();
+                self.particles.len() - members + c.bodies()
+            }
+        }
+    }
+
+    /// Kinetic energy of the grains (clumps as rigid bodies).
+    pub fn kinetic_energy(&self) -> f64 {
+        match &self.clumps {
+            None => self.particles.kinetic_energy(),
+            Some(c) => {
+                let p = &self.particles;
+                let free: f64 = (0..p.len())
+                    .filter(|&i| c.body_of.get(i).copied().unwrap_or(NO_BODY) == NO_BODY)
+                    .filter(|&i| p.mass[i].is_finite())
+                    .map(|i| {
+                        0.5 * p.mass[i] * vec3::norm2(p.velocity[i])
+                            + 0.5 * p.inertia[i] * vec3::norm2(p.angular_velocity[i])
+                    })
+                    .sum();
+                free + c.kinetic_energy()
+            }
+        }
+    }
+
+    /// Per particle: the share of its grain's volume it stands for (1 for a sphere; for a clump
+    /// member V_clump / (members · V_sphere), so overlaps are not counted twice).
+    pub fn volume_scale(&self) -> Option<Vec<f64>> {
+        let c = self.clumps.as_ref()?;
+        let p = &self.particles;
+        let mut scale = vec![1.0; p.len()];
+        for b in 0..c.bodies() {
+            let first = c.first_member[b] as usize;
+            let n = c.member_count[b] as usize;
+            let spheres: f64 = (first..first + n)
+                .map(|m| 4.0 / 3.0 * std::f64::consts::PI * p.radius[m].powi(3))
+                .sum();
+            let volume = c.mass[b] / self.contact.material.density;
+            for s in scale.iter_mut().skip(first).take(n) {
+                *s = volume / spheres;
+            }
+        }
+        Some(scale)
+    }
+
     /// Makes grain `index` immovable (infinite mass and inertia, at rest): a fixed sphere for
     /// tests and anchors. Gravity does not act on it; its partners see m* = their own mass.
     pub fn fix_particle(&mut self, index: usize) {
@@ -283,8 +413,18 @@ impl Simulation {
         self.refresh_uniformity();
     }
 
-    /// Removes flagged grains (`keep[i] == false`), keeping histories of the rest.
+    /// Removes flagged grains (`keep[i] == false`; a clump goes when any member is flagged),
+    /// keeping histories of the rest.
     pub fn retain_particles(&mut self, keep: &[bool]) {
+        let keep_whole;
+        let keep = match &mut self.clumps {
+            Some(c) => {
+                keep_whole = c.whole_bodies(keep);
+                c.retain(&keep_whole);
+                &keep_whole[..]
+            }
+            None => keep,
+        };
         let mut new_index = Vec::with_capacity(keep.len());
         let mut next = 0u32;
         for &k in keep {
@@ -385,8 +525,12 @@ impl Simulation {
         let n = self.particles.len();
 
         // 1. Half kick + drift.
-        let (max_displacement2, worst_speed2, worst_speed_index, non_finite) =
+        let (mut max_displacement2, worst_speed2, worst_speed_index, non_finite) =
             self.kick_and_drift(&k);
+        // Clump members were moved as free spheres above; place them rigidly instead.
+        if self.clumps.is_some() {
+            max_displacement2 = max_displacement2.max(self.drift_bodies(&k));
+        }
         if non_finite != usize::MAX {
             return Err(KernelAbort::NonFinite {
                 step,
@@ -413,6 +557,7 @@ impl Simulation {
             // Order decays slowly as grains move; re-sorting at every rebuild costs more than it
             // saves (measured: −8 % on the settled 38 000-grain bench bed).
             if n >= self.numerics.spatial_sort_min_grains
+                && self.clumps.is_none()
                 && self.neighbours.builds % SORT_EVERY_REBUILDS == 0
             {
                 self.sort_spatially();
@@ -421,6 +566,7 @@ impl Simulation {
                 &self.particles.position,
                 &self.particles.radius,
                 self.numerics.skin,
+                self.clumps.as_ref().map(|c| &c.body_of[..]),
             );
             self.particles
                 .reference_position
@@ -456,11 +602,15 @@ impl Simulation {
         };
 
         // 5. Gather, boundaries, rolling, second half kick.
-        let sums = if diagnose {
-            self.gather::<true>(&k)
-        } else {
-            self.gather::<false>(&k)
+        let sums = match (diagnose, self.clumps.is_some()) {
+            (true, false) => self.gather::<true, false>(&k),
+            (false, false) => self.gather::<false, false>(&k),
+            (true, true) => self.gather::<true, true>(&k),
+            (false, true) => self.gather::<false, true>(&k),
         };
+        if self.clumps.is_some() {
+            self.kick_bodies(&k);
+        }
 
         // 6. Totals.
         self.wall_totals = sums.walls;
@@ -496,7 +646,7 @@ impl Simulation {
             });
         }
         if self.step_count % 256 == 0 {
-            let kinetic = self.particles.kinetic_energy();
+            let kinetic = self.kinetic_energy();
             let floor = self.weight_energy_scale();
             if kinetic > 100.0 * self.last_energy_check.max(floor) {
                 return Err(KernelAbort::EnergyJump {
@@ -739,8 +889,16 @@ impl Simulation {
 
     /// Per grain: its pair forces in CSR then transposed order, walls, intruder, rolling torque,
     /// second half kick. Returns chunk-ordered boundary sums and diagnostics.
-    fn gather<const DIAGNOSE: bool>(&mut self, k: &Precomputed) -> GatherSums {
+    fn gather<const DIAGNOSE: bool, const CLUMPS: bool>(&mut self, k: &Precomputed) -> GatherSums {
         let dt = k.dt;
+        let (body_of, arms, capacities) = match &mut self.clumps {
+            Some(c) if CLUMPS => (
+                &c.body_of[..],
+                &c.arm[..],
+                DisjointSlice::new(&mut c.rolling_capacity[..]),
+            ),
+            _ => (&[][..], &[][..], DisjointSlice::new(&mut [][..])),
+        };
         let n = self.particles.len();
         let use_cdt = k.rolling_model == RollingModel::RelativeCdt;
         let p = &mut self.particles;
@@ -772,6 +930,10 @@ impl Simulation {
                     // SAFETY: grain i is handled by exactly one chunk.
                     let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
                     let r = radius[i];
+                    let member = CLUMPS && body_of[i] != NO_BODY;
+                    // Rolling lever of a clump member: R₀ = |x_c − x_com| (paper eq 4).
+                    let member_lever =
+                        |to_contact: Vec3| -> f64 { vec3::norm(vec3::add(arms[i], to_contact)) };
                     let mut force = vec3::ZERO;
                     let mut torque = vec3::ZERO;
                     let mut rolling_capacity = 0.0;
@@ -783,8 +945,15 @@ impl Simulation {
                             let lever = r - 0.5 * overlap;
                             vec3::add_assign(&mut force, out.force);
                             torque = vec3::axpy(torque, -lever, out.moment);
+                            let rolling_lever = if member {
+                                let j = nl.pair_second[q] as usize;
+                                let towards = vec3::sub(position[j], position[i]);
+                                member_lever(vec3::scale(towards, lever / vec3::norm(towards)))
+                            } else {
+                                lever
+                            };
                             rolling_capacity +=
-                                k.grain_grain.rolling * out.elastic_normal_force * lever;
+                                k.grain_grain.rolling * out.elastic_normal_force * rolling_lever;
                             if use_cdt {
                                 vec3::add_assign(&mut cdt_torque, rolling_pairs[q]);
                             }
@@ -798,8 +967,15 @@ impl Simulation {
                             let lever = r - 0.5 * overlap;
                             vec3::sub_assign(&mut force, out.force);
                             torque = vec3::axpy(torque, -lever, out.moment);
+                            let rolling_lever = if member {
+                                let j = nl.pair_first[q] as usize;
+                                let towards = vec3::sub(position[j], position[i]);
+                                member_lever(vec3::scale(towards, lever / vec3::norm(towards)))
+                            } else {
+                                lever
+                            };
                             rolling_capacity +=
-                                k.grain_grain.rolling * out.elastic_normal_force * lever;
+                                k.grain_grain.rolling * out.elastic_normal_force * rolling_lever;
                             if use_cdt {
                                 vec3::sub_assign(&mut cdt_torque, rolling_pairs[q]);
                             }
@@ -836,7 +1012,13 @@ impl Simulation {
                         let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
                         torque =
                             vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
-                        rolling_capacity += surface.rolling * cf.elastic_normal_force * lever;
+                        let rolling_lever = if member {
+                            member_lever(vec3::scale(normal, -lever))
+                        } else {
+                            lever
+                        };
+                        rolling_capacity +=
+                            surface.rolling * cf.elastic_normal_force * rolling_lever;
                         if use_cdt {
                             let w_t = vec3::axpy(*w, -vec3::dot(*w, normal), normal);
                             let w_t_len = vec3::norm(w_t);
@@ -933,6 +1115,10 @@ impl Simulation {
                     let inertia_over_dt = inertia[i] / dt;
                     match k.rolling_model {
                         _ if !movable => {}
+                        // A member hands its capacity to its body (see `kick_bodies`).
+                        RollingModel::OwnSpin if member => unsafe {
+                            *capacities.get(i) = rolling_capacity;
+                        },
                         RollingModel::OwnSpin => {
                             if rolling_capacity > 0.0 {
                                 // Torque that would bring the spin to rest by the next force evaluation.
@@ -959,6 +1145,9 @@ impl Simulation {
                     unsafe {
                         *forces.get(i) = force;
                         *torques.get(i) = torque;
+                    }
+                    if member {
+                        continue;
                     }
                     let half_dt_over_m = 0.5 * dt / mass[i];
                     let half_dt_over_i = 0.5 * dt / inertia[i];
@@ -987,6 +1176,138 @@ impl Simulation {
             total.stats = PassStats::combine([total.stats, s.stats]);
         }
         total
+    }
+
+    /// First half kick, drift and free rotation of every clump, then rigid placement of its
+    /// members. Returns the largest member displacement² since the last neighbour build.
+    fn drift_bodies(&mut self, k: &Precomputed) -> f64 {
+        let dt = k.dt;
+        let gravity = k.gravity;
+        let Some(c) = self.clumps.as_mut() else {
+            return 0.0;
+        };
+        let p = &mut self.particles;
+        let positions = DisjointSlice::new(&mut p.position);
+        let velocities = DisjointSlice::new(&mut p.velocity);
+        let spins = DisjointSlice::new(&mut p.angular_velocity);
+        let arms = DisjointSlice::new(&mut c.arm);
+        let reference = &p.reference_position;
+        let bodies = c.position.len();
+        let (first, count, offset) = (&c.first_member, &c.member_count, &c.offset);
+        let (mass, inertia, force, torque) = (&c.mass, &c.inertia, &c.force, &c.torque);
+        let body_x = DisjointSlice::new(&mut c.position);
+        let body_v = DisjointSlice::new(&mut c.velocity);
+        let body_q = DisjointSlice::new(&mut c.orientation);
+        let body_l = DisjointSlice::new(&mut c.momentum);
+        let chunks = bodies.div_ceil(REDUCTION_CHUNK);
+        let partial: Vec<f64> = (0..chunks)
+            .into_par_iter()
+            .map(|chunk| {
+                let mut max_d2 = 0.0f64;
+                for b in chunk * REDUCTION_CHUNK..((chunk + 1) * REDUCTION_CHUNK).min(bodies) {
+                    // SAFETY: body b and its members belong to this chunk only.
+                    let (x, v, q, l) =
+                        unsafe { (body_x.get(b), body_v.get(b), body_q.get(b), body_l.get(b)) };
+                    for a in 0..3 {
+                        v[a] += 0.5 * dt * (force[b][a] / mass[b] + gravity[a]);
+                        l[a] += 0.5 * dt * torque[b][a];
+                        x[a] += dt * v[a];
+                    }
+                    *q = free_rotation(*q, *l, inertia[b], dt);
+                    let omega = angular_velocity(*q, *l, inertia[b]);
+                    let start = first[b] as usize;
+                    for m in start..start + count[b] as usize {
+                        let arm = q.rotate(offset[m]);
+                        unsafe {
+                            *arms.get(m) = arm;
+                            *positions.get(m) = vec3::add(*x, arm);
+                            *velocities.get(m) = vec3::add(*v, vec3::cross(omega, arm));
+                            *spins.get(m) = omega;
+                        }
+                        let d2 = vec3::norm2(vec3::sub(vec3::add(*x, arm), reference[m]));
+                        max_d2 = if d2.is_nan() {
+                            f64::INFINITY
+                        } else {
+                            max_d2.max(d2)
+                        };
+                    }
+                }
+                max_d2
+            })
+            .collect();
+        partial.into_iter().fold(0.0, f64::max)
+    }
+
+    /// Sums the members' forces and torques onto each clump (about its centre of mass), adds
+    /// the rolling resistance, and applies the second half kick; members follow rigidly.
+    fn kick_bodies(&mut self, k: &Precomputed) {
+        let dt = k.dt;
+        let gravity = k.gravity;
+        let Some(c) = self.clumps.as_mut() else {
+            return;
+        };
+        let p = &mut self.particles;
+        let velocities = DisjointSlice::new(&mut p.velocity);
+        let spins = DisjointSlice::new(&mut p.angular_velocity);
+        let (member_force, member_torque) = (&p.force, &p.torque);
+        let bodies = c.position.len();
+        let (first, count, arm, capacity) = (
+            &c.first_member,
+            &c.member_count,
+            &c.arm,
+            &c.rolling_capacity,
+        );
+        let (mass, inertia, orientation) = (&c.mass, &c.inertia, &c.orientation);
+        let body_v = DisjointSlice::new(&mut c.velocity);
+        let body_l = DisjointSlice::new(&mut c.momentum);
+        let body_f = DisjointSlice::new(&mut c.force);
+        let body_t = DisjointSlice::new(&mut c.torque);
+        let own_spin = k.rolling_model == RollingModel::OwnSpin;
+        (0..bodies.div_ceil(REDUCTION_CHUNK))
+            .into_par_iter()
+            .for_each(|chunk| {
+                for b in chunk * REDUCTION_CHUNK..((chunk + 1) * REDUCTION_CHUNK).min(bodies) {
+                    // SAFETY: body b and its members belong to this chunk only.
+                    let (v, l, f, t) =
+                        unsafe { (body_v.get(b), body_l.get(b), body_f.get(b), body_t.get(b)) };
+                    let start = first[b] as usize;
+                    let members = start..start + count[b] as usize;
+                    let mut total_force = vec3::ZERO;
+                    let mut total_torque = vec3::ZERO;
+                    let mut rolling = 0.0;
+                    for m in members.clone() {
+                        vec3::add_assign(&mut total_force, member_force[m]);
+                        vec3::add_assign(&mut total_torque, member_torque[m]);
+                        vec3::add_assign(&mut total_torque, vec3::cross(arm[m], member_force[m]));
+                        rolling += capacity[m];
+                    }
+                    if own_spin {
+                        let omega = angular_velocity(orientation[b], *l, inertia[b]);
+                        let resist = body_rolling_torque(
+                            rolling,
+                            omega,
+                            total_torque,
+                            orientation[b],
+                            inertia[b],
+                            dt,
+                        );
+                        vec3::add_assign(&mut total_torque, resist);
+                    }
+                    *f = total_force;
+                    *t = total_torque;
+                    for a in 0..3 {
+                        v[a] += 0.5 * dt * (total_force[a] / mass[b] + gravity[a]);
+                        l[a] += 0.5 * dt * total_torque[a];
+                    }
+                    let omega = angular_velocity(orientation[b], *l, inertia[b]);
+                    for m in members {
+                        unsafe {
+                            *velocities.get(m) = vec3::add(*v, vec3::cross(omega, arm[m]));
+                            *spins.get(m) = omega;
+                        }
+                    }
+                }
+            });
     }
 
     /// Energy scale of lifting every grain by 100 of its radii: the kinetic-energy jump
@@ -1107,6 +1428,7 @@ impl Simulation {
         total += self.pair_output.capacity() * size_of::<PairOutput>()
             + self.pair_overlap.capacity() * 8
             + self.pair_rolling_torque.capacity() * v3;
+        total += self.clumps.as_ref().map_or(0, |c| c.memory_bytes());
         total
     }
 }
