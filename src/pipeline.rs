@@ -111,7 +111,15 @@ pub fn record_field_frame(sim: &Simulation, scene: &SceneDescription, depth: f64
         .as_ref()
         .map(|b| (b.bottom_centre[2], b.radius, b.length))
         .unwrap_or((f64::INFINITY, 0.0, 0.0));
-    let bed = measure_bed(&sim.particles, container_radius, radius, Some(bottom), d);
+    let scale = sim.volume_scale();
+    let bed = measure_bed(
+        &sim.particles,
+        container_radius,
+        radius,
+        Some(bottom),
+        d,
+        scale.as_deref(),
+    );
     let spacing = 0.5 * d;
     let grid = RingGrid {
         dr: spacing,

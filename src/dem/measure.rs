@@ -105,12 +105,15 @@ pub struct BedMeasurement {
 }
 
 /// Measures the bed; the container axis is the z axis, the floor at z = 0.
+/// `volume_scale[i]`, when given, is the share of its grain's volume that sphere i stands for
+/// (clump members: V_clump / Σ V_members, so overlaps are not counted twice).
 pub fn measure_bed(
     particles: &Particles,
     container_radius: f64,
     intruder_radius: f64,
     intruder_bottom: Option<f64>,
     grain_diameter: f64,
+    volume_scale: Option<&[f64]>,
 ) -> BedMeasurement {
     let column = 2.0 * grain_diameter;
     let columns_across = (2.0 * container_radius / column).ceil() as usize + 1;
@@ -149,10 +152,11 @@ pub fn measure_bed(
     for i in 0..particles.len() {
         let p = particles.position[i];
         let r = particles.radius[i];
-        grain_volume_below += sphere_volume_below(p[2], r, surface);
+        let scale = volume_scale.map_or(1.0, |s| s[i]);
+        grain_volume_below += scale * sphere_volume_below(p[2], r, surface);
         if core_high > core_low {
             core_volume_of_grains +=
-                sphere_volume_in_cylinder(p, r, core_radius, core_low, core_high);
+                scale * sphere_volume_in_cylinder(p, r, core_radius, core_low, core_high);
         }
     }
     let immersed = intruder_bottom.map_or(0.0, |bottom| (surface - bottom).max(0.0));

@@ -11,7 +11,10 @@ use super::checkpoint::{self, CheckpointError, StateReader, StateWriter};
 use super::measure::{check_immersion, measure_bed, BedMeasurement};
 use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
 use super::scene::{Protocol, SceneDescription, GRAVITY};
+use super::rigid_body::Quaternion;
+use super::shapes::GrainShape;
 use super::simulation::{KernelAbort, Simulation};
+use super::size_distribution::SizeDistribution;
 use super::vec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -218,6 +221,21 @@ pub struct SceneRun {
     pub field_frames: Vec<Vec<u8>>,
 }
 
+/// A uniformly random orientation (Shoemake 1992), from the scene's RNG.
+fn random_orientation(rng: &mut ChaCha8Rng) -> Quaternion {
+    let u1: f64 = rng.gen();
+    let u2: f64 = rng.gen();
+    let u3: f64 = rng.gen();
+    let tau = 2.0 * std::f64::consts::PI;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    Quaternion {
+        w: b * (tau * u3).cos(),
+        x: a * (tau * u2).sin(),
+        y: a * (tau * u2).cos(),
+        z: b * (tau * u3).sin(),
+    }
+}
+
 fn seed_bytes(seed: u64) -> [u8; 32] {
     let mut bytes = [0u8; 32];
     bytes[..8].copy_from_slice(&seed.to_le_bytes());
@@ -324,9 +342,17 @@ impl SceneRun {
         self.grains_target
     }
 
+    /// Layers per batch: 3 for spheres; fewer for clumps, so that a batch is no taller (and its
+    /// top layer falls no faster) than a batch of spheres.
+    fn layers_per_batch(&self) -> usize {
+        let ratio = self.scene.grain_extent() / self.scene.grain_diameter;
+        ((LAYERS_PER_BATCH as f64 / ratio + 1e-9).floor() as usize).clamp(1, LAYERS_PER_BATCH)
+    }
+
     fn batch_interval_steps(&self) -> u64 {
         let d = self.scene.grain_diameter;
-        let fall = (LAYERS_PER_BATCH as f64 * INSERT_SPACING + 1.5) * d;
+        let extent = self.scene.grain_extent();
+        let fall = self.layers_per_batch() as f64 * INSERT_SPACING * extent + 1.5 * d;
         ((2.0 * fall / GRAVITY).sqrt() / self.sim.numerics.dt).ceil() as u64
     }
 
@@ -344,27 +370,32 @@ impl SceneRun {
     fn insert_batch(&mut self) -> bool {
         let scene = &self.scene;
         let d = scene.grain_diameter;
-        let r = 0.5 * d;
-        let spacing = INSERT_SPACING * d;
+        // Lattice sites one grain extent (largest diameter, or a clump's length) apart.
+        let extent = scene.grain_extent();
+        let r = 0.5 * extent;
+        // A clump reaches (extent − d)/2 further from its centre than a sphere.
+        let reach = 0.5 * (extent - d);
+        let spacing = INSERT_SPACING * extent;
+        let layers = self.layers_per_batch();
         let inner = if self.sim.intruder.is_some() {
-            scene.intruder_radius() + 0.6 * d
+            scene.intruder_radius() + 0.6 * d + reach
         } else {
             0.0
         };
-        let outer = 0.5 * scene.container_diameter - 0.6 * d;
+        let outer = 0.5 * scene.container_diameter - 0.6 * d - reach;
         let highest = self.highest_grain();
         let bottom = if highest.is_finite() {
-            highest + 1.5 * d
+            highest + 1.5 * d + reach
         } else {
             r + 0.5 * d
         };
-        let top = bottom + (LAYERS_PER_BATCH - 1) as f64 * spacing;
+        let top = bottom + (layers - 1) as f64 * spacing;
         if top + r > scene.container_height {
             return false;
         }
         let across = (outer / spacing).floor() as i64;
         let mut sites = Vec::new();
-        for layer in 0..LAYERS_PER_BATCH {
+        for layer in 0..layers {
             // Offset alternate layers by half a spacing.
             let shift = if layer % 2 == 1 { 0.5 * spacing } else { 0.0 };
             for iy in -across - 1..=across {
@@ -378,7 +409,7 @@ impl SceneRun {
                 }
             }
         }
-        let remaining = self.grains_target.saturating_sub(self.sim.particles.len());
+        let remaining = self.grains_target.saturating_sub(self.sim.grain_count());
         // Fisher–Yates with the scene's named RNG, then the first `remaining` sites.
         for k in (1..sites.len()).rev() {
             let j = self.rng.gen_range(0..=k);
@@ -399,20 +430,36 @@ impl SceneRun {
                 p[0] *= outer / rho;
                 p[1] *= outer / rho;
             }
-            self.sim.add_sphere(p, [0.0; 3], r);
+            match (self.scene.grain_shape, &self.scene.size_distribution) {
+                (GrainShape::Sphere, None) => {
+                    self.sim.add_sphere(p, [0.0; 3], 0.5 * d);
+                }
+                (GrainShape::Sphere, Some(sizes)) => {
+                    let diameter = sizes.sample(&mut self.rng);
+                    self.sim.add_sphere(p, [0.0; 3], 0.5 * diameter);
+                }
+                (shape, _) => {
+                    let q = random_orientation(&mut self.rng);
+                    self.sim.add_clump(p, q, shape, 0.5 * d);
+                }
+            }
         }
         self.sim.invalidate_neighbours();
         true
     }
 
     fn measure(&self) -> BedMeasurement {
-        measure_bed(
+        let scale = self.sim.volume_scale();
+        let mut m = measure_bed(
             &self.sim.particles,
             0.5 * self.scene.container_diameter,
             self.scene.intruder_radius(),
             self.sim.intruder.as_ref().map(|b| b.bottom_centre[2]),
             self.scene.grain_diameter,
-        )
+            scale.as_deref(),
+        );
+        m.grains = self.sim.grain_count();
+        m
     }
 
     /// Checks that no grain is outside the container or resting on the intruder's top.
@@ -515,7 +562,7 @@ impl SceneRun {
         match self.phase {
             Phase::Pour => {
                 if self.sim.step_count >= self.next_batch_step {
-                    if self.sim.particles.len() < self.grains_target {
+                    if self.sim.grain_count() < self.grains_target {
                         if self.insert_batch() {
                             self.next_batch_step =
                                 self.sim.step_count + self.batch_interval_steps();
@@ -701,11 +748,11 @@ impl SceneRun {
                         let area = std::f64::consts::PI
                             * (0.25 * self.scene.container_diameter.powi(2)
                                 - self.scene.intruder_radius().powi(2));
-                        let grain_volume = std::f64::consts::PI / 6.0 * d.powi(3);
+                        let grain_volume = self.scene.mean_grain_volume();
                         let extra = ((target - immersion) * d * area * m.psi_global.max(0.5)
                             / grain_volume)
                             .ceil() as usize;
-                        self.grains_target = self.sim.particles.len() + extra.max(1);
+                        self.grains_target = self.sim.grain_count() + extra.max(1);
                         self.next_batch_step = self.sim.step_count;
                         self.phase = Phase::Pour;
                     } else {
@@ -719,7 +766,7 @@ impl SceneRun {
                             .collect();
                         self.sim.retain_particles(&keep);
                         self.sim.invalidate_neighbours();
-                        self.grains_target = self.sim.particles.len();
+                        self.grains_target = self.sim.grain_count();
                         self.settle_start_step = self.sim.step_count;
                         self.phase = Phase::Settle;
                     }
@@ -1238,6 +1285,33 @@ fn write_scene(w: &mut StateWriter, s: &SceneDescription) {
     w.u8((s.rolling_model == RollingModel::RelativeCdt) as u8);
     w.u8((s.protocol == Protocol::Insert) as u8);
     w.u64(s.seed);
+    // Format 2: shape and size distribution.
+    w.u8(match s.grain_shape {
+        GrainShape::Sphere => 0,
+        GrainShape::Dimer => 1,
+        GrainShape::Trimer => 2,
+    });
+    match &s.size_distribution {
+        None => w.u8(0),
+        Some(SizeDistribution::Mono { diameter }) => {
+            w.u8(1);
+            w.f64(*diameter);
+        }
+        Some(SizeDistribution::TruncatedGaussian { mean, sd, min, max }) => {
+            w.u8(2);
+            for x in [*mean, *sd, *min, *max] {
+                w.f64(x);
+            }
+        }
+        Some(SizeDistribution::Discrete {
+            diameters,
+            fractions,
+        }) => {
+            w.u8(3);
+            w.f64s(diameters);
+            w.f64s(fractions);
+        }
+    }
 }
 
 fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> {
@@ -1284,5 +1358,31 @@ fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> 
             Protocol::Paper
         },
         seed: r.u64()?,
+        grain_shape: GrainShape::Sphere,
+        size_distribution: None,
+    })
+    .and_then(|mut scene| {
+        if r.format >= 2 {
+            scene.grain_shape = match r.u8()? {
+                1 => GrainShape::Dimer,
+                2 => GrainShape::Trimer,
+                _ => GrainShape::Sphere,
+            };
+            scene.size_distribution = match r.u8()? {
+                1 => Some(SizeDistribution::Mono { diameter: r.f64()? }),
+                2 => Some(SizeDistribution::TruncatedGaussian {
+                    mean: r.f64()?,
+                    sd: r.f64()?,
+                    min: r.f64()?,
+                    max: r.f64()?,
+                }),
+                3 => Some(SizeDistribution::Discrete {
+                    diameters: r.f64s()?,
+                    fractions: r.f64s()?,
+                }),
+                _ => None,
+            };
+        }
+        Ok(scene)
     })
 }

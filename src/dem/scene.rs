@@ -6,6 +6,8 @@
 //! parameter set, and a small conversion builds a [`SceneDescription`] from it.
 
 use super::params::{GrainMaterial, RollingModel};
+use super::shapes::{mass_properties, GrainShape};
+use super::size_distribution::SizeDistribution;
 use super::timestep;
 
 /// How the bed and the intruder meet.
@@ -67,6 +69,11 @@ pub struct SceneDescription {
     /// Accepted |ψ_core − target| (0.002 from sweeps, the paper's spread; small beds whose core
     /// holds only ~100 grains fluctuate by ±0.005 between preparations and need more).
     pub packing_tolerance: f64,
+    /// Spheres, or rigid dimers/trimers of spheres of diameter `grain_diameter`.
+    pub grain_shape: GrainShape,
+    /// Sphere diameters drawn by number (None: all `grain_diameter`; spheres only). With a
+    /// distribution `grain_diameter` is its number mean, the unit of lengths given in d.
+    pub size_distribution: Option<SizeDistribution>,
 }
 
 impl SceneDescription {
@@ -78,14 +85,46 @@ impl SceneDescription {
     }
     pub fn rayleigh_time(&self) -> f64 {
         timestep::rayleigh_time(
-            self.grain_radius(),
+            0.5 * self.smallest_diameter(),
             self.material.density,
             self.material.shear_modulus,
             self.material.poisson_ratio,
         )
     }
+    /// With a discrete size list, `grain_diameter` becomes the list's number mean.
+    pub fn with_mean_diameter(mut self) -> SceneDescription {
+        if let Some(SizeDistribution::Discrete { .. }) = &self.size_distribution {
+            let mean = self.size_distribution.as_ref().unwrap().moment(1);
+            if mean.is_finite() && mean > 0.0 {
+                self.grain_diameter = mean;
+            }
+        }
+        self
+    }
+    /// The time step, from the Rayleigh time of the smallest grain.
     pub fn dt(&self) -> f64 {
         self.dt_fraction * self.rayleigh_time()
+    }
+    pub fn smallest_diameter(&self) -> f64 {
+        self.size_distribution
+            .as_ref()
+            .map_or(self.grain_diameter, |s| s.smallest())
+    }
+    pub fn largest_diameter(&self) -> f64 {
+        self.size_distribution
+            .as_ref()
+            .map_or(self.grain_diameter, |s| s.largest())
+    }
+    /// The longest dimension of a grain: its largest diameter, or a clump's length.
+    pub fn grain_extent(&self) -> f64 {
+        self.largest_diameter() * self.grain_shape.aspect_ratio()
+    }
+    /// Mean volume of one grain (exact clump volume; E[πd³/6] by number for a distribution).
+    pub fn mean_grain_volume(&self) -> f64 {
+        match (&self.size_distribution, self.grain_shape) {
+            (Some(s), _) => std::f64::consts::PI / 6.0 * s.moment(3),
+            (None, shape) => mass_properties(shape, self.grain_radius(), 1.0).volume,
+        }
     }
     /// Critical speed of quasi-static penetration, v_c ≈ √(2 g d)/10.
     pub fn critical_speed(&self) -> f64 {
@@ -102,8 +141,7 @@ impl SceneDescription {
             } else {
                 0.0
             };
-        let grain_volume = std::f64::consts::PI / 6.0 * self.grain_diameter.powi(3);
-        (POURED_PACKING_ESTIMATE * volume / grain_volume).round() as usize
+        (POURED_PACKING_ESTIMATE * volume / self.mean_grain_volume()).round() as usize
     }
     /// Steps of the penetration phase.
     pub fn penetration_steps(&self) -> u64 {
@@ -170,6 +208,8 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
         skin_fraction: 0.15,
         packing_fraction_target: 0.0,
         packing_tolerance: PACKING_TOLERANCE,
+        grain_shape: GrainShape::Sphere,
+        size_distribution: None,
     };
     Some(match name {
         "paper-fig2" => base,
@@ -178,7 +218,8 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
             container_height: 0.30,
             bed_height: 0.21,
             intruder_diameter: 0.05,
-            intruder_length: 0.07,
+            // Not given in the paper; long enough for 2.5 d immersion + 50 mm + 2 d clearance.
+            intruder_length: 0.09,
             grain_diameter: 6.0e-3,
             material: GrainMaterial {
                 shear_modulus: 10.0e6,

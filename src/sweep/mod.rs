@@ -348,6 +348,18 @@ fn convert(ctx: &Ctx, key: &str, item: &Item, offset: usize) -> Result<Setting, 
                 }
             }
         }
+        (Kind::List { dimension }, Item::Value(toml_edit::Value::String(s))) => {
+            let mut values = Vec::new();
+            for part in s.value().split(',').filter(|p| !p.trim().is_empty()) {
+                let x = units::parse_quantity(part.trim(), *dimension)
+                    .map_err(|e| ctx.error(offset, key, &raw, format!("list item {:?}: {}", part.trim(), e.0)))?;
+                if !(x.is_finite() && x > 0.0) {
+                    return Err(ctx.error(offset, key, &raw, format!("list item {:?} must be > 0", part.trim())));
+                }
+                values.push(format!("{x}"));
+            }
+            Value::Text(values.join(","))
+        }
         (Kind::Choice(options), Item::Value(toml_edit::Value::String(s))) => {
             if !options.contains(&s.value().as_str()) {
                 return Err(ctx.error(
@@ -502,6 +514,37 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
             &["container.height", "bed.height"],
             format!("the container ({}) must be at least 5 grain diameters taller than the bed ({}) to pour it", mm(point.num("container.height")), mm(h)),
         ));
+    }
+    let text = |k: &str| match &point.params[k] {
+        params::Value::Text(t) => t.clone(),
+        _ => String::new(),
+    };
+    let size_keys = [
+        "grain.size_distribution.kind",
+        "grain.size_distribution.sd",
+        "grain.size_distribution.min",
+        "grain.size_distribution.max",
+        "grain.size_distribution.diameters",
+        "grain.size_distribution.fractions",
+        "grain.diameter",
+    ];
+    if let Some(sizes) = params::size_distribution_of(&point.params) {
+        if text("grain.shape") != "sphere" {
+            return Err(fail(
+                &["grain.shape", "grain.size_distribution.kind"],
+                "size distributions are for spheres; dimers and trimers are monodisperse".into(),
+            ));
+        }
+        if let Err(reason) = sizes.validate() {
+            return Err(fail(&size_keys, format!("grain size distribution: {reason}")));
+        }
+        if sizes.largest() > 2.0 * sizes.smallest() {
+            warnings.push(format!(
+                "the largest grain ({}) is over twice the smallest ({}): the time step follows the smallest, the neighbour cells the largest",
+                mm(sizes.largest()),
+                mm(sizes.smallest())
+            ));
+        }
     }
     let packing = point.num("preparation.packing_fraction");
     if packing != 0.0 && packing < 0.50 {

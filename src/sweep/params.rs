@@ -5,6 +5,8 @@
 use super::units::Dimension;
 use crate::dem::params::{GrainMaterial, RollingModel};
 use crate::dem::scene::{Protocol, SceneDescription};
+use crate::dem::shapes::GrainShape;
+use crate::dem::size_distribution::SizeDistribution;
 use crate::dem::timestep::MAX_DT_FRACTION;
 use std::collections::BTreeMap;
 
@@ -24,6 +26,11 @@ pub enum Kind {
         high: u64,
     },
     Choice(&'static [&'static str]),
+    /// A comma-separated list of numbers in a string (`"3 mm, 4 mm"`), each with the dimension;
+    /// stored canonically as SI numbers joined by commas ("" = empty).
+    List {
+        dimension: Dimension,
+    },
 }
 
 pub struct ParamSpec {
@@ -78,8 +85,38 @@ pub const PARAMS: &[ParamSpec] = &[
     },
     ParamSpec {
         key: "grain.shape",
-        kind: Kind::Choice(&["sphere"]),
-        doc: "grain shape (dimers and trimers: not yet)",
+        kind: Kind::Choice(&["sphere", "dimer", "trimer"]),
+        doc: "grain shape: sphere, or rigid clumps of 2 or 3 spheres of diameter d in a line, centres d/2 apart",
+    },
+    ParamSpec {
+        key: "grain.size_distribution.kind",
+        kind: Kind::Choice(&["mono", "gaussian", "discrete"]),
+        doc: "sphere diameters: all d, a truncated Gaussian of mean d, or a discrete list",
+    },
+    ParamSpec {
+        key: "grain.size_distribution.sd",
+        kind: number(Length, 0.0, 1.0, false, false),
+        doc: "standard deviation of the Gaussian diameters (before truncation)",
+    },
+    ParamSpec {
+        key: "grain.size_distribution.min",
+        kind: number(Length, 0.0, 1.0, false, false),
+        doc: "lower cut-off of the Gaussian diameters",
+    },
+    ParamSpec {
+        key: "grain.size_distribution.max",
+        kind: number(Length, 0.0, 1.0, false, false),
+        doc: "upper cut-off of the Gaussian diameters",
+    },
+    ParamSpec {
+        key: "grain.size_distribution.diameters",
+        kind: Kind::List { dimension: Length },
+        doc: "discrete diameters, e.g. \"2 mm, 3 mm\"",
+    },
+    ParamSpec {
+        key: "grain.size_distribution.fractions",
+        kind: Kind::List { dimension: Dimensionless },
+        doc: "number fractions of the discrete diameters, summing to 1",
     },
     ParamSpec {
         key: "friction.grain_grain",
@@ -272,7 +309,10 @@ pub fn params_from_scene(s: &SceneDescription) -> Params {
     n("preparation.settle_energy_ratio", s.settle_energy_ratio);
     n("preparation.settle_time_cap", s.settle_time_cap);
     n("preparation.packing_fraction", s.packing_fraction_target);
-    p.insert("grain.shape", Value::Text("sphere".into()));
+    p.insert("grain.shape", Value::Text(s.grain_shape.name().into()));
+    for (k, v) in size_distribution_params(s) {
+        p.insert(k, v);
+    }
     p.insert(
         "friction.rolling_model",
         Value::Text(rolling_name(s.rolling_model).into()),
@@ -339,7 +379,75 @@ pub fn scene_from_params(p: &Params) -> SceneDescription {
         skin_fraction: n("numerics.skin_fraction"),
         packing_fraction_target: n("preparation.packing_fraction"),
         packing_tolerance: crate::dem::scene::PACKING_TOLERANCE,
+        grain_shape: GrainShape::from_name(&t("grain.shape")).unwrap_or(GrainShape::Sphere),
+        size_distribution: size_distribution_of(p),
     }
+    .with_mean_diameter()
+}
+
+/// The numbers of a canonical list value.
+pub fn list_values(text: &str) -> Vec<f64> {
+    text.split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().parse::<f64>().unwrap_or(f64::NAN))
+        .collect()
+}
+
+fn list_text(values: &[f64]) -> String {
+    values
+        .iter()
+        .map(|v| format!("{v}"))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The size distribution of a resolved parameter set (None: monodisperse).
+pub fn size_distribution_of(p: &Params) -> Option<SizeDistribution> {
+    let number = |k: &str| p.get(k).map(Value::as_f64).unwrap_or(0.0);
+    let text = |k: &str| match p.get(k) {
+        Some(Value::Text(s)) => s.clone(),
+        _ => String::new(),
+    };
+    match text("grain.size_distribution.kind").as_str() {
+        "gaussian" => Some(SizeDistribution::TruncatedGaussian {
+            mean: number("grain.diameter"),
+            sd: number("grain.size_distribution.sd"),
+            min: number("grain.size_distribution.min"),
+            max: number("grain.size_distribution.max"),
+        }),
+        "discrete" => Some(SizeDistribution::Discrete {
+            diameters: list_values(&text("grain.size_distribution.diameters")),
+            fractions: list_values(&text("grain.size_distribution.fractions")),
+        }),
+        _ => None,
+    }
+}
+
+fn size_distribution_params(s: &SceneDescription) -> Vec<(&'static str, Value)> {
+    let (kind, sd, min, max, diameters, fractions) = match &s.size_distribution {
+        None | Some(SizeDistribution::Mono { .. }) => ("mono", 0.0, 0.0, 0.0, vec![], vec![]),
+        Some(SizeDistribution::TruncatedGaussian { sd, min, max, .. }) => {
+            ("gaussian", *sd, *min, *max, vec![], vec![])
+        }
+        Some(SizeDistribution::Discrete {
+            diameters,
+            fractions,
+        }) => ("discrete", 0.0, 0.0, 0.0, diameters.clone(), fractions.clone()),
+    };
+    vec![
+        ("grain.size_distribution.kind", Value::Text(kind.into())),
+        ("grain.size_distribution.sd", Value::Number(sd)),
+        ("grain.size_distribution.min", Value::Number(min)),
+        ("grain.size_distribution.max", Value::Number(max)),
+        (
+            "grain.size_distribution.diameters",
+            Value::Text(list_text(&diameters)),
+        ),
+        (
+            "grain.size_distribution.fractions",
+            Value::Text(list_text(&fractions)),
+        ),
+    ]
 }
 
 /// Describes the allowed range of a number kind, for error messages.
@@ -365,6 +473,14 @@ pub fn range_text(kind: &Kind) -> String {
             )
         }
         Kind::Integer { low, high } => format!("integer in [{low}, {high}]"),
+        Kind::List { dimension } => format!(
+            "a string of comma-separated numbers{}",
+            if dimension.si_unit().is_empty() {
+                String::new()
+            } else {
+                format!(" with units ({})", dimension.si_unit())
+            }
+        ),
         Kind::Choice(options) => format!(
             "one of {}",
             options
@@ -428,9 +544,24 @@ pub fn params_from_json(json: &str) -> Result<Params, String> {
         .and_then(|p| p.as_object())
         .ok_or("parameters lack a 'params' object")?;
     let mut params = Params::new();
+    // Keys added after a job was stored take the value that reproduces the old behaviour.
+    let legacy = |key: &str| -> Option<serde_json::Value> {
+        Some(match key {
+            "grain.size_distribution.kind" => serde_json::json!("mono"),
+            "grain.size_distribution.sd"
+            | "grain.size_distribution.min"
+            | "grain.size_distribution.max" => serde_json::json!(0.0),
+            "grain.size_distribution.diameters" | "grain.size_distribution.fractions" => {
+                serde_json::json!("")
+            }
+            _ => return None,
+        })
+    };
     for spec in PARAMS {
+        let fallback = legacy(spec.key);
         let value = object
             .get(spec.key)
+            .or(fallback.as_ref())
             .ok_or_else(|| format!("parameter {} missing", spec.key))?;
         let v = match spec.kind {
             Kind::Number { .. } => Value::Number(
@@ -443,7 +574,7 @@ pub fn params_from_json(json: &str) -> Result<Params, String> {
                     .as_u64()
                     .ok_or_else(|| format!("parameter {} is not an integer", spec.key))?,
             ),
-            Kind::Choice(_) => Value::Text(
+            Kind::Choice(_) | Kind::List { .. } => Value::Text(
                 value
                     .as_str()
                     .ok_or_else(|| format!("parameter {} is not a string", spec.key))?
