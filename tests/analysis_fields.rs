@@ -119,9 +119,15 @@ fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_wit
         let seconds = started.elapsed().as_secs_f64();
         let profile = planar_profile(&field);
         let p = &run.sim.particles;
-        let surface =
-            kphi::dem::measure::measure_bed(p, 0.5 * run.scene.container_diameter, 0.0, None, d)
-                .surface_height;
+        let surface = kphi::dem::measure::measure_bed(
+            p,
+            0.5 * run.scene.container_diameter,
+            0.0,
+            None,
+            d,
+            None,
+        )
+        .surface_height;
         let wall_contacts: Vec<_> = run
             .sim
             .boundary_contacts()

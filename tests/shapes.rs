@@ -234,3 +234,57 @@ fn bad_size_distributions_are_refused_with_the_reason() {
     .unwrap_err();
     assert!(err.contains("min < max"), "{err}");
 }
+
+#[test]
+fn shape_and_sizes_enter_the_job_and_bed_keys_and_round_trip_through_the_parameters() {
+    use kphi::dem::scene::preset;
+    use kphi::sweep::params::{params_from_scene, scene_from_params};
+    use kphi::sweep::{parse, ExpandOptions};
+    let sweep = parse(
+        "mem.toml",
+        r#"
+name = "k"
+[base]
+preset = "smoke"
+[[study]]
+name = "shape"
+mode = "one-at-a-time"
+[study.base]
+grain.size_distribution.sd = "0.3 mm"
+grain.size_distribution.min = "3.4 mm"
+grain.size_distribution.max = "4.6 mm"
+[study.vary]
+"grain.shape" = ["dimer", "trimer"]
+"grain.size_distribution.kind" = ["gaussian"]
+"#,
+        ExpandOptions::default(),
+    )
+    .unwrap();
+    let jobs = &sweep.jobs;
+    assert_eq!(jobs.len(), 4);
+    let mut job_keys: Vec<&str> = jobs.iter().map(|j| j.key.as_str()).collect();
+    job_keys.sort();
+    job_keys.dedup();
+    assert_eq!(job_keys.len(), 4);
+    let mut bed_keys: Vec<String> = jobs.iter().map(|j| j.bed_key.clone()).collect();
+    bed_keys.sort();
+    bed_keys.dedup();
+    assert_eq!(
+        bed_keys.len(),
+        4,
+        "shape and size distribution shape the bed"
+    );
+    for job in jobs {
+        let scene = scene_from_params(&job.params);
+        assert_eq!(scene_from_params(&params_from_scene(&scene)), scene);
+    }
+    // The time step follows the smallest grain.
+    let gaussian = jobs
+        .iter()
+        .map(|j| scene_from_params(&j.params))
+        .find(|s| s.size_distribution.is_some())
+        .unwrap();
+    let mono = preset("smoke").unwrap();
+    let ratio = gaussian.dt() / mono.dt();
+    assert!((ratio - 3.4 / 4.0).abs() < 1e-12, "{ratio}");
+}

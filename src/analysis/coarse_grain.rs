@@ -388,10 +388,12 @@ pub fn coarse_grain(
         Estimator::Gauss { width } => {
             let reach = GAUSS_CUTOFF * width;
             (
-                SpatialHash::new(&positions, reach.max(basic_radius)),
-                // Segments are found by their contact point, which lies within one grain
-                // diameter of both ends.
-                SpatialHash::new(&contact_points, reach + 2.0 * largest_radius),
+                SpatialHash::new(&positions, 0.5 * reach.max(basic_radius)),
+                // Segments are found by their contact point: every point of a branch lies
+                // within the larger radius of it, so a segment within `reach` of a probe has its
+                // contact point within reach + r_max. Cells of half that keep the candidate
+                // volume small.
+                SpatialHash::new(&contact_points, 0.5 * (reach + largest_radius)),
             )
         }
     };
@@ -476,7 +478,7 @@ pub fn coarse_grain(
                     add_outer(&mut sums.stress, dv, dv, grains[i].mass * weight);
                 }
                 let mut hits = Vec::new();
-                contact_hash.for_each_near(p, reach + 2.0 * largest_radius, |q| hits.push(q));
+                contact_hash.for_each_near(p, reach + largest_radius, |q| hits.push(q));
                 hits.sort_unstable();
                 for q in hits {
                     let c = &snapshot.contacts[q];

@@ -5,6 +5,8 @@
 //! of a size pays for settling. The last line is `particle_steps_per_s=<value>`.
 
 use crate::dem::checkpoint::{self, StateReader, StateWriter};
+use crate::dem::rigid_body::Quaternion;
+use crate::dem::shapes::GrainShape;
 use crate::dem::{
     ContactParams, GrainMaterial, NumericsParams, RollingModel, Simulation, SurfaceFriction, Wall,
     WallMaterial, WallShape,
@@ -46,9 +48,17 @@ pub fn bench_container_diameter(grains: usize) -> f64 {
     (grains as f64 * v / (0.6 * std::f64::consts::PI / 4.0 * 2.0 / 3.0)).cbrt()
 }
 
-/// Builds (or loads from the cache) a settled bed of `grains` spheres.
-pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simulation, bool)> {
-    let cache = PathBuf::from("target/kphi-bench").join(format!("bed-{grains}.ckpt"));
+/// Builds (or loads from the cache) a settled bed of `grains` spheres — for clumps, of
+/// `grains` member spheres (grains / members clumps) in the container of the same sphere count.
+pub fn settled_bed(
+    grains: usize,
+    rolling: RollingModel,
+    shape: GrainShape,
+) -> anyhow::Result<(Simulation, bool)> {
+    let cache = PathBuf::from("target/kphi-bench").join(match shape {
+        GrainShape::Sphere => format!("bed-{grains}.ckpt"),
+        other => format!("bed-{grains}-{}.ckpt", other.name()),
+    });
     if let Ok((_, payload, format)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
         // A cache from an older build that no longer parses is simply rebuilt.
         let mut reader = StateReader::new(&payload);
@@ -82,17 +92,36 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
         material: WallMaterial::Container,
     });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let spacing = 1.1 * d;
-    let reach = 0.5 * diameter - 0.6 * d;
+    let extent = shape.aspect_ratio() * d;
+    let members = shape.member_offsets(1.0).len();
+    let spacing = 1.1 * extent;
+    let reach = 0.5 * diameter - 0.1 * d - 0.5 * extent;
     let across = (reach / spacing) as i64;
     let mut layer = 0;
-    while sim.particles.len() < grains {
+    while sim.particles.len() + members <= grains {
         for iy in -across..=across {
             for ix in -across..=across {
                 let x = ix as f64 * spacing + rng.gen_range(-0.04..0.04) * d;
                 let y = iy as f64 * spacing + rng.gen_range(-0.04..0.04) * d;
-                if (x * x + y * y).sqrt() <= reach && sim.particles.len() < grains {
-                    sim.add_sphere([x, y, 0.6 * d + layer as f64 * spacing], [0.0; 3], 0.5 * d);
+                if (x * x + y * y).sqrt() <= reach && sim.particles.len() + members <= grains {
+                    let z = 0.1 * d + 0.5 * extent + layer as f64 * spacing;
+                    match shape {
+                        GrainShape::Sphere => {
+                            sim.add_sphere([x, y, z], [0.0; 3], 0.5 * d);
+                        }
+                        shape => {
+                            let axis = [
+                                rng.gen_range(-1.0..1.0),
+                                rng.gen_range(-1.0..1.0),
+                                rng.gen_range(-1.0..1.0),
+                            ];
+                            let q = Quaternion::from_axis_angle(
+                                axis,
+                                rng.gen_range(0.0..std::f64::consts::PI),
+                            );
+                            sim.add_clump([x, y, z], q, shape, 0.5 * d);
+                        }
+                    }
                 }
             }
         }
@@ -104,7 +133,7 @@ pub fn settled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<(Simu
         sim.step()
             .map_err(|e| anyhow::anyhow!("settling the bench bed: {e}"))?;
         if step % 100 == 0 {
-            let k = sim.particles.kinetic_energy();
+            let k = sim.kinetic_energy();
             peak = peak.max(k);
             if step as f64 * BENCH_DT > 0.3 && k < 1e-6 * peak {
                 break;
@@ -180,8 +209,13 @@ pub fn run(
     steps: u64,
     threads: usize,
     rolling: &str,
+    shape: &str,
     export: Option<&std::path::Path>,
 ) -> anyhow::Result<i32> {
+    let Some(shape) = GrainShape::from_name(shape) else {
+        eprintln!("error: --shape {shape}: allowed sphere, dimer, trimer");
+        return Ok(2);
+    };
     let model = match rolling {
         "own-spin" => RollingModel::OwnSpin,
         "relative-cdt" => RollingModel::RelativeCdt,
@@ -194,9 +228,9 @@ pub fn run(
         eprintln!("error: --grains must be ≥ 10, --steps ≥ 1, --threads ≥ 1");
         return Ok(2);
     }
-    println!("bench: {grains} grains, {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s");
+    println!("bench: {grains} spheres ({}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s", shape.name());
     let build = Instant::now();
-    let (mut sim, cached) = settled_bed(grains, model)?;
+    let (mut sim, cached) = settled_bed(grains, model, shape)?;
     println!(
         "settled bed: container Ø{:.1} mm, {} ({:.1} s)",
         bench_container_diameter(grains) * 1e3,

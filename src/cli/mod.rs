@@ -147,6 +147,9 @@ enum Command {
         /// Also write the settled bed as a LIGGGHTS data file (for benches/liggghts.sh).
         #[arg(long)]
         export_lammps: Option<PathBuf>,
+        /// Grain shape: sphere, dimer or trimer (--grains counts member spheres).
+        #[arg(long, default_value = "sphere")]
+        shape: String,
     },
 }
 
@@ -431,7 +434,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             threads,
             rolling,
             export_lammps,
-        } => bench::run(grains, steps, threads, &rolling, export_lammps.as_deref()),
+            shape,
+        } => bench::run(
+            grains,
+            steps,
+            threads,
+            &rolling,
+            &shape,
+            export_lammps.as_deref(),
+        ),
     }
 }
 

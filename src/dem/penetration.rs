@@ -10,8 +10,8 @@ use super::boundaries::{Intruder, Wall, WallMaterial, WallShape};
 use super::checkpoint::{self, CheckpointError, StateReader, StateWriter};
 use super::measure::{check_immersion, measure_bed, BedMeasurement};
 use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
-use super::scene::{Protocol, SceneDescription, GRAVITY};
 use super::rigid_body::Quaternion;
+use super::scene::{Protocol, SceneDescription, GRAVITY};
 use super::shapes::GrainShape;
 use super::simulation::{KernelAbort, Simulation};
 use super::size_distribution::SizeDistribution;
@@ -26,6 +26,8 @@ use std::time::{Duration, Instant};
 const INSERT_SPACING: f64 = 1.15;
 const INSERT_JITTER: f64 = 0.05;
 const LAYERS_PER_BATCH: usize = 3;
+/// Overlap guard of clump scenes (spheres: `DEFAULT_MAX_OVERLAP_FRACTION`).
+pub const CLUMP_MAX_OVERLAP_FRACTION: f64 = 0.5;
 /// Immersion band (in d) outside which the grain count is adjusted before the final check.
 const IMMERSION_ADJUST_BAND: (f64, f64) = (2.0, 3.0);
 const MAX_ADJUSTMENTS: u32 = 3;
@@ -264,7 +266,14 @@ impl SceneRun {
             dt: scene.dt(),
             skin: scene.skin_fraction * scene.grain_diameter,
             gravity: [0.0, 0.0, -GRAVITY],
-            max_overlap_fraction: super::params::DEFAULT_MAX_OVERLAP_FRACTION,
+            // Clumps carry two to three times a sphere's load per contact at the same bed
+            // stress (fewer, heavier grains; jammed ones cannot roll away): at the paper's soft
+            // G = 1 MPa their loaded contacts pass 0.3 r, so their guard is 0.5 r.
+            max_overlap_fraction: if scene.grain_shape == GrainShape::Sphere {
+                super::params::DEFAULT_MAX_OVERLAP_FRACTION
+            } else {
+                CLUMP_MAX_OVERLAP_FRACTION
+            },
             max_speed: 20.0 + 10.0 * scene.intruder_speed,
             spatial_sort_min_grains: super::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
         };

@@ -351,10 +351,21 @@ fn convert(ctx: &Ctx, key: &str, item: &Item, offset: usize) -> Result<Setting, 
         (Kind::List { dimension }, Item::Value(toml_edit::Value::String(s))) => {
             let mut values = Vec::new();
             for part in s.value().split(',').filter(|p| !p.trim().is_empty()) {
-                let x = units::parse_quantity(part.trim(), *dimension)
-                    .map_err(|e| ctx.error(offset, key, &raw, format!("list item {:?}: {}", part.trim(), e.0)))?;
+                let x = units::parse_quantity(part.trim(), *dimension).map_err(|e| {
+                    ctx.error(
+                        offset,
+                        key,
+                        &raw,
+                        format!("list item {:?}: {}", part.trim(), e.0),
+                    )
+                })?;
                 if !(x.is_finite() && x > 0.0) {
-                    return Err(ctx.error(offset, key, &raw, format!("list item {:?} must be > 0", part.trim())));
+                    return Err(ctx.error(
+                        offset,
+                        key,
+                        &raw,
+                        format!("list item {:?} must be > 0", part.trim()),
+                    ));
                 }
                 values.push(format!("{x}"));
             }
@@ -536,7 +547,10 @@ fn check_point(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, S
             ));
         }
         if let Err(reason) = sizes.validate() {
-            return Err(fail(&size_keys, format!("grain size distribution: {reason}")));
+            return Err(fail(
+                &size_keys,
+                format!("grain size distribution: {reason}"),
+            ));
         }
         if sizes.largest() > 2.0 * sizes.smallest() {
             warnings.push(format!(

@@ -432,7 +432,14 @@ fn size_distribution_params(s: &SceneDescription) -> Vec<(&'static str, Value)> 
         Some(SizeDistribution::Discrete {
             diameters,
             fractions,
-        }) => ("discrete", 0.0, 0.0, 0.0, diameters.clone(), fractions.clone()),
+        }) => (
+            "discrete",
+            0.0,
+            0.0,
+            0.0,
+            diameters.clone(),
+            fractions.clone(),
+        ),
     };
     vec![
         ("grain.size_distribution.kind", Value::Text(kind.into())),
