@@ -61,7 +61,8 @@ where
         .iter()
         .map(|p| p.phi_deg + p.phi_spread_deg)
         .fold(35.0, f64::max)
-        .min(50.0);
+        .min(48.0)
+        + 2.0;
     let k_max = points
         .iter()
         .map(|p| p.k_phi + p.k_error)
@@ -72,7 +73,8 @@ where
                 .map(|t| t.1),
         )
         .fold(10.0, f64::max)
-        * 1.05;
+        * 1.3;
+    // K spans three decades over 0–50°: a log axis shows the points and the curve together.
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "φ–K_φ: DEM jobs on the MALT curve (paper Fig. 7)",
@@ -81,11 +83,11 @@ where
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..phi_max, 0.0..k_max)?;
+        .build_cartesian_2d(0.0..phi_max, (0.8..k_max).log_scale())?;
     chart
         .configure_mesh()
         .x_desc("φ from the stress field (deg)")
-        .y_desc("K_φ")
+        .y_desc("K_φ (log scale)")
         .label_style(("sans-serif", 15))
         .draw()?;
     chart
@@ -105,7 +107,7 @@ where
         for p in &mine {
             chart.draw_series(std::iter::once(PathElement::new(
                 vec![
-                    (p.phi_deg, p.k_phi - p.k_error),
+                    (p.phi_deg, (p.k_phi - p.k_error).max(0.85)),
                     (p.phi_deg, p.k_phi + p.k_error),
                 ],
                 colour.stroke_width(1),

@@ -38,6 +38,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
         "0006_fields.sql",
         include_str!("../../migrations/0006_fields.sql"),
     ),
+    (
+        "0007_fig7_view.sql",
+        include_str!("../../migrations/0007_fig7_view.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]
