@@ -50,15 +50,25 @@ pub fn bench_container_diameter(grains: usize) -> f64 {
 
 /// Builds (or loads from the cache) a settled bed of `grains` spheres — for clumps, of
 /// `grains` member spheres (grains / members clumps) in the container of the same sphere count.
+/// With `polydisperse`, sphere diameters are Gaussian (sd 0.1 d, cut at ±2σ), which takes the
+/// kernel off its uniform-grain fast path.
 pub fn settled_bed(
     grains: usize,
     rolling: RollingModel,
     shape: GrainShape,
+    polydisperse: bool,
 ) -> anyhow::Result<(Simulation, bool)> {
-    let cache = PathBuf::from("target/kphi-bench").join(match shape {
-        GrainShape::Sphere => format!("bed-{grains}.ckpt"),
-        other => format!("bed-{grains}-{}.ckpt", other.name()),
+    let cache = PathBuf::from("target/kphi-bench").join(match (shape, polydisperse) {
+        (GrainShape::Sphere, false) => format!("bed-{grains}.ckpt"),
+        (GrainShape::Sphere, true) => format!("bed-{grains}-poly.ckpt"),
+        (other, _) => format!("bed-{grains}-{}.ckpt", other.name()),
     });
+    let sizes = crate::dem::size_distribution::SizeDistribution::TruncatedGaussian {
+        mean: BENCH_DIAMETER,
+        sd: 0.1 * BENCH_DIAMETER,
+        min: 0.8 * BENCH_DIAMETER,
+        max: 1.2 * BENCH_DIAMETER,
+    };
     if let Ok((_, payload, format)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
         // A cache from an older build that no longer parses is simply rebuilt.
         let mut reader = StateReader::new(&payload);
@@ -92,7 +102,7 @@ pub fn settled_bed(
         material: WallMaterial::Container,
     });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let extent = shape.aspect_ratio() * d;
+    let extent = shape.aspect_ratio() * if polydisperse { 1.2 * d } else { d };
     let members = shape.member_offsets(1.0).len();
     let spacing = 1.1 * extent;
     let reach = 0.5 * diameter - 0.1 * d - 0.5 * extent;
@@ -107,7 +117,12 @@ pub fn settled_bed(
                     let z = 0.1 * d + 0.5 * extent + layer as f64 * spacing;
                     match shape {
                         GrainShape::Sphere => {
-                            sim.add_sphere([x, y, z], [0.0; 3], 0.5 * d);
+                            let diameter = if polydisperse {
+                                sizes.sample(&mut rng)
+                            } else {
+                                d
+                            };
+                            sim.add_sphere([x, y, z], [0.0; 3], 0.5 * diameter);
                         }
                         shape => {
                             let axis = [
@@ -210,6 +225,7 @@ pub fn run(
     threads: usize,
     rolling: &str,
     shape: &str,
+    polydisperse: bool,
     export: Option<&std::path::Path>,
 ) -> anyhow::Result<i32> {
     let Some(shape) = GrainShape::from_name(shape) else {
@@ -228,9 +244,13 @@ pub fn run(
         eprintln!("error: --grains must be ≥ 10, --steps ≥ 1, --threads ≥ 1");
         return Ok(2);
     }
-    println!("bench: {grains} spheres ({}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s", shape.name());
+    println!("bench: {grains} spheres ({}{}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s", shape.name(), if polydisperse { ", Gaussian diameters sd 0.1 d" } else { "" });
     let build = Instant::now();
-    let (mut sim, cached) = settled_bed(grains, model, shape)?;
+    if polydisperse && shape != GrainShape::Sphere {
+        eprintln!("error: --polydisperse is for spheres");
+        return Ok(2);
+    }
+    let (mut sim, cached) = settled_bed(grains, model, shape, polydisperse)?;
     println!(
         "settled bed: container Ø{:.1} mm, {} ({:.1} s)",
         bench_container_diameter(grains) * 1e3,

@@ -150,6 +150,9 @@ enum Command {
         /// Grain shape: sphere, dimer or trimer (--grains counts member spheres).
         #[arg(long, default_value = "sphere")]
         shape: String,
+        /// Spheres of Gaussian diameters (sd 0.1 d, ±2σ): the kernel's per-grain-size path.
+        #[arg(long)]
+        polydisperse: bool,
     },
 }
 
@@ -435,12 +438,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             rolling,
             export_lammps,
             shape,
+            polydisperse,
         } => bench::run(
             grains,
             steps,
             threads,
             &rolling,
             &shape,
+            polydisperse,
             export_lammps.as_deref(),
         ),
     }

@@ -91,14 +91,58 @@ pub fn rotational_energy(q: Quaternion, momentum: Vec3, inertia: [f64; 3]) -> f6
 }
 
 /// Torque-free rotation of the orientation over `dt` at fixed world-frame angular momentum.
-pub fn free_rotation(q: Quaternion, momentum: Vec3, inertia: [f64; 3], dt: f64) -> Quaternion {
+/// Returns the new orientation and the world-frame angular velocity at its end.
+///
+/// Each sub-flow turns the body about principal axis a by θ = τ L_a / I_a: the orientation is
+/// multiplied on the right by the axis quaternion, and the body-frame momentum turns by −θ about
+/// the same axis (a plane rotation of its other two components), so L_body is transformed once
+/// at the start and never re-derived from q.
+pub fn free_rotation_with_spin(
+    q: Quaternion,
+    momentum: Vec3,
+    inertia: [f64; 3],
+    dt: f64,
+) -> (Quaternion, Vec3) {
     let mut q = q;
-    for (axis, fraction) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
-        let l = q.rotate_inverse(momentum);
+    let mut l = q.rotate_inverse(momentum);
+    for (axis, fraction) in [(0usize, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
         let angle = fraction * dt * l[axis] / inertia[axis];
-        let mut e = [0.0; 3];
-        e[axis] = 1.0;
-        q = q.mul(Quaternion::from_axis_angle(e, angle));
+        let (s, c) = (0.5 * angle).sin_cos();
+        // q ← q ⊗ (c, s e_axis)
+        let (w, x, y, z) = (q.w, q.x, q.y, q.z);
+        q = match axis {
+            0 => Quaternion {
+                w: w * c - x * s,
+                x: x * c + w * s,
+                y: y * c + z * s,
+                z: z * c - y * s,
+            },
+            1 => Quaternion {
+                w: w * c - y * s,
+                x: x * c - z * s,
+                y: y * c + w * s,
+                z: z * c + x * s,
+            },
+            _ => Quaternion {
+                w: w * c - z * s,
+                x: x * c + y * s,
+                y: y * c - x * s,
+                z: z * c + w * s,
+            },
+        };
+        // L_body turns by −angle about the axis.
+        let (sin, cos) = (2.0 * s * c, c * c - s * s);
+        let (i, j) = ((axis + 1) % 3, (axis + 2) % 3);
+        let (li, lj) = (l[i], l[j]);
+        l[i] = cos * li + sin * lj;
+        l[j] = -sin * li + cos * lj;
     }
-    q.normalized()
+    let q = q.normalized();
+    let omega = q.rotate([l[0] / inertia[0], l[1] / inertia[1], l[2] / inertia[2]]);
+    (q, omega)
+}
+
+/// [`free_rotation_with_spin`] without the spin.
+pub fn free_rotation(q: Quaternion, momentum: Vec3, inertia: [f64; 3], dt: f64) -> Quaternion {
+    free_rotation_with_spin(q, momentum, inertia, dt).0
 }

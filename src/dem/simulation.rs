@@ -20,7 +20,7 @@ use super::neighbours::NeighbourList;
 use super::parallel::{DisjointSlice, REDUCTION_CHUNK};
 use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
 use super::particles::Particles;
-use super::rigid_body::{angular_velocity, free_rotation, Quaternion};
+use super::rigid_body::{angular_velocity, free_rotation_with_spin, Quaternion};
 use super::shapes::{mass_properties, GrainShape};
 use super::vec3::{self, Vec3};
 use rayon::prelude::*;
@@ -1213,8 +1213,8 @@ impl Simulation {
                         l[a] += 0.5 * dt * torque[b][a];
                         x[a] += dt * v[a];
                     }
-                    *q = free_rotation(*q, *l, inertia[b], dt);
-                    let omega = angular_velocity(*q, *l, inertia[b]);
+                    let (turned, omega) = free_rotation_with_spin(*q, *l, inertia[b], dt);
+                    *q = turned;
                     let start = first[b] as usize;
                     for m in start..start + count[b] as usize {
                         let arm = q.rotate(offset[m]);
