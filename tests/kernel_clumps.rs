@@ -186,3 +186,31 @@ fn a_clump_bed_is_bitwise_identical_for_any_thread_count_and_across_a_checkpoint
     assert_eq!(bits(&one), bits(&restored));
     assert_eq!(one.grain_count(), 150);
 }
+
+#[test]
+fn a_clump_spinning_in_place_triggers_neighbour_rebuilds_through_its_members() {
+    // Centre of mass at rest, spinning about an axis perpendicular to its own: only rotation
+    // moves the members, by r/2 · ω · t.
+    let mat = material(1.0e6, 0.8);
+    let dt = 1e-5;
+    let skin = 0.2 * R;
+    let mut sim = simulation(contact(mat, 0.5, 0.0), dt, [0.0; 3], skin);
+    let body = sim.add_clump([0.0; 3], Quaternion::IDENTITY, GrainShape::Dimer, R);
+    // A far-away sphere so the list is not empty.
+    sim.add_sphere([10.0 * R, 0.0, 0.0], [0.0; 3], R);
+    let omega = 20.0;
+    sim.set_clump_motion(body, [0.0; 3], [omega, 0.0, 0.0]);
+    sim.step().unwrap();
+    let builds = sim.neighbours.builds;
+    // Half the skin of member travel takes (skin/2) / (ω r/2) seconds.
+    let steps = ((0.5 * skin) / (omega * 0.5 * R) / dt).ceil() as usize + 2;
+    for _ in 0..steps {
+        sim.step().unwrap();
+    }
+    let c = sim.clumps.as_ref().unwrap();
+    assert_eq!(c.velocity[body], [0.0; 3]);
+    assert!(
+        sim.neighbours.builds > builds,
+        "rotation alone must trigger a rebuild"
+    );
+}

@@ -275,6 +275,12 @@ impl Simulation {
             self.wall_history[w].push([0.0; 3]);
         }
         self.intruder_history.push([0.0; 3]);
+        if let Some(c) = &mut self.clumps {
+            c.body_of.push(NO_BODY);
+            c.offset.push(vec3::ZERO);
+            c.arm.push(vec3::ZERO);
+            c.rolling_capacity.push(0.0);
+        }
         self.refresh_uniformity();
         index
     }
