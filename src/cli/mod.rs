@@ -813,7 +813,7 @@ fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow::Result<i3
                 label: format!(
                     "{}{} (K_φ {})",
                     if parameter.is_empty() {
-                        String::new()
+                        "baseline ".to_string()
                     } else {
                         format!("{parameter} = {} ", text(&row[3]))
                     },
