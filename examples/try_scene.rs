@@ -32,6 +32,7 @@ fn main() {
         stop_after_steps: None,
         on_checkpoint: None,
         stop_at_preparation_end: false,
+        field_sampler: None,
     };
     match run.run(&mut ctl) {
         Ok(RunStatus::Finished(r)) => {
