@@ -45,16 +45,31 @@ pub fn field_depths(scene: &SceneDescription) -> Vec<f64> {
         .collect()
 }
 
-/// The estimators of every frame: `paper` (eq 9) and `gauss` at w = d/2 (the defaults), and
-/// `gauss` at d/4 and d for the width sensitivity.
-pub fn field_estimators(scene: &SceneDescription) -> Vec<Estimator> {
+/// Every this-many frames also carry the width-sensitivity estimators (`gauss` at d/4 and d;
+/// the one at d costs six times the rest of a frame).
+pub const SENSITIVITY_EVERY_FRAMES: usize = 3;
+
+/// The estimators of frame `index` (0 at h̃ = 0.2): `paper` (eq 9) and `gauss` at w = d/2 on
+/// every frame, `gauss` at d/4 and d on every [`SENSITIVITY_EVERY_FRAMES`]-th.
+pub fn field_estimators(scene: &SceneDescription, index: usize) -> Vec<Estimator> {
     let d = scene.grain_diameter;
-    vec![
+    let mut estimators = vec![
         Estimator::Paper { grain_diameter: d },
         Estimator::Gauss { width: 0.5 * d },
-        Estimator::Gauss { width: 0.25 * d },
-        Estimator::Gauss { width: d },
-    ]
+    ];
+    if index % SENSITIVITY_EVERY_FRAMES == 0 {
+        estimators.push(Estimator::Gauss { width: 0.25 * d });
+        estimators.push(Estimator::Gauss { width: d });
+    }
+    estimators
+}
+
+/// The index of the frame recorded at intruder displacement `depth` (frames every 0.1 R from
+/// 0.2 R), from the depth itself so that it survives a restart.
+pub fn field_frame_index(scene: &SceneDescription, depth: f64) -> usize {
+    ((depth / scene.intruder_radius() - 0.2) / 0.1)
+        .round()
+        .max(0.0) as usize
 }
 
 /// The kernel's state as the coarse-graining sees it: grains, pair contacts (force on the first
@@ -130,7 +145,7 @@ pub fn record_field_frame(sim: &Simulation, scene: &SceneDescription, depth: f64
         azimuth_spacing: d,
     };
     let snapshot = contact_snapshot(sim);
-    let fields = field_estimators(scene)
+    let fields = field_estimators(scene, field_frame_index(scene, depth))
         .into_iter()
         .map(|e| coarse_grain(&snapshot, &grid, e, d))
         .collect();
@@ -198,14 +213,25 @@ pub fn analyse_field_frames(
         })
         .collect();
     let mut estimates = Vec::new();
-    let estimators: Vec<Estimator> = frames
-        .first()
-        .map(|f| f.fields.iter().map(|g| g.estimator).collect())
-        .unwrap_or_default();
-    for (slot, estimator) in estimators.iter().enumerate() {
+    // Estimators in order of first appearance; each series holds the frames that carry it.
+    let mut labels: Vec<String> = Vec::new();
+    for frame in frames {
+        for field in &frame.fields {
+            let label = field.estimator.label(d);
+            if !labels.contains(&label) {
+                labels.push(label);
+            }
+        }
+    }
+    for label in &labels {
         let series: Vec<(&FieldGrid, FrameGeometry)> = frames
             .iter()
-            .filter_map(|f| f.fields.get(slot).map(|g| (g, f.geometry)))
+            .filter_map(|f| {
+                f.fields
+                    .iter()
+                    .find(|g| g.estimator.label(d) == *label)
+                    .map(|g| (g, f.geometry))
+            })
             .collect();
         for threshold in PHI_THRESHOLDS {
             for window in PHI_WINDOWS {
@@ -215,7 +241,7 @@ pub fn analyse_field_frames(
                 };
                 if let Some(e) = friction_angle(&series, regime_c_start, window as usize, &rules) {
                     estimates.push(PhiRow {
-                        estimator: estimator.label(d),
+                        estimator: label.clone(),
                         threshold,
                         window,
                         phi_deg: e.phi_deg,
