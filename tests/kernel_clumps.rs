@@ -214,3 +214,40 @@ fn a_clump_spinning_in_place_triggers_neighbour_rebuilds_through_its_members() {
         "rotation alone must trigger a rebuild"
     );
 }
+
+#[test]
+fn rolling_resistance_of_a_clump_uses_the_lever_to_its_centre_of_mass() {
+    // A dimer lying on a frictionless floor (μ = 0, so only rolling resistance acts), spun about
+    // the vertical: each member's floor contact is R₀ = √((r/2)² + r²) from the centre of mass,
+    // so the spin decays at μ_r M g R₀ / I_⊥ (I_⊥ = 59/80 M r² about the vertical through the
+    // centre of mass). The member radius r as lever would give 1.118× less.
+    let mat = material(1.0e6, 0.5);
+    let rolling = 0.05;
+    let dt = 2e-6;
+    let mut sim = simulation(contact(mat, 0.0, rolling), dt, [0.0, 0.0, -9.81], 0.2 * R);
+    sim.add_wall(floor());
+    let q = Quaternion::from_axis_angle([0.0, 1.0, 0.0], std::f64::consts::FRAC_PI_2);
+    let body = sim.add_clump([0.0, 0.0, 0.999 * R], q, GrainShape::Dimer, R);
+    for _ in 0..100_000 {
+        sim.step().unwrap();
+    }
+    let omega0 = 20.0;
+    sim.set_clump_motion(body, [0.0; 3], [0.0, 0.0, omega0]);
+    let seconds = 0.01;
+    for _ in 0..(seconds / dt) as usize {
+        sim.step().unwrap();
+    }
+    let c = sim.clumps.as_ref().unwrap();
+    let omega = c.angular_velocity(body)[2];
+    let measured = (omega0 - omega) / seconds;
+    let lever = (0.25f64 + 1.0).sqrt() * R;
+    let expected = rolling * 9.81 * lever / (59.0 / 80.0 * R * R);
+    println!(
+        "spin decay {measured:.4} rad/s² (expected {expected:.4}, with lever r {:.4})",
+        expected / 1.25f64.sqrt()
+    );
+    assert!(
+        relative_error(measured, expected) < 0.02,
+        "{measured} vs {expected}"
+    );
+}
