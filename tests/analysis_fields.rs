@@ -316,6 +316,25 @@ fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
     }
     let svg = std::fs::read_to_string(fig.join("fig7.svg")).unwrap();
     assert!(svg.contains("MALT"), "the legend text is rendered");
+    // A user-chosen fit range is stored beside the automatic fit, with the same φ.
+    let out = kphi(&["--db", db, "analyse", "--fit-range", "0.3,1.2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = kphi(&[
+        "--db",
+        db,
+        "query",
+        "--format",
+        "csv",
+        "SELECT fit_h_min, fit_h_max, phi_deg IS NOT NULL FROM fits WHERE method = 'manual'",
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.lines().nth(1), Some("0.3,1.2,1"), "{text}");
+    let out = kphi(&["--db", db, "analyse", "--fit-range", "1.2,0.3"]);
+    assert_eq!(out.status.code(), Some(2));
     // A job without stored grids says how to get them.
     let out = kphi(&[
         "--db",

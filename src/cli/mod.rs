@@ -119,6 +119,10 @@ enum Command {
     Analyse {
         #[arg(long)]
         campaign: Option<String>,
+        /// Also fit K_φ over a fixed range of h̃, e.g. "0.5,1.5", stored as method `manual`
+        /// (the automatic fit is kept).
+        #[arg(long)]
+        fit_range: Option<String>,
     },
     /// The paper's Fig. 7 dataset: fig7_points.csv, theory_curve.csv, fig7.svg/.png (φ–K_φ points
     /// by study on the MALT curve) and Fig. 3-style FDR panels per study (fdr_<study>.svg/.png).
@@ -429,7 +433,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         }
         Command::Theory { what } => theory(what),
         Command::Fig7 { campaign, out } => fig7(&db_path, campaign.as_deref(), &out),
-        Command::Analyse { campaign } => analyse(&db_path, campaign.as_deref()),
+        Command::Analyse {
+            campaign,
+            fit_range,
+        } => analyse(&db_path, campaign.as_deref(), fit_range.as_deref()),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
         Command::Bench {
             grains,
@@ -558,7 +565,25 @@ fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> anyhow::Resu
     Ok(0)
 }
 
-fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
+fn analyse(db_path: &Path, campaign: Option<&str>, fit_range: Option<&str>) -> anyhow::Result<i32> {
+    let range = match fit_range {
+        None => None,
+        Some(text) => {
+            let parts: Vec<Option<f64>> = text
+                .split(',')
+                .map(|x| x.trim().parse::<f64>().ok())
+                .collect();
+            match parts.as_slice() {
+                [Some(a), Some(b)] if a.is_finite() && b.is_finite() && *a >= 0.0 && a < b => {
+                    Some((*a, *b))
+                }
+                _ => {
+                    eprintln!("error: --fit-range {text:?}: expected \"h_min,h_max\" in units of R with 0 ≤ h_min < h_max, e.g. \"0.5,1.5\"");
+                    return Ok(2);
+                }
+            }
+        }
+    };
     let mut db = open_db(db_path)?;
     let curves = db.finished_curves(campaign)?;
     println!(
@@ -602,6 +627,26 @@ fn analyse(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
             row.phi_spread_deg = phi.get(1).copied().flatten();
             row.k_theory = phi.get(2).copied().flatten();
             rows.push(row);
+        }
+        if let Some(r) = range {
+            let points = h.iter().filter(|x| **x >= r.0 && **x <= r.1).count();
+            match crate::analysis::fdr_fit::fit_steady_state(&h, &p, Some(r)) {
+                Some(fit) if points >= 5 => {
+                    let dh = if h.len() > 1 { h[1] - h[0] } else { 0.0 };
+                    let mut row = crate::pipeline::linear_fit_row(&fit, psi, dh);
+                    row.method = "manual".into();
+                    row.phi_deg = phi_deg;
+                    row.phi_spread_deg = phi.get(1).copied().flatten();
+                    row.k_theory = phi.get(2).copied().flatten();
+                    rows.push(row);
+                }
+                _ => eprintln!(
+                    "warning: job {}: fewer than 5 FDR samples in h̃ ∈ [{}, {}]; no manual fit",
+                    &key[..12],
+                    r.0,
+                    r.1
+                ),
+            }
         }
         rows.extend(crate::pipeline::unified_fits(
             &h,
