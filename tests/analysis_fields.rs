@@ -201,6 +201,23 @@ fn kphi(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// The first result row of `kphi query --format csv SQL`, as text fields.
+fn first_row(db: &str, sql: &str) -> Vec<String> {
+    let out = kphi(&["--db", db, "query", "--format", "csv", sql]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    text.lines()
+        .nth(1)
+        .unwrap_or_else(|| panic!("no rows for {sql}"))
+        .split(',')
+        .map(|v| v.to_string())
+        .collect()
+}
+
 /// A finished job has φ from its stress field in `fits` and `fig7_points`, a sensitivity table,
 /// exportable grids (CSV + VTK read back), and `kphi fig7` writes its files.
 #[test]
@@ -215,59 +232,26 @@ fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = kphi(&[
-        "--db",
+    let row: Vec<f64> = first_row(
         db,
-        "query",
-        "--format",
-        "csv",
         "SELECT phi_deg, phi_spread_deg, k_theory, k_residual FROM fig7_points",
-    ]);
-    let text = String::from_utf8(out.stdout).unwrap();
-    let row: Vec<f64> = text
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .map(|v| v.parse().unwrap())
-        .collect();
+    )
+    .iter()
+    .map(|v| v.parse().unwrap())
+    .collect();
     assert!(row[0] > 5.0 && row[0] < 50.0, "φ = {}", row[0]);
     let k_theory = kphi::analysis::malt::k_of_phi_deg(row[0]).unwrap();
     assert!((row[2] - k_theory).abs() < 1e-9 * k_theory);
-    let out = kphi(&[
-        "--db",
+    let counts: Vec<i64> = first_row(
         db,
-        "query",
-        "--format",
-        "csv",
         "SELECT COUNT(*), COUNT(DISTINCT estimator) FROM phi_estimates",
-    ]);
-    let text = String::from_utf8(out.stdout).unwrap();
-    let counts: Vec<i64> = text
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .map(|v| v.parse().unwrap())
-        .collect();
+    )
+    .iter()
+    .map(|v| v.parse().unwrap())
+    .collect();
     assert!(counts[0] >= 12 && counts[1] >= 2, "{counts:?}");
 
-    let job = {
-        let out = kphi(&[
-            "--db",
-            db,
-            "query",
-            "--format",
-            "csv",
-            "SELECT job_key FROM fig7_points",
-        ]);
-        String::from_utf8(out.stdout)
-            .unwrap()
-            .lines()
-            .nth(1)
-            .unwrap()
-            .to_string()
-    };
+    let job = first_row(db, "SELECT job_key FROM fig7_points").remove(0);
     let fields = dir.path().join("fields");
     let out = kphi(&[
         "--db",
@@ -323,18 +307,30 @@ fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let manual = first_row(
+        db,
+        "SELECT fit_h_min, fit_h_max, phi_deg IS NOT NULL FROM fits WHERE method = 'manual'",
+    );
+    assert_eq!(manual, ["0.3", "1.2", "1"], "{manual:?}");
+    let out = kphi(&["--db", db, "analyse", "--fit-range", "1.2,0.3"]);
+    assert_eq!(out.status.code(), Some(2));
+    // Unknown campaigns and shapes are refused with the value and what is allowed.
     let out = kphi(&[
         "--db",
         db,
-        "query",
-        "--format",
-        "csv",
-        "SELECT fit_h_min, fit_h_max, phi_deg IS NOT NULL FROM fits WHERE method = 'manual'",
+        "fig7",
+        "--campaign",
+        "nosuch",
+        "--out",
+        fig.to_str().unwrap(),
     ]);
-    let text = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(text.lines().nth(1), Some("0.3,1.2,1"), "{text}");
-    let out = kphi(&["--db", db, "analyse", "--fit-range", "1.2,0.3"]);
     assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nosuch"));
+    let out = kphi(&[
+        "bench", "--grains", "100", "--steps", "1", "--shape", "cube",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("allowed sphere, dimer, trimer"));
     // A job without stored grids says how to get them.
     let out = kphi(&[
         "--db",
