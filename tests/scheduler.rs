@@ -166,16 +166,16 @@ fn states(path: &std::path::Path) -> Vec<(String, String, i64)> {
     r.rows
         .iter()
         .map(|row| {
-            let s = |v: &rusqlite::types::Value| match v {
-                rusqlite::types::Value::Text(t) => t.clone(),
-                rusqlite::types::Value::Integer(i) => i.to_string(),
+            let s = |v: &kphi::db::Cell| match v {
+                kphi::db::Cell::Text(t) => t.clone(),
+                kphi::db::Cell::Integer(i) => i.to_string(),
                 other => format!("{other:?}"),
             };
             (
                 s(&row[0]),
                 s(&row[1]),
                 match row[2] {
-                    rusqlite::types::Value::Integer(i) => i,
+                    kphi::db::Cell::Integer(i) => i,
                     _ => -1,
                 },
             )
@@ -191,7 +191,7 @@ fn outcomes(path: &std::path::Path, mu: f64) -> Vec<String> {
     r.rows
         .iter()
         .map(|row| match &row[0] {
-            rusqlite::types::Value::Text(t) => t.clone(),
+            kphi::db::Cell::Text(t) => t.clone(),
             _ => String::new(),
         })
         .collect()
@@ -255,9 +255,9 @@ fn submitting_twice_adds_nothing_and_campaigns_share_jobs() {
     let n = db
         .query("SELECT COUNT(*) FROM jobs WHERE kind = 'penetration'")
         .unwrap();
-    assert_eq!(n.rows[0][0], rusqlite::types::Value::Integer(3));
+    assert_eq!(n.rows[0][0], kphi::db::Cell::Integer(3));
     let shared = db.query("SELECT COUNT(DISTINCT campaign) FROM campaign_jobs j JOIN jobs USING (job_key) WHERE friction_gg = 0.2 AND kind = 'penetration'").unwrap();
-    assert_eq!(shared.rows[0][0], rusqlite::types::Value::Integer(2));
+    assert_eq!(shared.rows[0][0], kphi::db::Cell::Integer(2));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -387,9 +387,9 @@ async fn cancellation_interrupts_without_counting_a_failure() {
             .query("SELECT COUNT(*) FROM beds")
             .unwrap()
             .rows[0][0],
-        rusqlite::types::Value::Integer(2)
+        kphi::db::Cell::Integer(2)
     );
-    assert_eq!(r.rows[0][0], rusqlite::types::Value::Integer(0));
+    assert_eq!(r.rows[0][0], kphi::db::Cell::Integer(0));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -427,8 +427,8 @@ async fn a_stale_lease_is_reaped_and_the_job_runs_again() {
         .unwrap()
         .query("SELECT attempts, counted_failures, state FROM jobs WHERE kind = 'bed'")
         .unwrap();
-    assert_eq!(r.rows[0][0], rusqlite::types::Value::Integer(2));
-    assert_eq!(r.rows[0][1], rusqlite::types::Value::Integer(1));
+    assert_eq!(r.rows[0][0], kphi::db::Cell::Integer(2));
+    assert_eq!(r.rows[0][1], kphi::db::Cell::Integer(1));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -477,7 +477,7 @@ async fn a_worker_that_lost_its_lease_discards_its_result() {
     let rows = db.query("SELECT attempt FROM results").unwrap();
     assert_eq!(
         rows.rows,
-        vec![vec![rusqlite::types::Value::Integer(2)]],
+        vec![vec![kphi::db::Cell::Integer(2)]],
         "exactly one result, from the live lease"
     );
 }

@@ -1,21 +1,15 @@
 //! Rendering query results as an aligned table, CSV or JSON.
 
 use super::Format;
+use crate::db::Cell;
 use crate::db::QueryResult;
-use rusqlite::types::Value;
 
-fn cell(v: &Value) -> String {
-    match v {
-        Value::Null => String::new(),
-        Value::Integer(i) => i.to_string(),
-        Value::Real(x) => format!("{x}"),
-        Value::Text(s) => s.clone(),
-        Value::Blob(b) => format!("<{} bytes>", b.len()),
-    }
+fn cell(v: &Cell) -> String {
+    v.to_text()
 }
 
 fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
+    if s.contains([',', '"', '\n', '\r']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
         s.to_string()
@@ -53,11 +47,11 @@ pub(super) fn render(result: &QueryResult, format: Format) -> String {
                     let mut object = serde_json::Map::new();
                     for (c, v) in result.columns.iter().zip(row) {
                         let j = match v {
-                            Value::Null => serde_json::Value::Null,
-                            Value::Integer(i) => serde_json::json!(i),
-                            Value::Real(x) => serde_json::json!(x),
-                            Value::Text(s) => serde_json::json!(s),
-                            Value::Blob(b) => serde_json::json!(format!("<{} bytes>", b.len())),
+                            Cell::Null => serde_json::Value::Null,
+                            Cell::Integer(i) => serde_json::json!(i),
+                            Cell::Real(x) => serde_json::json!(x),
+                            Cell::Text(s) => serde_json::json!(s),
+                            Cell::Blob(b) => serde_json::json!(format!("<{} bytes>", b.len())),
                         };
                         object.insert(c.clone(), j);
                     }

@@ -14,7 +14,7 @@
 //!
 //! This module holds no SQL and prints nothing: it calls `db` methods and emits [`Event`]s.
 
-use crate::db::{BedRecord, Claim, Db, DbError, ResultRecord};
+use crate::db::{BedRecord, Claim, Db, DbError, JobKind, JobState, Outcome, ResultRecord};
 use std::future::Future;
 use std::path::PathBuf;
 use std::pin::Pin;
@@ -59,8 +59,7 @@ impl Clock for ManualClock {
 #[derive(Clone, Debug)]
 pub struct JobTicket {
     pub job_key: String,
-    /// `penetration` or `bed`.
-    pub kind: String,
+    pub kind: JobKind,
     pub attempt: i64,
     pub params_json: String,
     /// Where this job's checkpoints go.
@@ -88,7 +87,7 @@ pub struct JobProgress {
 pub enum Event {
     JobStarted {
         job_key: String,
-        kind: String,
+        kind: JobKind,
         attempt: i64,
         estimated_cost: f64,
         threads: usize,
@@ -99,7 +98,7 @@ pub enum Event {
     },
     JobFinished {
         job_key: String,
-        outcome: String,
+        outcome: Outcome,
         detail: String,
         wall_seconds: f64,
     },
@@ -354,7 +353,7 @@ impl Worker {
                 let now = clock.now(db)?;
                 let reaped = db.reap_stale(now, grace, max_failures)?;
                 let claim = db.claim(&name, now, campaign.as_deref(), free_memory)?;
-                let queued = db.count_in_state("queued", campaign.as_deref())?;
+                let queued = db.count_in_state(JobState::Queued, campaign.as_deref())?;
                 Ok((reaped, claim, queued))
             })
             .await?;
@@ -388,15 +387,9 @@ impl Worker {
     }
 
     async fn run_claim(&self, claim: Claim, queued: i64) -> Result<(), DbError> {
-        self.local_running.fetch_add(1, Ordering::SeqCst);
-        *self.memory_in_use.lock().unwrap() += claim.estimated_memory;
         let cancel = Arc::new(AtomicBool::new(false));
         let threads = Arc::new(AtomicUsize::new(1));
-        self.budget
-            .running
-            .lock()
-            .unwrap()
-            .push((claim.job_key.clone(), threads.clone()));
+        let slot = Slot::take(self, &claim, threads.clone());
         self.budget.rebalance(queued);
         // One file per attempt: a worker that lost its lease never overwrites the live one's.
         let checkpoint_path = self
@@ -436,18 +429,11 @@ impl Worker {
                 "bed of {} missing: it will be prepared again",
                 claim.job_key
             )));
-            self.budget
-                .running
-                .lock()
-                .unwrap()
-                .retain(|(k, _)| k != &claim.job_key);
-            *self.memory_in_use.lock().unwrap() -= claim.estimated_memory;
-            self.local_running.fetch_sub(1, Ordering::SeqCst);
             return Ok(());
         }
         let ticket = JobTicket {
-            job_key: claim.job_key.clone(),
-            kind: claim.kind.clone(),
+            job_key: claim.job_key.to_string(),
+            kind: claim.kind,
             attempt: claim.attempt,
             params_json: claim.params_json.clone(),
             checkpoint_path,
@@ -456,8 +442,8 @@ impl Worker {
             bed_output: self.options.bed_dir.join(format!("{}.bed", claim.job_key)),
         };
         let _ = self.events.send(Event::JobStarted {
-            job_key: claim.job_key.clone(),
-            kind: claim.kind.clone(),
+            job_key: claim.job_key.to_string(),
+            kind: claim.kind,
             attempt: claim.attempt,
             estimated_cost: claim.estimated_cost,
             threads: threads.load(Ordering::Relaxed),
@@ -519,13 +505,18 @@ impl Worker {
         let claim_for_db = claim.clone();
         let (label, detail, committed) = with_db(
             &self.db,
-            move |db| -> Result<(String, String, bool), DbError> {
+            move |db| -> Result<(Outcome, String, bool), DbError> {
                 let now = clock.now(db)?;
                 Ok(match outcome {
                     ExecOutcome::Done(record) => {
+                        // Read before completing: completion forgets the checkpoint row.
+                        let stale = db.checkpoint_of(&claim_for_db.job_key)?;
                         let ok = db.complete(&claim_for_db, &record, now)?;
+                        if let (true, Some((path, _))) = (ok, stale) {
+                            let _ = std::fs::remove_file(path);
+                        }
                         (
-                            "done".into(),
+                            Outcome::Done,
                             if ok {
                                 String::new()
                             } else {
@@ -537,7 +528,7 @@ impl Worker {
                     ExecOutcome::BedDone(bed) => {
                         let ok = db.complete_bed(&claim_for_db, &bed, now)?;
                         (
-                            "done".into(),
+                            Outcome::Done,
                             if ok {
                                 "bed prepared".into()
                             } else {
@@ -558,11 +549,11 @@ impl Worker {
                             wall,
                             now,
                         )?;
-                        ("failed".into(), error, ok)
+                        (Outcome::Failed, error, ok)
                     }
                     ExecOutcome::Interrupted => {
                         let ok = db.interrupt(&claim_for_db, wall, now)?;
-                        ("interrupted".into(), String::new(), ok)
+                        (Outcome::Interrupted, String::new(), ok)
                     }
                 })
             },
@@ -570,33 +561,67 @@ impl Worker {
         .await?;
         {
             let mut s = self.summary.lock().unwrap();
-            match (label.as_str(), committed) {
+            match (label, committed) {
                 (_, false) => s.lost += 1,
-                ("done", true) => s.done += 1,
-                ("failed", true) => s.failed += 1,
+                (Outcome::Done, true) => s.done += 1,
+                (Outcome::Failed, true) => s.failed += 1,
                 _ => s.interrupted += 1,
             }
         }
         let _ = self.events.send(Event::JobFinished {
-            job_key: claim.job_key.clone(),
-            outcome: if committed { label } else { "lost".into() },
+            job_key: claim.job_key.to_string(),
+            outcome: if committed { label } else { Outcome::Lost },
             detail,
             wall_seconds: wall,
         });
-        self.budget
-            .running
-            .lock()
-            .unwrap()
-            .retain(|(k, _)| k != &claim.job_key);
-        *self.memory_in_use.lock().unwrap() -= claim.estimated_memory;
-        self.local_running.fetch_sub(1, Ordering::SeqCst);
+        drop(slot);
         let campaign = self.options.campaign.clone();
         let queued = with_db(&self.db, move |db| {
-            db.count_in_state("queued", campaign.as_deref())
+            db.count_in_state(JobState::Queued, campaign.as_deref())
         })
         .await?;
         self.budget.rebalance(queued);
         Ok(())
+    }
+}
+
+/// A claimed job's share of the worker's resources (its place among the running jobs that
+/// share the cores, its memory, the local running count), given back on every exit path.
+struct Slot<'a> {
+    worker: &'a Worker,
+    job_key: String,
+    memory: i64,
+}
+
+impl<'a> Slot<'a> {
+    fn take(worker: &'a Worker, claim: &Claim, threads: Arc<AtomicUsize>) -> Slot<'a> {
+        worker.local_running.fetch_add(1, Ordering::SeqCst);
+        *worker.memory_in_use.lock().unwrap() += claim.estimated_memory;
+        let job_key = claim.job_key.to_string();
+        worker
+            .budget
+            .running
+            .lock()
+            .unwrap()
+            .push((job_key.clone(), threads));
+        Slot {
+            worker,
+            job_key,
+            memory: claim.estimated_memory,
+        }
+    }
+}
+
+impl Drop for Slot<'_> {
+    fn drop(&mut self) {
+        let w = self.worker;
+        w.budget
+            .running
+            .lock()
+            .unwrap()
+            .retain(|(k, _)| k != &self.job_key);
+        *w.memory_in_use.lock().unwrap() -= self.memory;
+        w.local_running.fetch_sub(1, Ordering::SeqCst);
     }
 }
 

@@ -2,6 +2,8 @@
 //! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
+pub mod refit;
+
 use crate::analysis::coarse_grain::{
     coarse_grain, Contact, Estimator, FieldGrid, Grain, RingGrid, Snapshot,
 };

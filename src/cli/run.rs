@@ -1,0 +1,103 @@
+//! `kphi run` and `kphi resume`: the scheduler with progress bars.
+
+use super::*;
+
+pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
+    let db = open_db(db_path)?;
+    if let Some(c) = &args.campaign {
+        if !db.campaign_exists(c)? {
+            eprintln!("error: no campaign named {c} in {}", db_path.display());
+            return Ok(2);
+        }
+    }
+    let total = db.status(args.campaign.as_deref())?;
+    let mut options = SchedulerOptions::new(checkpoint_dir(db_path));
+    if let Some(w) = args.workers {
+        if w == 0 {
+            eprintln!("error: --workers must be at least 1");
+            return Ok(2);
+        }
+        options.workers = w;
+    }
+    if let Some(m) = &args.max_memory {
+        match parse_bytes(m) {
+            Ok(b) => options.max_memory = b,
+            Err(UsageError(msg)) => {
+                eprintln!("error: {msg}");
+                return Ok(2);
+            }
+        }
+    }
+    if !(args.grace > 0.0) {
+        eprintln!("error: --grace must be positive");
+        return Ok(2);
+    }
+    options.grace_seconds = args.grace;
+    // Several heartbeats per grace period, so a live job is never mistaken for a stale one.
+    options.heartbeat_interval = std::time::Duration::from_secs_f64((args.grace / 4.0).min(5.0));
+    options.campaign = args.campaign.clone();
+    std::fs::create_dir_all(&options.checkpoint_dir)?;
+    std::fs::create_dir_all(&options.bed_dir)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .worker_threads(2)
+        .build()?;
+    let db = Arc::new(Mutex::new(db));
+    let (sender, receiver) = tokio::sync::mpsc::unbounded_channel();
+    let scheduler = Scheduler::new(
+        db.clone(),
+        Arc::new(DemExecutor {
+            store_field_grids: args.field_grids,
+            ..DemExecutor::default()
+        }),
+        Arc::new(DatabaseClock),
+        options,
+        sender,
+    );
+    let shutdown = scheduler.shutdown_flag();
+    let todo: i64 = total.iter().map(|s| s.queued + s.running).sum();
+    let done_before: i64 = total.iter().map(|s| s.done).sum();
+    let remaining_cost: f64 = total.iter().map(|s| s.remaining_cost).sum();
+    let summary = runtime.block_on(async move {
+        let display = tokio::spawn(progress::display(
+            receiver,
+            todo,
+            done_before,
+            remaining_cost,
+        ));
+        let flag = shutdown.clone();
+        tokio::spawn(async move {
+            let ctrl_c = tokio::signal::ctrl_c();
+            #[cfg(unix)]
+            {
+                let mut term =
+                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                        .expect("SIGTERM handler");
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            #[cfg(not(unix))]
+            let _ = ctrl_c.await;
+            eprintln!("\ninterrupt: checkpointing running jobs and returning them to the queue…");
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        });
+        let result = scheduler.run().await;
+        drop(scheduler);
+        let _ = display.await;
+        result
+    })?;
+    runtime.shutdown_timeout(std::time::Duration::from_secs(2));
+    println!(
+        "finished: {} done, {} failed, {} interrupted, {} lost, {} stale reaped",
+        summary.done, summary.failed, summary.interrupted, summary.lost, summary.reaped
+    );
+    if summary.unclaimable > 0 {
+        eprintln!("warning: {} queued job(s) could not be started (memory budget, or held by another process)", summary.unclaimable);
+    }
+    if summary.interrupted > 0 {
+        return Ok(130);
+    }
+    Ok(if summary.failed > 0 { 1 } else { 0 })
+}

@@ -1,0 +1,391 @@
+//! Read-only questions: status, failed jobs, explain, curves, field grids, user queries.
+
+use super::rows::*;
+use super::states::{Cell, JobState};
+use super::{wrap, Db, DbError, Result};
+use rusqlite::{params, OptionalExtension};
+
+impl Db {
+    /// The stored bed file of a bed key.
+    pub fn bed_path(&self, bed_key: &str) -> Result<Option<String>> {
+        self.conn
+            .query_row("SELECT path FROM beds WHERE bed_key = ?1", [bed_key], |r| {
+                r.get(0)
+            })
+            .optional()
+            .map_err(self.err())
+    }
+
+    /// The latest checkpoint of a job: (path, model version).
+    pub fn checkpoint_of(&self, job_key: &str) -> Result<Option<(String, String)>> {
+        self.conn
+            .query_row(
+                "SELECT path, model_version FROM checkpoints WHERE job_key = ?1",
+                [job_key],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .optional()
+            .map_err(self.err())
+    }
+
+    /// Counts of jobs by state, per campaign (or for one campaign): the campaign's links in key
+    /// order, joined to the covering index `jobs_status_cover` (never the large job rows).
+    pub fn status(&self, campaign: Option<&str>) -> Result<Vec<CampaignStatus>> {
+        let names: Vec<String> = {
+            let mut stmt = self
+                .conn
+                .prepare("SELECT name FROM campaigns WHERE ?1 IS NULL OR name = ?1 ORDER BY name")
+                .map_err(self.err())?;
+            let rows = stmt
+                .query_map([campaign], |r| r.get(0))
+                .map_err(self.err())?;
+            rows.collect::<std::result::Result<_, _>>()
+                .map_err(self.err())?
+        };
+        let mut counts = self
+            .conn
+            .prepare(
+                "SELECT SUM(state = 'queued'), SUM(state = 'running'), SUM(state = 'done'), SUM(state = 'failed'), SUM(state = 'cancelled'),
+                        SUM(CASE WHEN state IN ('queued', 'running') THEN estimated_cost ELSE 0 END),
+                        (SELECT COUNT(*) FROM campaign_jobs b WHERE b.campaign = ?1 AND b.study = '(beds)')
+                 FROM (SELECT DISTINCT job_key FROM campaign_jobs WHERE campaign = ?1) c
+                 JOIN jobs j INDEXED BY jobs_status_cover ON j.job_key = c.job_key",
+            )
+            .map_err(self.err())?;
+        let mut spent = self
+            .conn
+            .prepare(
+                "SELECT COALESCE(SUM(a.wall_seconds), 0), SUM(a.particle_steps), SUM(CASE WHEN a.particle_steps IS NOT NULL THEN a.wall_seconds END)
+                 FROM attempts a WHERE EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.campaign = ?1 AND c.job_key = a.job_key)",
+            )
+            .map_err(self.err())?;
+        let mut out = Vec::new();
+        for name in names {
+            let mut s = counts
+                .query_row([&name], |r| {
+                    Ok(CampaignStatus {
+                        campaign: name.clone(),
+                        queued: r.get::<_, Option<i64>>(0)?.unwrap_or(0),
+                        running: r.get::<_, Option<i64>>(1)?.unwrap_or(0),
+                        done: r.get::<_, Option<i64>>(2)?.unwrap_or(0),
+                        failed: r.get::<_, Option<i64>>(3)?.unwrap_or(0),
+                        cancelled: r.get::<_, Option<i64>>(4)?.unwrap_or(0),
+                        remaining_cost: r.get::<_, Option<f64>>(5)?.unwrap_or(0.0),
+                        beds: r.get::<_, Option<i64>>(6)?.unwrap_or(0),
+                        ..Default::default()
+                    })
+                })
+                .map_err(wrap(&self.path))?;
+            let (seconds, psteps, timed): (f64, Option<f64>, Option<f64>) = spent
+                .query_row([&name], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+                .map_err(wrap(&self.path))?;
+            s.spent_seconds = seconds;
+            s.throughput = match (psteps, timed) {
+                (Some(p), Some(t)) if t > 0.0 => Some(p / t),
+                _ => None,
+            };
+            out.push(s);
+        }
+        Ok(out)
+    }
+
+    pub fn failed_jobs(&self, campaign: Option<&str>) -> Result<Vec<FailedJob>> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT DISTINCT j.job_key, c.campaign, COALESCE(j.last_error, ''), j.attempts FROM jobs j INDEXED BY jobs_by_state
+                 JOIN campaign_jobs c ON c.job_key = j.job_key
+                 WHERE j.state = 'failed' AND (?1 IS NULL OR c.campaign = ?1) ORDER BY c.campaign, j.job_key",
+            )
+            .map_err(self.err())?;
+        let rows = stmt
+            .query_map([campaign], |r| {
+                Ok(FailedJob {
+                    job_key: r.get(0)?,
+                    campaign: r.get(1)?,
+                    error: r.get(2)?,
+                    attempts: r.get(3)?,
+                })
+            })
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
+    }
+
+    pub fn count_in_state(&self, state: JobState, campaign: Option<&str>) -> Result<i64> {
+        self.conn
+            .query_row(
+                "SELECT COUNT(*) FROM jobs j WHERE state = ?1
+                 AND (?2 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.job_key = j.job_key AND c.campaign = ?2))",
+                params![state, campaign],
+                |r| r.get(0),
+            )
+            .map_err(self.err())
+    }
+
+    pub fn campaign_exists(&self, name: &str) -> Result<bool> {
+        Ok(self
+            .conn
+            .query_row(
+                "SELECT COUNT(*) FROM campaigns WHERE name = ?1",
+                [name],
+                |r| r.get::<_, i64>(0),
+            )
+            .map_err(self.err())?
+            > 0)
+    }
+
+    /// Runs one user statement (the connection should be read-only for `kphi query`).
+    pub fn query(&self, sql: &str) -> Result<QueryResult> {
+        let mut stmt = self
+            .conn
+            .prepare(sql)
+            .map_err(|e| DbError::Query(format!("{e}")))?;
+        let columns: Vec<String> = stmt.column_names().iter().map(|s| s.to_string()).collect();
+        let n = columns.len();
+        let mut rows = Vec::new();
+        let mut cursor = stmt.query([]).map_err(|e| DbError::Query(format!("{e}")))?;
+        while let Some(row) = cursor.next().map_err(|e| DbError::Query(format!("{e}")))? {
+            let mut values = Vec::with_capacity(n);
+            for i in 0..n {
+                values.push(
+                    row.get::<_, Cell>(i)
+                        .map_err(|e| DbError::Query(format!("{e}")))?,
+                );
+            }
+            rows.push(values);
+        }
+        Ok(QueryResult { columns, rows })
+    }
+
+    /// Jobs whose key starts with `prefix`: (key, params_json, model_version, state, links).
+    pub fn explain(
+        &self,
+        prefix: &str,
+    ) -> Result<Vec<(String, String, String, String, Vec<String>)>> {
+        let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
+        let mut stmt = self
+            .conn
+            .prepare("SELECT job_key, params_json, model_version, state FROM jobs WHERE job_key LIKE ?1 ORDER BY job_key LIMIT 5")
+            .map_err(self.err())?;
+        let jobs: Vec<(String, String, String, String)> = stmt
+            .query_map([pattern], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+            })
+            .map_err(self.err())?
+            .collect::<std::result::Result<_, _>>()
+            .map_err(self.err())?;
+        let mut links_stmt = self
+            .conn
+            .prepare("SELECT campaign, study, parameter, COALESCE(value, ''), replica FROM campaign_jobs WHERE job_key = ?1 ORDER BY campaign, study")
+            .map_err(self.err())?;
+        let mut out = Vec::new();
+        for (key, json, model, state) in jobs {
+            let links: Vec<String> = links_stmt
+                .query_map([&key], |r| {
+                    let (c, s, p, v, rep): (String, String, String, String, i64) =
+                        (r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?);
+                    Ok(if p.is_empty() {
+                        format!("{c} / {s} / baseline / replica {rep}")
+                    } else {
+                        format!("{c} / {s} / {p} = {v} / replica {rep}")
+                    })
+                })
+                .map_err(wrap(&self.path))?
+                .collect::<std::result::Result<_, _>>()
+                .map_err(wrap(&self.path))?;
+            out.push((key, json, model, state, links));
+        }
+        Ok(out)
+    }
+
+    /// A penetration job by key prefix: (key, params_json, path of its prepared bed).
+    pub fn job_with_bed(&self, prefix: &str) -> Result<Vec<(String, String, Option<String>)>> {
+        let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.params_json, b.path FROM jobs j LEFT JOIN beds b ON b.bed_key = j.bed_key
+                 WHERE j.kind = 'penetration' AND j.job_key LIKE ?1 ORDER BY j.job_key LIMIT 5",
+            )
+            .map_err(self.err())?;
+        let rows = stmt
+            .query_map([pattern], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
+    }
+
+    /// Finished penetration jobs (of a campaign) with their FDR (h̃, p̃) and stored ψ.
+    pub fn finished_curves(
+        &self,
+        campaign: Option<&str>,
+    ) -> Result<Vec<(String, Vec<f64>, Vec<f64>)>> {
+        let mut jobs = self
+            .conn
+            .prepare(
+                "SELECT job_key FROM jobs j WHERE kind = 'penetration' AND state = 'done'
+                 AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.campaign = ?1 AND c.job_key = j.job_key)) ORDER BY job_key",
+            )
+            .map_err(self.err())?;
+        let keys: Vec<String> = jobs
+            .query_map([campaign], |r| r.get(0))
+            .map_err(self.err())?
+            .collect::<std::result::Result<_, _>>()
+            .map_err(self.err())?;
+        let mut samples = self
+            .conn
+            .prepare("SELECT h, p FROM fdr_samples WHERE job_key = ?1 ORDER BY sample")
+            .map_err(self.err())?;
+        let mut out = Vec::new();
+        for key in keys {
+            let rows: Vec<(f64, f64)> = samples
+                .query_map([&key], |r| Ok((r.get(0)?, r.get(1)?)))
+                .map_err(wrap(&self.path))?
+                .collect::<std::result::Result<_, _>>()
+                .map_err(wrap(&self.path))?;
+            let (h, p) = rows.into_iter().unzip();
+            out.push((key, h, p));
+        }
+        Ok(out)
+    }
+
+    /// Replaces stored fits of one method (used when re-analysing without re-running).
+    /// The stored field grids of a job: (frame, depth, encoded grid), in frame order.
+    pub fn field_grids(&self, job_key: &str) -> Result<Vec<(i64, f64, Vec<u8>)>> {
+        let w = self.err();
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT frame, depth_m, grid FROM field_frames WHERE job_key = ?1 AND grid IS NOT NULL ORDER BY frame",
+            )
+            .map_err(&w)?;
+        let rows = stmt
+            .query_map([job_key], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(&w)?;
+        rows.collect::<rusqlite::Result<Vec<_>>>().map_err(&w)
+    }
+}
+
+/// The tables `kphi export` writes, each a plain query answer.
+pub struct ExportTables {
+    pub fdr_samples: QueryResult,
+    pub fits: QueryResult,
+    pub campaign_jobs: QueryResult,
+    pub results: QueryResult,
+}
+
+/// The paper's single-frame φ recorded when a job finished (estimator `paper`, threshold 0.995,
+/// one frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StoredPhi {
+    pub phi_deg: Option<f64>,
+    pub spread_deg: Option<f64>,
+    pub k_theory: Option<f64>,
+}
+
+impl Db {
+    /// Runs a fixed statement with bound parameters and returns its typed cells.
+    fn select(&self, sql: &str, params: &[&dyn rusqlite::ToSql]) -> Result<QueryResult> {
+        let w = self.err();
+        let mut stmt = self.conn.prepare(sql).map_err(&w)?;
+        let columns: Vec<String> = stmt.column_names().iter().map(|s| s.to_string()).collect();
+        let n = columns.len();
+        let rows = stmt
+            .query_map(params, |row| {
+                (0..n).map(|i| row.get::<_, Cell>(i)).collect()
+            })
+            .map_err(&w)?
+            .collect::<rusqlite::Result<Vec<Vec<Cell>>>>()
+            .map_err(&w)?;
+        Ok(QueryResult { columns, rows })
+    }
+
+    /// ψ used for the automatic fit of a job, if stored.
+    pub fn psi_used(&self, job_key: &str) -> Result<Option<f64>> {
+        Ok(self
+            .conn
+            .query_row(
+                "SELECT psi_used FROM fits WHERE job_key = ?1 AND method = 'auto'",
+                [job_key],
+                |r| r.get::<_, Option<f64>>(0),
+            )
+            .optional()
+            .map_err(self.err())?
+            .flatten())
+    }
+
+    /// The single-frame `paper` φ of a job (see [`StoredPhi`]).
+    pub fn stored_paper_phi(&self, job_key: &str) -> Result<StoredPhi> {
+        Ok(self
+            .conn
+            .query_row(
+                "SELECT phi_deg, spread_deg, k_theory FROM phi_estimates
+                 WHERE job_key = ?1 AND estimator = 'paper' AND threshold = 0.995 AND window = 1",
+                [job_key],
+                |r| {
+                    Ok(StoredPhi {
+                        phi_deg: r.get(0)?,
+                        spread_deg: r.get(1)?,
+                        k_theory: r.get(2)?,
+                    })
+                },
+            )
+            .optional()
+            .map_err(self.err())?
+            .unwrap_or_default())
+    }
+
+    /// The rows of the `fig7_points` view, of one campaign or all.
+    pub fn fig7_points(&self, campaign: Option<&str>) -> Result<QueryResult> {
+        self.select(
+            "SELECT campaign, study, parameter, value, replica, job_key, phi_deg, phi_spread_deg, k_phi, k_phi_stderr, k_theory, k_residual, psi_used
+             FROM fig7_points WHERE ?1 IS NULL OR campaign = ?1 ORDER BY campaign, study, value, replica",
+            &[&campaign],
+        )
+    }
+
+    /// A job's force–depth curve as (h̃, p̃), in sample order.
+    pub fn fdr_curve(&self, job_key: &str) -> Result<(Vec<f64>, Vec<f64>)> {
+        let w = self.err();
+        let mut stmt = self
+            .conn
+            .prepare("SELECT h, p FROM fdr_samples WHERE job_key = ?1 ORDER BY sample")
+            .map_err(&w)?;
+        let rows = stmt
+            .query_map([job_key], |r| {
+                Ok((r.get::<_, f64>(0)?, r.get::<_, f64>(1)?))
+            })
+            .map_err(&w)?
+            .collect::<rusqlite::Result<Vec<_>>>()
+            .map_err(&w)?;
+        Ok(rows.into_iter().unzip())
+    }
+
+    /// The tables of `kphi export`, of one campaign or all.
+    pub fn export_tables(&self, campaign: Option<&str>) -> Result<ExportTables> {
+        const IN_CAMPAIGN: &str =
+            "(?1 IS NULL OR job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))";
+        Ok(ExportTables {
+            fdr_samples: self.select(
+                &format!("SELECT job_key, sample, depth_m, force_n, h, p, force_bottom_n, force_side_n, force_rim_n, force_lateral_n
+                          FROM fdr_samples WHERE {IN_CAMPAIGN} ORDER BY job_key, sample"),
+                &[&campaign],
+            )?,
+            fits: self.select(
+                &format!("SELECT * FROM fits WHERE {IN_CAMPAIGN} ORDER BY job_key, method"),
+                &[&campaign],
+            )?,
+            campaign_jobs: self.select(
+                "SELECT campaign, job_key, study, parameter, value, replica FROM campaign_jobs
+                 WHERE ?1 IS NULL OR campaign = ?1 ORDER BY campaign, study, job_key",
+                &[&campaign],
+            )?,
+            results: self.select(
+                "SELECT j.params_json, r.* FROM results r JOIN jobs j USING (job_key)
+                 WHERE ?1 IS NULL OR r.job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1) ORDER BY r.job_key",
+                &[&campaign],
+            )?,
+        })
+    }
+}

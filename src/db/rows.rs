@@ -1,0 +1,194 @@
+//! Row types: what goes into and comes out of the database, as plain Rust values.
+
+use super::states::{Cell, JobKey, JobKind};
+
+/// A claimed job: the fencing token is `attempt`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Claim {
+    pub job_key: JobKey,
+    pub kind: JobKind,
+    /// The bed a penetration job starts from.
+    pub bed_key: Option<String>,
+    pub attempt: i64,
+    pub params_json: String,
+    pub estimated_cost: f64,
+    pub estimated_memory: i64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SubmitSummary {
+    pub new_jobs: usize,
+    pub new_beds: usize,
+    pub existing_jobs: usize,
+    pub new_links: usize,
+    pub campaign_created: bool,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FdrRow {
+    pub depth_m: f64,
+    pub force_n: f64,
+    pub h: f64,
+    pub p: f64,
+    pub force_bottom_n: f64,
+    pub force_side_n: f64,
+    pub force_rim_n: f64,
+    pub force_lateral_n: f64,
+    pub steps: i64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FitRow {
+    pub method: String,
+    pub k_phi: Option<f64>,
+    pub k_phi_stderr: Option<f64>,
+    pub k_phi_stderr_naive: Option<f64>,
+    pub p0: Option<f64>,
+    pub r2: Option<f64>,
+    pub h_a: Option<f64>,
+    pub h_b: Option<f64>,
+    pub fit_h_min: Option<f64>,
+    pub fit_h_max: Option<f64>,
+    pub n_points: Option<i64>,
+    pub correlation_length: Option<f64>,
+    pub phi_deg: Option<f64>,
+    pub phi_spread_deg: Option<f64>,
+    pub k_theory: Option<f64>,
+    pub psi_used: Option<f64>,
+    pub k_a: Option<f64>,
+    pub delta: Option<f64>,
+    pub h_ss: Option<f64>,
+    pub rms_residual: Option<f64>,
+}
+
+/// Estimates of one penetration job and its bed.
+/// One recorded field frame: where it was taken, the per-estimator κ summary, and (optionally)
+/// the encoded grids.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FieldFrameRow {
+    pub frame: i64,
+    pub depth_m: f64,
+    pub h: f64,
+    pub surface_m: f64,
+    pub intruder_bottom_m: f64,
+    pub grid: Option<Vec<u8>>,
+    pub summaries: Vec<FieldSummaryRow>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FieldSummaryRow {
+    pub estimator: String,
+    pub kappa_max: Option<f64>,
+    pub sin_phi: Option<f64>,
+    pub phi_deg: Option<f64>,
+    pub cells_yielding: Option<i64>,
+    pub cells_admissible: Option<i64>,
+    pub max_speed: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PhiRow {
+    pub estimator: String,
+    pub threshold: f64,
+    pub window: i64,
+    pub phi_deg: f64,
+    pub spread_deg: f64,
+    pub frames: i64,
+    pub k_theory: Option<f64>,
+    pub regime_c_start_h: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct JobEstimate {
+    /// grains × penetration steps
+    pub cost: f64,
+    /// grains × preparation steps
+    pub bed_cost: f64,
+    /// bytes
+    pub memory: i64,
+}
+
+/// A prepared bed, stored when a bed job finishes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BedRecord {
+    pub path: String,
+    pub grains: i64,
+    pub surface_height_m: f64,
+    pub intruder_start_m: f64,
+    pub immersion_d: f64,
+    pub psi_global: f64,
+    pub psi_core: f64,
+    pub settle_converged: bool,
+    pub kinetic_ratio: f64,
+    pub adjustments: i64,
+    pub steps: i64,
+    pub particle_steps: i64,
+    pub wall_seconds: f64,
+    pub warnings: Vec<String>,
+    pub packing_target: Option<f64>,
+    /// (μ_prep, ψ_core) of each preparation try.
+    pub packing_tries: Vec<(f64, f64)>,
+}
+
+/// Everything stored when a job finishes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ResultRecord {
+    pub grains: i64,
+    pub surface_height_m: f64,
+    pub surface_footprint_m: Option<f64>,
+    pub intruder_start_m: f64,
+    pub immersion_d: f64,
+    pub psi_global: f64,
+    pub psi_core: f64,
+    pub settle_converged: bool,
+    pub kinetic_ratio: f64,
+    pub adjustments: i64,
+    pub steps: i64,
+    pub particle_steps: i64,
+    pub wall_seconds: f64,
+    pub pour_seconds: f64,
+    pub settle_seconds: f64,
+    pub penetrate_seconds: f64,
+    pub max_overlap_fraction: f64,
+    pub max_stiffness_number: f64,
+    pub warnings: Vec<String>,
+    pub packing_target: Option<f64>,
+    pub packing_tries: Vec<(f64, f64)>,
+    pub fdr: Vec<FdrRow>,
+    pub fits: Vec<FitRow>,
+    pub field_frames: Vec<FieldFrameRow>,
+    pub phi_estimates: Vec<PhiRow>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CampaignStatus {
+    pub campaign: String,
+    pub queued: i64,
+    pub running: i64,
+    pub done: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+    /// How many of the counted jobs are prepared beds (kind `bed`).
+    pub beds: i64,
+    /// Wall seconds spent on finished attempts.
+    pub spent_seconds: f64,
+    /// Estimated cost (grains × steps) of the jobs not yet done.
+    pub remaining_cost: f64,
+    /// Measured particle-steps per wall second over finished attempts (None before the first).
+    pub throughput: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct FailedJob {
+    pub job_key: String,
+    pub campaign: String,
+    pub error: String,
+    pub attempts: i64,
+}
+
+/// A query result: column names and typed cells.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct QueryResult {
+    pub columns: Vec<String>,
+    pub rows: Vec<Vec<Cell>>,
+}
