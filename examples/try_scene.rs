@@ -24,16 +24,7 @@ fn main() {
             p.phase, p.phase_fraction, p.depth, p.grains, p.step, p.particle_steps_per_second
         )
     };
-    let mut ctl = RunControl {
-        cancel: &cancel,
-        threads: &th,
-        progress: &mut progress,
-        checkpoint: None,
-        stop_after_steps: None,
-        on_checkpoint: None,
-        stop_at_preparation_end: false,
-        field_sampler: None,
-    };
+    let mut ctl = RunControl::new(&cancel, &th, &mut progress);
     match run.run(&mut ctl) {
         Ok(RunStatus::Finished(r)) => {
             println!("bed {:?}", r.bed);

@@ -23,14 +23,8 @@ fn settled_bed(wall_friction: f64) -> SceneRun {
     let threads = AtomicUsize::new(0);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};
     let mut control = RunControl {
-        cancel: &cancel,
-        threads: &threads,
-        progress: &mut progress,
-        checkpoint: None,
-        stop_after_steps: None,
-        on_checkpoint: None,
         stop_at_preparation_end: true,
-        field_sampler: None,
+        ..RunControl::new(&cancel, &threads, &mut progress)
     };
     match run.run(&mut control).unwrap() {
         RunStatus::BedReady(_) => {}

@@ -24,14 +24,9 @@ fn advance(
     let threads = AtomicUsize::new(threads);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};
     let mut control = RunControl {
-        cancel: &cancel,
-        threads: &threads,
-        progress: &mut progress,
         checkpoint: checkpoint.map(|p| (p, std::time::Duration::from_secs(3600))),
         stop_after_steps: Some(steps),
-        on_checkpoint: None,
-        stop_at_preparation_end: false,
-        field_sampler: None,
+        ..RunControl::new(&cancel, &threads, &mut progress)
     };
     match run.run(&mut control).expect("run") {
         RunStatus::Finished(r) => Some(r),

@@ -23,14 +23,8 @@ fn prepare(target: f64) -> Result<RunStatus, RunFailure> {
     let threads = AtomicUsize::new(2);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};
     let mut control = RunControl {
-        cancel: &cancel,
-        threads: &threads,
-        progress: &mut progress,
-        checkpoint: None,
-        stop_after_steps: None,
-        on_checkpoint: None,
         stop_at_preparation_end: true,
-        field_sampler: None,
+        ..RunControl::new(&cancel, &threads, &mut progress)
     };
     run.run(&mut control)
 }

@@ -79,14 +79,8 @@ fn paper_fig2_builds_and_runs_a_short_slice() {
     let threads = AtomicUsize::new(2);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};
     let mut control = RunControl {
-        cancel: &cancel,
-        threads: &threads,
-        progress: &mut progress,
-        checkpoint: None,
         stop_after_steps: Some(30),
-        on_checkpoint: None,
-        stop_at_preparation_end: false,
-        field_sampler: None,
+        ..RunControl::new(&cancel, &threads, &mut progress)
     };
     assert!(matches!(
         run.run(&mut control).unwrap(),

@@ -78,16 +78,7 @@ fn two_speeds_share_one_bed_prepared_once_with_unchanged_results() {
     let cancel = AtomicBool::new(false);
     let threads = AtomicUsize::new(2);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};
-    let mut control = RunControl {
-        cancel: &cancel,
-        threads: &threads,
-        progress: &mut progress,
-        checkpoint: None,
-        stop_after_steps: None,
-        on_checkpoint: None,
-        stop_at_preparation_end: false,
-        field_sampler: None,
-    };
+    let mut control = RunControl::new(&cancel, &threads, &mut progress);
     let Ok(RunStatus::Finished(result)) = run.run(&mut control) else {
         panic!("run failed")
     };

@@ -76,14 +76,8 @@ pub(super) fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> a
                 break;
             }
             let mut control = RunControl {
-                cancel: &cancel,
-                threads: &threads,
-                progress: &mut progress,
-                checkpoint: None,
                 stop_after_steps: Some(1),
-                on_checkpoint: None,
-                stop_at_preparation_end: false,
-                field_sampler: None,
+                ..RunControl::new(&cancel, &threads, &mut progress)
             };
             if let RunStatus::Finished(_) = run.run(&mut control)? {
                 break;

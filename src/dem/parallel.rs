@@ -10,25 +10,35 @@ use rayon::prelude::*;
 /// Chunk length of every deterministic reduction.
 pub const REDUCTION_CHUNK: usize = 256;
 
+/// Maps each fixed chunk of `0..n` (the index range of [`REDUCTION_CHUNK`] elements) to a value,
+/// in parallel, and returns the values in chunk order: the scaffold of every per-grain, per-pair
+/// and per-body pass whose partial results are combined serially afterwards.
+pub fn map_chunks<T, F>(n: usize, body: F) -> Vec<T>
+where
+    T: Send,
+    F: Fn(std::ops::Range<usize>) -> T + Sync + Send,
+{
+    (0..n.div_ceil(REDUCTION_CHUNK))
+        .into_par_iter()
+        .map(|c| body(c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n)))
+        .collect()
+}
+
 /// Sums `term(i)` over `0..n` in a thread-count–independent order.
 pub fn deterministic_sum<const K: usize, F>(n: usize, term: F) -> [f64; K]
 where
     F: Fn(usize) -> [f64; K] + Sync,
 {
-    let chunks = n.div_ceil(REDUCTION_CHUNK);
-    let partial: Vec<[f64; K]> = (0..chunks)
-        .into_par_iter()
-        .map(|c| {
-            let mut acc = [0.0; K];
-            for i in c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n) {
-                let t = term(i);
-                for k in 0..K {
-                    acc[k] += t[k];
-                }
+    let partial: Vec<[f64; K]> = map_chunks(n, |range| {
+        let mut acc = [0.0; K];
+        for i in range {
+            let t = term(i);
+            for k in 0..K {
+                acc[k] += t[k];
             }
-            acc
-        })
-        .collect();
+        }
+        acc
+    });
     let mut total = [0.0; K];
     for p in partial {
         for k in 0..K {

@@ -566,14 +566,9 @@ fn run_blocking(
         });
     };
     let mut control = RunControl {
-        cancel: &context.cancel,
-        threads: &context.threads,
-        progress: &mut progress,
         checkpoint: Some((&ticket.checkpoint_path, interval)),
-        stop_after_steps: None,
-        on_checkpoint: None,
         stop_at_preparation_end: is_bed,
-        field_sampler: None,
+        ..RunControl::new(&context.cancel, &context.threads, &mut progress)
     };
     let db = context.db.clone();
     let clock = context.clock.clone();

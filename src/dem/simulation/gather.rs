@@ -1,0 +1,277 @@
+//! The gather pass: each grain sums its pairs (as first and as second member), its wall and
+//! intruder contacts and its rolling torque, then takes the second half kick.
+
+use super::super::boundaries::WallMaterial;
+use super::super::clumps::NO_BODY;
+use super::super::hertz_mindlin::{hertz_mindlin, rotate_history, ContactProperties};
+use super::super::parallel::{map_chunks, DisjointSlice};
+use super::super::params::{RollingModel, SurfaceFriction};
+use super::super::vec3::{self, Vec3};
+use super::*;
+
+impl Simulation {
+    /// Per grain: its pair forces in CSR then transposed order, walls, intruder, rolling torque,
+    /// second half kick. Returns chunk-ordered boundary sums and diagnostics.
+    pub(super) fn gather<const DIAGNOSE: bool, const CLUMPS: bool>(
+        &mut self,
+        k: &Precomputed,
+    ) -> GatherSums {
+        let dt = k.dt;
+        let (body_of, arms, capacities) = match &mut self.clumps {
+            Some(c) if CLUMPS => (
+                &c.body_of[..],
+                &c.arm[..],
+                DisjointSlice::new(&mut c.rolling_capacity[..]),
+            ),
+            _ => (&[][..], &[][..], DisjointSlice::new(&mut [][..])),
+        };
+        let n = self.particles.len();
+        let use_cdt = k.rolling_model == RollingModel::RelativeCdt;
+        let p = &mut self.particles;
+        let nl = &self.neighbours;
+        let outputs = &self.pair_output;
+        let overlaps = &self.pair_overlap;
+        let rolling_pairs = &self.pair_rolling_torque;
+        let forces = DisjointSlice::new(&mut p.force);
+        let torques = DisjointSlice::new(&mut p.torque);
+        let velocities = DisjointSlice::new(&mut p.velocity);
+        let spins = DisjointSlice::new(&mut p.angular_velocity);
+        let (position, radius, mass, inertia) = (&p.position, &p.radius, &p.mass, &p.inertia);
+        let walls = &self.walls;
+        let wall_histories: Vec<DisjointSlice<Vec3>> = self
+            .wall_history
+            .iter_mut()
+            .map(|h| DisjointSlice::new(h.as_mut_slice()))
+            .collect();
+        let intruder = self.intruder.as_ref();
+        let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
+        let record = self.record_boundary_contacts;
+        let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
+            let mut sums = GatherSums::default();
+            let mut records = Vec::new();
+            for i in range {
+                // SAFETY: grain i is handled by exactly one chunk.
+                let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
+                let r = radius[i];
+                let member = CLUMPS && body_of[i] != NO_BODY;
+                // Rolling lever of a clump member: R₀ = |x_c − x_com| (paper eq 4).
+                let member_lever =
+                    |to_contact: Vec3| -> f64 { vec3::norm(vec3::add(arms[i], to_contact)) };
+                let mut force = vec3::ZERO;
+                let mut torque = vec3::ZERO;
+                let mut rolling_capacity = 0.0;
+                let mut cdt_torque = vec3::ZERO;
+                // Grain i is the first member of its CSR row's pairs and the second member
+                // of its transposed pairs; the pair's force and CDT torque act on the second
+                // member with the opposite sign (an exact negation, so the sum is unchanged).
+                let mut pair_term = |q: usize, i_is_first: bool| {
+                    let overlap = overlaps[q];
+                    if overlap > 0.0 {
+                        let out = &outputs[q];
+                        let sign = if i_is_first { 1.0 } else { -1.0 };
+                        let lever = r - 0.5 * overlap;
+                        vec3::add_assign(&mut force, vec3::scale(out.force, sign));
+                        torque = vec3::axpy(torque, -lever, out.moment);
+                        let rolling_lever = if member {
+                            let j = if i_is_first {
+                                nl.pair_second[q]
+                            } else {
+                                nl.pair_first[q]
+                            } as usize;
+                            let towards = vec3::sub(position[j], position[i]);
+                            member_lever(vec3::scale(towards, lever / vec3::norm(towards)))
+                        } else {
+                            lever
+                        };
+                        rolling_capacity +=
+                            k.grain_grain.rolling * out.elastic_normal_force * rolling_lever;
+                        if use_cdt {
+                            vec3::add_assign(&mut cdt_torque, vec3::scale(rolling_pairs[q], sign));
+                        }
+                    }
+                };
+                for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
+                    pair_term(q, true);
+                }
+                for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
+                    pair_term(nl.transposed_pairs[t] as usize, false);
+                }
+                let x = position[i];
+                // A fixed grain feels no boundary (its m* would be infinite).
+                let movable = mass[i].is_finite();
+                // One boundary contact: returns the force on the grain.
+                let mut boundary = |normal: Vec3,
+                                    overlap: f64,
+                                    surface_velocity: Vec3,
+                                    surface: SurfaceFriction,
+                                    history: &mut Vec3,
+                                    stats: &mut PassStats|
+                 -> Vec3 {
+                    let lever = r - overlap;
+                    let contact_velocity = vec3::sub(
+                        vec3::sub(*v, vec3::scale(vec3::cross(*w, normal), lever)),
+                        surface_velocity,
+                    );
+                    rotate_history(history, normal, 0.5 * vec3::dot(*w, normal) * dt);
+                    let props = ContactProperties {
+                        effective_radius: r,
+                        effective_mass: mass[i],
+                        effective_youngs: k.youngs_rigid,
+                        effective_shear: k.shear_rigid,
+                        damping_normal: k.damping_rigid.0,
+                        damping_tangential: k.damping_rigid.1,
+                        friction: surface.sliding,
+                    };
+                    let cf = hertz_mindlin(&props, normal, overlap, contact_velocity, history, dt);
+                    let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
+                    torque = vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
+                    let rolling_lever = if member {
+                        member_lever(vec3::scale(normal, -lever))
+                    } else {
+                        lever
+                    };
+                    rolling_capacity += surface.rolling * cf.elastic_normal_force * rolling_lever;
+                    if use_cdt {
+                        let w_t = vec3::axpy(*w, -vec3::dot(*w, normal), normal);
+                        let w_t_len = vec3::norm(w_t);
+                        if w_t_len > 0.0 {
+                            let magnitude = (surface.rolling * cf.elastic_normal_force * r)
+                                .min(inertia[i] * w_t_len / dt);
+                            cdt_torque = vec3::axpy(cdt_torque, -magnitude / w_t_len, w_t);
+                        }
+                    }
+                    stats.count(i, overlap / r, cf.sliding);
+                    if DIAGNOSE {
+                        stats.stiffness(
+                            dt * dt * cf.normal_stiffness / mass[i],
+                            dt * dt
+                                * cf.tangential_stiffness
+                                * (1.0 / mass[i] + lever * lever / inertia[i]),
+                        );
+                    }
+                    vec3::add_assign(&mut force, f);
+                    f
+                };
+                for (wi, wall) in walls.iter().enumerate() {
+                    let history = unsafe { wall_histories[wi].get(i) };
+                    match wall.contact(x, r).filter(|_| movable) {
+                        Some(contact) => {
+                            let surface = match wall.material {
+                                WallMaterial::Container => k.grain_wall,
+                                WallMaterial::IntruderLike => k.grain_intruder,
+                            };
+                            let f = boundary(
+                                contact.normal,
+                                contact.overlap,
+                                vec3::ZERO,
+                                surface,
+                                history,
+                                &mut sums.stats,
+                            );
+                            vec3::add_assign(&mut sums.walls[wi], f);
+                            if record {
+                                records.push(BoundaryContactRecord {
+                                    grain: i,
+                                    point: vec3::axpy(x, -(r - contact.overlap), contact.normal),
+                                    force: f,
+                                    wall: Some(wi),
+                                });
+                            }
+                        }
+                        None => *history = vec3::ZERO,
+                    }
+                }
+                if let Some(body) = intruder {
+                    let history = unsafe { intruder_histories.get(i) };
+                    match body.contact(x, r).filter(|_| movable) {
+                        Some((contact, part)) => {
+                            let f = boundary(
+                                contact.normal,
+                                contact.overlap,
+                                body.velocity,
+                                k.grain_intruder,
+                                history,
+                                &mut sums.stats,
+                            );
+                            let contact_point =
+                                vec3::axpy(x, -(r - contact.overlap), contact.normal);
+                            let on_intruder = vec3::scale(f, -1.0);
+                            vec3::add_assign(&mut sums.intruder_force, on_intruder);
+                            vec3::add_assign(
+                                &mut sums.intruder_torque,
+                                vec3::cross(
+                                    vec3::sub(contact_point, body.bottom_centre),
+                                    on_intruder,
+                                ),
+                            );
+                            let slot = part as usize - 1;
+                            vec3::add_assign(&mut sums.parts[slot], on_intruder);
+                            sums.part_counts[slot] += 1;
+                            if record {
+                                records.push(BoundaryContactRecord {
+                                    grain: i,
+                                    point: contact_point,
+                                    force: f,
+                                    wall: None,
+                                });
+                            }
+                        }
+                        None => *history = vec3::ZERO,
+                    }
+                }
+                // Rolling resistance.
+                let inertia_over_dt = inertia[i] / dt;
+                match k.rolling_model {
+                    _ if !movable => {}
+                    // A member hands its capacity to its body (see `kick_bodies`).
+                    RollingModel::OwnSpin if member => unsafe {
+                        *capacities.get(i) = rolling_capacity;
+                    },
+                    RollingModel::OwnSpin => {
+                        if rolling_capacity > 0.0 {
+                            let rolling_torque = super::rolling::own_spin_torque(
+                                torque,
+                                *w,
+                                inertia_over_dt,
+                                rolling_capacity,
+                            );
+                            vec3::add_assign(&mut torque, rolling_torque);
+                        }
+                    }
+                    RollingModel::RelativeCdt => vec3::add_assign(&mut torque, cdt_torque),
+                }
+                unsafe {
+                    *forces.get(i) = force;
+                    *torques.get(i) = torque;
+                }
+                if member {
+                    continue;
+                }
+                let half_dt_over_m = 0.5 * dt / mass[i];
+                let half_dt_over_i = 0.5 * dt / inertia[i];
+                let half_dt_gravity = if movable { 0.5 * dt } else { 0.0 };
+                for a in 0..3 {
+                    v[a] += half_dt_over_m * force[a] + half_dt_gravity * k.gravity[a];
+                    w[a] += half_dt_over_i * torque[a];
+                }
+            }
+            (sums, records)
+        });
+        let mut total = GatherSums::default();
+        self.boundary_contacts.clear();
+        for (s, records) in partial {
+            self.boundary_contacts.extend_from_slice(&records);
+            for wi in 0..MAX_WALLS {
+                vec3::add_assign(&mut total.walls[wi], s.walls[wi]);
+            }
+            vec3::add_assign(&mut total.intruder_force, s.intruder_force);
+            vec3::add_assign(&mut total.intruder_torque, s.intruder_torque);
+            for part in 0..4 {
+                vec3::add_assign(&mut total.parts[part], s.parts[part]);
+                total.part_counts[part] += s.part_counts[part];
+            }
+            total.stats = PassStats::combine([total.stats, s.stats]);
+        }
+        total
+    }
+}

@@ -1,0 +1,508 @@
+//! The time-stepping core: velocity Verlet for translation and rotation, the pair pass, the
+//! per-grain gather (pairs, walls, intruder, rolling resistance) and the typed aborts.
+//!
+//! One step:
+//! 1. half kick + drift (parallel per grain); largest displacement since the last build;
+//! 2. the intruder moves to start + v·(steps since start)·dt (time is step × dt, never summed);
+//! 3. neighbour rebuild when the largest displacement exceeds half the skin;
+//! 4. pair pass (parallel per pair, one writer per pair): force and history of each contact;
+//! 5. gather (parallel per grain): its pairs in CSR order, then its transposed pairs, then walls,
+//!    the intruder and the rolling torque, then the second half kick;
+//! 6. fixed-chunk reductions for the intruder load and the diagnostics.
+//!
+//! Every sum over grains is in a fixed order, so states are bitwise identical for any number
+//! of threads.
+
+use super::boundaries::{Intruder, IntruderLoad, Wall};
+use super::clumps::Clumps;
+use super::hertz_mindlin::damping_prefactors;
+use super::neighbours::NeighbourList;
+use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
+use super::particles::Particles;
+use super::vec3::{self, Vec3};
+
+mod gather;
+mod grain_set;
+mod integrator;
+mod observables;
+mod pair_contacts;
+mod rolling;
+
+/// Why a run stopped early. The step loop never panics on bad numbers; it returns one of these.
+#[derive(Clone, Debug, PartialEq)]
+pub enum KernelAbort {
+    NonFinite {
+        step: u64,
+        particle_id: u32,
+    },
+    Overlap {
+        step: u64,
+        particle_id: u32,
+        overlap_fraction: f64,
+    },
+    Speed {
+        step: u64,
+        particle_id: u32,
+        speed: f64,
+    },
+    EnergyJump {
+        step: u64,
+        kinetic_before: f64,
+        kinetic_after: f64,
+    },
+}
+
+impl std::fmt::Display for KernelAbort {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            KernelAbort::NonFinite { step, particle_id } => {
+                write!(f, "non-finite state at step {step}, grain {particle_id}")
+            }
+            KernelAbort::Overlap { step, particle_id, overlap_fraction } => write!(
+                f,
+                "overlap {:.3} of the radius at step {step}, grain {particle_id} (limit set by max_overlap_fraction)",
+                overlap_fraction
+            ),
+            KernelAbort::Speed { step, particle_id, speed } => {
+                write!(f, "grain {particle_id} reached {speed:.3e} m/s at step {step}")
+            }
+            KernelAbort::EnergyJump { step, kinetic_before, kinetic_after } => write!(
+                f,
+                "kinetic energy jumped from {kinetic_before:.3e} J to {kinetic_after:.3e} J by step {step}"
+            ),
+        }
+    }
+}
+
+/// Running maxima and last-step counts, for reports and warnings.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Largest overlap / smaller radius seen so far.
+    pub max_overlap_fraction: f64,
+    /// Largest dt·√(k/m_eff) over contacts seen so far (normal and tangential–rotational).
+    pub max_stiffness_number: f64,
+    pub contacts_last_step: u64,
+    pub sliding_last_step: u64,
+    /// Spatial re-sorts of the grains so far.
+    pub spatial_sorts: u64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct PairOutput {
+    /// Force on the pair's first grain.
+    pub force: Vec3,
+    /// n × F_t (torques follow with each grain's lever).
+    pub moment: Vec3,
+    pub elastic_normal_force: f64,
+}
+
+/// The prescribed motion of the intruder: position = start + velocity·(step − start_step)·dt.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IntruderMotion {
+    pub start: Vec3,
+    pub start_step: u64,
+}
+
+/// Most walls a simulation may have (a closed box needs 6, the penetration scene 2).
+pub const MAX_WALLS: usize = 8;
+
+/// Re-sort grains into cell order on every this-many neighbour rebuilds (when enabled).
+const SORT_EVERY_REBUILDS: u64 = 20;
+
+/// The stiffness diagnostic (dt·√(k/m*)) is sampled on every this-many steps: it costs several
+/// divisions per contact and only feeds a warning.
+const DIAGNOSTIC_INTERVAL: u64 = 8;
+
+pub struct Simulation {
+    pub particles: Particles,
+    pub contact: ContactParams,
+    pub numerics: NumericsParams,
+    pub walls: Vec<Wall>,
+    /// Tangential history per wall and grain.
+    pub wall_history: Vec<Vec<Vec3>>,
+    pub intruder: Option<Intruder>,
+    pub intruder_motion: Option<IntruderMotion>,
+    pub intruder_history: Vec<Vec3>,
+    pub neighbours: NeighbourList,
+    pair_output: Vec<PairOutput>,
+    /// Overlap of each listed pair in the last step (0 when apart). Kept apart from the forces so
+    /// passes over non-touching pairs read 8 bytes, not a cache line.
+    pair_overlap: Vec<f64>,
+    pair_rolling_torque: Vec<Vec3>,
+    pub step_count: u64,
+    pub intruder_load: IntruderLoad,
+    /// Force of each wall on the grains in the last step.
+    wall_totals: [Vec3; MAX_WALLS],
+    pub diagnostics: Diagnostics,
+    last_energy_check: f64,
+    /// All grains share radius, mass and inertia (finite): the pair pass uses constants.
+    uniform_grains: Option<UniformGrain>,
+    pool: Option<rayon::ThreadPool>,
+    threads: usize,
+    /// When set, each step keeps its boundary contacts (for stress coarse-graining); off in
+    /// ordinary steps so they pay nothing for it.
+    pub record_boundary_contacts: bool,
+    boundary_contacts: Vec<BoundaryContactRecord>,
+    /// Rigid clumps, if the scene has any (see `clumps.rs`).
+    pub clumps: Option<Clumps>,
+}
+
+/// One grain–boundary contact of the last recorded step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoundaryContactRecord {
+    pub grain: usize,
+    /// Where the force acts: on the boundary surface, `r − δ` from the grain centre.
+    pub point: Vec3,
+    /// Force of the boundary on the grain \[N\].
+    pub force: Vec3,
+    /// Index of the wall, or `None` for the intruder.
+    pub wall: Option<usize>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct UniformGrain {
+    radius: f64,
+    mass: f64,
+    inertia: f64,
+}
+
+struct Precomputed {
+    dt: f64,
+    gravity: Vec3,
+    youngs_gg: f64,
+    shear_gg: f64,
+    youngs_rigid: f64,
+    shear_rigid: f64,
+    damping_gg: (f64, f64),
+    damping_rigid: (f64, f64),
+    grain_grain: SurfaceFriction,
+    grain_intruder: SurfaceFriction,
+    grain_wall: SurfaceFriction,
+    rolling_model: RollingModel,
+}
+
+/// Per-chunk sums of the gather pass, combined in chunk order.
+#[derive(Clone, Copy, Default)]
+struct GatherSums {
+    walls: [Vec3; MAX_WALLS],
+    intruder_force: Vec3,
+    intruder_torque: Vec3,
+    /// bottom, side, rim, top
+    parts: [Vec3; 4],
+    part_counts: [u32; 4],
+    stats: PassStats,
+}
+
+impl Simulation {
+    pub fn new(contact: ContactParams, numerics: NumericsParams) -> Simulation {
+        Simulation {
+            particles: Particles::default(),
+            contact,
+            numerics,
+            walls: Vec::new(),
+            wall_history: Vec::new(),
+            intruder: None,
+            intruder_motion: None,
+            intruder_history: Vec::new(),
+            neighbours: NeighbourList::default(),
+            pair_output: Vec::new(),
+            pair_overlap: Vec::new(),
+            pair_rolling_torque: Vec::new(),
+            step_count: 0,
+            intruder_load: IntruderLoad::default(),
+            wall_totals: [[0.0; 3]; MAX_WALLS],
+            diagnostics: Diagnostics::default(),
+            last_energy_check: 0.0,
+            uniform_grains: None,
+            pool: None,
+            threads: 0,
+            record_boundary_contacts: false,
+            boundary_contacts: Vec::new(),
+            clumps: None,
+        }
+    }
+
+    /// Runs the step loop on its own pool of `threads` threads (0 = rayon's global pool).
+    /// Results never depend on it; a change takes effect at the next step.
+    pub fn set_threads(&mut self, threads: usize) {
+        if threads == self.threads {
+            return;
+        }
+        self.threads = threads;
+        self.pool = if threads == 0 {
+            None
+        } else {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("rayon pool"),
+            )
+        };
+    }
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    pub fn time(&self) -> f64 {
+        self.step_count as f64 * self.numerics.dt
+    }
+
+    /// Adds a wall (at most [`MAX_WALLS`]).
+    pub fn add_wall(&mut self, wall: Wall) {
+        assert!(self.walls.len() < MAX_WALLS, "at most {MAX_WALLS} walls");
+        self.walls.push(wall);
+        self.wall_history.push(vec![[0.0; 3]; self.particles.len()]);
+    }
+
+    pub fn set_intruder(&mut self, intruder: Intruder) {
+        self.intruder = Some(intruder);
+    }
+
+    /// Starts moving the intruder at its current velocity from its current position.
+    pub fn start_intruder_motion(&mut self) {
+        if let Some(intruder) = &self.intruder {
+            self.intruder_motion = Some(IntruderMotion {
+                start: intruder.bottom_centre,
+                start_step: self.step_count,
+            });
+        }
+    }
+
+    fn precomputed(&self) -> Precomputed {
+        let m = &self.contact.material;
+        let beta = m.damping_beta().abs();
+        let (youngs_gg, shear_gg) = (
+            m.effective_youngs_grain_grain(),
+            m.effective_shear_grain_grain(),
+        );
+        let (youngs_rigid, shear_rigid) = (
+            m.effective_youngs_grain_rigid(),
+            m.effective_shear_grain_rigid(),
+        );
+        Precomputed {
+            dt: self.numerics.dt,
+            gravity: self.numerics.gravity,
+            youngs_gg,
+            shear_gg,
+            youngs_rigid,
+            shear_rigid,
+            damping_gg: damping_prefactors(youngs_gg, shear_gg, beta),
+            damping_rigid: damping_prefactors(youngs_rigid, shear_rigid, beta),
+            grain_grain: self.contact.grain_grain,
+            grain_intruder: self.contact.grain_intruder,
+            grain_wall: self.contact.grain_wall,
+            rolling_model: self.contact.rolling_model,
+        }
+    }
+
+    /// Advances one step. On an abort the state is left as it was when the problem was found.
+    pub fn step(&mut self) -> Result<(), KernelAbort> {
+        let pool = self.pool.take();
+        let result = match &pool {
+            Some(p) => p.install(|| self.step_inner()),
+            None => self.step_inner(),
+        };
+        self.pool = pool;
+        result
+    }
+
+    /// Forces the next step to rebuild the neighbour list (after adding or removing grains).
+    pub fn invalidate_neighbours(&mut self) {
+        for r in self.particles.reference_position.iter_mut() {
+            *r = [f64::NAN; 3];
+        }
+    }
+
+    fn step_inner(&mut self) -> Result<(), KernelAbort> {
+        let k = self.precomputed();
+        let dt = k.dt;
+        let step = self.step_count;
+        let n = self.particles.len();
+
+        // 1. Half kick + drift.
+        let (mut max_displacement2, worst_speed2, worst_speed_index, non_finite) =
+            self.kick_and_drift(&k);
+        // Clump members were moved as free spheres above; place them rigidly instead.
+        if self.clumps.is_some() {
+            max_displacement2 = max_displacement2.max(self.drift_bodies(&k));
+        }
+        if non_finite != usize::MAX {
+            return Err(KernelAbort::NonFinite {
+                step,
+                particle_id: self.particles.id[non_finite],
+            });
+        }
+        if worst_speed2 > self.numerics.max_speed * self.numerics.max_speed {
+            return Err(KernelAbort::Speed {
+                step,
+                particle_id: self.particles.id[worst_speed_index],
+                speed: worst_speed2.sqrt(),
+            });
+        }
+
+        // 2. The intruder follows its prescribed path.
+        if let (Some(intruder), Some(motion)) = (&mut self.intruder, &self.intruder_motion) {
+            let elapsed = (step + 1 - motion.start_step) as f64 * dt;
+            intruder.bottom_centre = vec3::axpy(motion.start, elapsed, intruder.velocity);
+        }
+
+        // 3. Neighbour list.
+        let half_skin = 0.5 * self.numerics.skin;
+        if max_displacement2 > half_skin * half_skin || self.neighbours.row_start.len() != n + 1 {
+            // Order decays slowly as grains move; re-sorting at every rebuild costs more than it
+            // saves (measured: −8 % on the settled 38 000-grain bench bed).
+            if n >= self.numerics.spatial_sort_min_grains
+                && self.clumps.is_none()
+                && self.neighbours.builds % SORT_EVERY_REBUILDS == 0
+            {
+                self.sort_spatially();
+            }
+            self.neighbours.rebuild(
+                &self.particles.position,
+                &self.particles.radius,
+                self.numerics.skin,
+                self.clumps.as_ref().map(|c| &c.body_of[..]),
+            );
+            self.particles
+                .reference_position
+                .clone_from(&self.particles.position);
+        }
+
+        // 4. Pair pass.
+        let n_pairs = self.neighbours.len();
+        self.pair_output.resize(n_pairs, PairOutput::default());
+        self.pair_overlap.resize(n_pairs, 0.0);
+        // Growth by doubling would leave up to 2× slack in the largest per-pair buffers.
+        if self.pair_output.capacity() > n_pairs + n_pairs / 8 + 64 {
+            self.pair_output.shrink_to(n_pairs + n_pairs / 16);
+            self.pair_overlap.shrink_to(n_pairs + n_pairs / 16);
+        }
+        let cdt = k.rolling_model == RollingModel::RelativeCdt;
+        if cdt {
+            self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
+        }
+        let diagnose = step % DIAGNOSTIC_INTERVAL == 0;
+        let pair_stats = match (self.uniform_grains, diagnose, cdt) {
+            (Some(u), false, false) => self.pair_pass::<true, false, false>(&k, Some(u)),
+            (Some(u), true, false) => self.pair_pass::<true, true, false>(&k, Some(u)),
+            (None, false, false) => self.pair_pass::<false, false, false>(&k, None),
+            (None, true, false) => self.pair_pass::<false, true, false>(&k, None),
+            (u, d, true) => {
+                if d {
+                    self.pair_pass::<false, true, true>(&k, u)
+                } else {
+                    self.pair_pass::<false, false, true>(&k, u)
+                }
+            }
+        };
+
+        // 5. Gather, boundaries, rolling, second half kick.
+        let sums = match (diagnose, self.clumps.is_some()) {
+            (true, false) => self.gather::<true, false>(&k),
+            (false, false) => self.gather::<false, false>(&k),
+            (true, true) => self.gather::<true, true>(&k),
+            (false, true) => self.gather::<false, true>(&k),
+        };
+        if self.clumps.is_some() {
+            self.kick_bodies(&k);
+        }
+
+        // 6. Totals.
+        self.wall_totals = sums.walls;
+        if self.intruder.is_some() {
+            self.intruder_load = IntruderLoad {
+                total_force: sums.intruder_force,
+                total_torque: sums.intruder_torque,
+                bottom_force: sums.parts[0],
+                side_force: sums.parts[1],
+                rim_force: sums.parts[2],
+                top_force: sums.parts[3],
+                contacts: sums.part_counts.iter().sum(),
+                contacts_per_part: sums.part_counts,
+            };
+        }
+        let stats = PassStats::combine([pair_stats, sums.stats]);
+        self.diagnostics.contacts_last_step = stats.contacts;
+        self.diagnostics.sliding_last_step = stats.sliding;
+        self.diagnostics.max_stiffness_number = self
+            .diagnostics
+            .max_stiffness_number
+            .max(stats.max_stiffness2.sqrt());
+        self.diagnostics.max_overlap_fraction = self
+            .diagnostics
+            .max_overlap_fraction
+            .max(stats.max_overlap_fraction);
+        self.step_count += 1;
+        if stats.max_overlap_fraction > self.numerics.max_overlap_fraction {
+            return Err(KernelAbort::Overlap {
+                step: self.step_count,
+                particle_id: self.particles.id[stats.max_overlap_particle],
+                overlap_fraction: stats.max_overlap_fraction,
+            });
+        }
+        if self.step_count % 256 == 0 {
+            let kinetic = self.kinetic_energy();
+            let floor = self.weight_energy_scale();
+            if kinetic > 100.0 * self.last_energy_check.max(floor) {
+                return Err(KernelAbort::EnergyJump {
+                    step: self.step_count,
+                    kinetic_before: self.last_energy_check,
+                    kinetic_after: kinetic,
+                });
+            }
+            self.last_energy_check = kinetic;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct PassStats {
+    max_overlap_fraction: f64,
+    max_overlap_particle: usize,
+    max_stiffness2: f64,
+    contacts: u64,
+    sliding: u64,
+}
+
+impl Default for PassStats {
+    fn default() -> Self {
+        PassStats {
+            max_overlap_fraction: 0.0,
+            max_overlap_particle: 0,
+            max_stiffness2: 0.0,
+            contacts: 0,
+            sliding: 0,
+        }
+    }
+}
+
+impl PassStats {
+    #[inline(always)]
+    fn count(&mut self, particle: usize, overlap_fraction: f64, sliding: bool) {
+        if overlap_fraction > self.max_overlap_fraction {
+            self.max_overlap_fraction = overlap_fraction;
+            self.max_overlap_particle = particle;
+        }
+        self.contacts += 1;
+        self.sliding += sliding as u64;
+    }
+    #[inline(always)]
+    fn stiffness(&mut self, normal2: f64, tangential2: f64) {
+        self.max_stiffness2 = self.max_stiffness2.max(normal2).max(tangential2);
+    }
+    fn combine(parts: impl IntoIterator<Item = PassStats>) -> PassStats {
+        let mut total = PassStats::default();
+        for p in parts {
+            if p.max_overlap_fraction > total.max_overlap_fraction {
+                total.max_overlap_fraction = p.max_overlap_fraction;
+                total.max_overlap_particle = p.max_overlap_particle;
+            }
+            total.max_stiffness2 = total.max_stiffness2.max(p.max_stiffness2);
+            total.contacts += p.contacts;
+            total.sliding += p.sliding;
+        }
+        total
+    }
+}

@@ -1,0 +1,85 @@
+//! Job and bed identity: the canonical JSON of resolved parameters, its BLAKE3 key, the bed's
+//! parameter subset, and replica seeds.
+
+use super::params::{Params, Value};
+
+/// Canonical identity of a parameter set: sorted-key JSON of the SI values plus the kernel
+/// model version, hashed with blake3 (first 16 bytes, hex).
+pub fn canonical_identity(params: &Params) -> (String, String) {
+    let mut map = serde_json::Map::new();
+    for (k, v) in params {
+        map.insert((*k).to_string(), v.to_json());
+    }
+    let mut root = serde_json::Map::new();
+    root.insert(
+        "model_version".into(),
+        serde_json::Value::String(crate::dem::MODEL_VERSION.into()),
+    );
+    root.insert("params".into(), serde_json::Value::Object(map));
+    let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
+    let hash = blake3::hash(json.as_bytes());
+    (hex(&hash.as_bytes()[..16]), json)
+}
+
+/// Keys that do not shape the prepared bed: jobs differing only in these share one bed.
+pub const PENETRATION_ONLY_KEYS: [&str; 3] = [
+    "intruder.speed",
+    "penetration.target_depth",
+    "penetration.fdr_interval",
+];
+
+/// With protocol `insert` the intruder is absent while the bed forms, so these do not shape it
+/// either (sharing across μ_gi is possible only then).
+pub const INSERT_INTRUDER_KEYS: [&str; 4] = [
+    "intruder.diameter",
+    "intruder.length",
+    "friction.grain_intruder",
+    "preparation.immersion",
+];
+
+/// The parameters that shape a job's bed.
+pub fn bed_params(params: &Params) -> Params {
+    let insert =
+        matches!(params.get("preparation.protocol"), Some(Value::Text(p)) if p == "insert");
+    params
+        .iter()
+        .filter(|(k, _)| {
+            !PENETRATION_ONLY_KEYS.contains(k) && !(insert && INSERT_INTRUDER_KEYS.contains(k))
+        })
+        .map(|(k, v)| (*k, v.clone()))
+        .collect()
+}
+
+/// Identity of a prepared bed: like a job's, over [`bed_params`], marked `"kind": "bed"`.
+pub fn bed_identity(params: &Params) -> (String, String) {
+    let mut map = serde_json::Map::new();
+    for (k, v) in &bed_params(params) {
+        map.insert((*k).to_string(), v.to_json());
+    }
+    let mut root = serde_json::Map::new();
+    root.insert("kind".into(), serde_json::Value::String("bed".into()));
+    root.insert(
+        "model_version".into(),
+        serde_json::Value::String(crate::dem::MODEL_VERSION.into()),
+    );
+    root.insert("params".into(), serde_json::Value::Object(map));
+    let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
+    (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
+}
+
+pub(super) fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Seed of replica `r` of a point whose seed is `base`: replica 0 keeps `base`; replica r ≥ 1
+/// takes the first 8 bytes (little endian) of blake3(base ‖ r), both as u64 little endian.
+pub fn replica_seed(base: u64, replica: u32) -> u64 {
+    if replica == 0 {
+        return base;
+    }
+    let mut input = [0u8; 16];
+    input[..8].copy_from_slice(&base.to_le_bytes());
+    input[8..].copy_from_slice(&(replica as u64).to_le_bytes());
+    let hash = blake3::hash(&input);
+    u64::from_le_bytes(hash.as_bytes()[..8].try_into().unwrap())
+}

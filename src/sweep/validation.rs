@@ -1,0 +1,204 @@
+//! Cross-checks of one resolved parameter point (geometry, time step, spill, speed): errors name
+//! the file, the keys and the values.
+
+use super::params::Params;
+use super::*;
+use crate::dem::scene::{self, GRAVITY};
+use crate::dem::timestep;
+use std::collections::BTreeMap;
+
+/// A point to check and expand: the resolved parameters plus where each came from.
+#[derive(Clone)]
+pub(super) struct Point {
+    pub(super) params: Params,
+    pub(super) origin: BTreeMap<&'static str, (usize, String)>,
+    pub(super) preset_span: usize,
+}
+
+impl Point {
+    pub(super) fn apply(&mut self, s: &Setting) {
+        self.params.insert(s.key, s.value.clone());
+        self.origin.insert(s.key, (s.span, s.raw.clone()));
+    }
+    pub(super) fn num(&self, key: &str) -> f64 {
+        self.params[key].as_f64()
+    }
+    /// Where to point an error about `keys`: the latest one set in the file, else the preset.
+    pub(super) fn blame(&self, keys: &[&str]) -> (usize, String, String) {
+        let mut best: Option<(usize, String, String)> = None;
+        for k in keys {
+            if let Some((span, raw)) = self.origin.get(k) {
+                if best.as_ref().is_none_or(|b| *span > b.0) {
+                    best = Some((*span, k.to_string(), raw.clone()));
+                }
+            }
+        }
+        best.unwrap_or((
+            self.preset_span,
+            keys[0].to_string(),
+            self.params[keys[0]].display(),
+        ))
+    }
+}
+
+/// Physical consistency of one resolved point. Errors are fatal (and name the point);
+/// warnings are returned without the point, so the caller can count repeats.
+pub(super) fn check_point(
+    ctx: &Ctx,
+    point: &Point,
+    context: &str,
+) -> Result<Vec<String>, SweepError> {
+    let mut warnings = Vec::new();
+    let d = point.num("grain.diameter");
+    let big_d = point.num("container.diameter");
+    let d1 = point.num("intruder.diameter");
+    let h = point.num("bed.height");
+    let length = point.num("intruder.length");
+    let depth = point.num("penetration.target_depth");
+    let immersion = point.num("preparation.immersion") * d;
+    let mm = |x: f64| format!("{:.3} mm", x * 1e3);
+    let fail = |keys: &[&str], message: String| {
+        let (span, key, raw) = point.blame(keys);
+        ctx.error(span, &key, &raw, format!("{message}{context}"))
+    };
+    if (big_d - d1) / 2.0 < 5.0 * d {
+        return Err(fail(
+            &["container.diameter", "intruder.diameter", "grain.diameter"],
+            format!("the container must be at least 5 grain diameters wider than the intruder on each side: (D − D₁)/2 = {} < 5 d = {}", mm((big_d - d1) / 2.0), mm(5.0 * d)),
+        ));
+    }
+    if big_d / d1 < 6.0 {
+        warnings.push(format!(
+            "D/D₁ = {:.2} < 6 (the paper uses 6.7): side walls may affect the FDR",
+            big_d / d1
+        ));
+    }
+    if immersion + depth >= length - 2.0 * d {
+        return Err(fail(
+            &["penetration.target_depth", "intruder.length", "preparation.immersion"],
+            format!("immersion + target depth = {} must stay below the intruder length − 2 d = {} (grains would spill over its top)", mm(immersion + depth), mm(length - 2.0 * d)),
+        ));
+    }
+    if immersion + depth >= h - d {
+        return Err(fail(
+            &["penetration.target_depth", "bed.height"],
+            format!("immersion + target depth = {} must stay above the floor: at most bed height − d = {}", mm(immersion + depth), mm(h - d)),
+        ));
+    }
+    let final_clearance = h - immersion - depth;
+    let apex = 1.63 * 0.5 * d1 + 5.0 * d;
+    if final_clearance < apex {
+        warnings.push(format!(
+            "the floor is {} below the final intruder bottom, closer than the stagnant cone (H̃_ss·R + 5 d = {})",
+            mm(final_clearance),
+            mm(apex)
+        ));
+    }
+    if point.num("container.height") < h + 5.0 * d {
+        return Err(fail(
+            &["container.height", "bed.height"],
+            format!("the container ({}) must be at least 5 grain diameters taller than the bed ({}) to pour it", mm(point.num("container.height")), mm(h)),
+        ));
+    }
+    let text = |k: &str| match &point.params[k] {
+        params::Value::Text(t) => t.clone(),
+        _ => String::new(),
+    };
+    let size_keys = [
+        "grain.size_distribution.kind",
+        "grain.size_distribution.sd",
+        "grain.size_distribution.min",
+        "grain.size_distribution.max",
+        "grain.size_distribution.diameters",
+        "grain.size_distribution.fractions",
+        "grain.diameter",
+    ];
+    if let Some(sizes) = params::size_distribution_of(&point.params) {
+        if text("grain.shape") != "sphere" {
+            return Err(fail(
+                &["grain.shape", "grain.size_distribution.kind"],
+                "size distributions are for spheres; dimers and trimers are monodisperse".into(),
+            ));
+        }
+        if let Err(reason) = sizes.validate() {
+            return Err(fail(
+                &size_keys,
+                format!("grain size distribution: {reason}"),
+            ));
+        }
+        if sizes.largest() > 2.0 * sizes.smallest() {
+            warnings.push(format!(
+                "the largest grain ({}) is over twice the smallest ({}): the time step follows the smallest, the neighbour cells the largest",
+                mm(sizes.largest()),
+                mm(sizes.smallest())
+            ));
+        }
+    }
+    let packing = point.num("preparation.packing_fraction");
+    if packing != 0.0 && packing < 0.50 {
+        return Err(fail(
+            &["preparation.packing_fraction"],
+            "a packing-fraction target must be 0 (not controlled) or in [0.50, 0.66] for spheres"
+                .into(),
+        ));
+    }
+    if point.num("penetration.fdr_interval") > depth / 10.0 {
+        return Err(fail(
+            &["penetration.fdr_interval", "penetration.target_depth"],
+            format!(
+                "the FDR interval must be at most a tenth of the target depth ({})",
+                mm(depth / 10.0)
+            ),
+        ));
+    }
+    let scene = params::scene_from_params(&point.params);
+    let dt = scene.dt();
+    let m = scene.material.density * std::f64::consts::PI / 6.0 * d * d * d;
+    let drop_height = 6.0 * d;
+    let impact = (2.0 * GRAVITY * drop_height).sqrt() + scene.intruder_speed;
+    let t_hertz = timestep::hertz_collision_time(
+        m,
+        0.5 * d,
+        scene.material.effective_youngs_grain_rigid(),
+        impact,
+    );
+    if t_hertz / dt < 5.0 {
+        return Err(fail(
+            &["numerics.dt_fraction", "grain.shear_modulus"],
+            format!("a {impact:.2} m/s impact lasts only {:.1} time steps (at least 5 needed, 10 advised)", t_hertz / dt),
+        ));
+    }
+    if t_hertz / dt < 10.0 {
+        warnings.push(format!(
+            "a {impact:.2} m/s impact lasts only {:.1} steps (10 advised)",
+            t_hertz / dt
+        ));
+    }
+    if scene.intruder_speed > scene.critical_speed() {
+        warnings.push(format!(
+            "intruder speed {:.2} cm/s exceeds v_c = √(2gd)/10 = {:.2} cm/s",
+            scene.intruder_speed * 100.0,
+            scene.critical_speed() * 100.0
+        ));
+    }
+    Ok(warnings)
+}
+
+pub(super) fn base_point(ctx: &Ctx, preset: &str, preset_span: usize) -> Result<Point, SweepError> {
+    let scene = scene::preset(preset).ok_or_else(|| {
+        ctx.error(
+            preset_span,
+            "preset",
+            preset,
+            format!(
+                "unknown preset; allowed: {}",
+                scene::PRESET_NAMES.join(", ")
+            ),
+        )
+    })?;
+    Ok(Point {
+        params: params::params_from_scene(&scene),
+        origin: BTreeMap::new(),
+        preset_span,
+    })
+}
