@@ -6,7 +6,7 @@
 //!
 //! Run: `cargo bench --bench scheduler_scale` (prints one `name=value` line per figure).
 
-use kphi::db::{BedRecord, Db, JobEstimate, ResultRecord};
+use kphi::db::{BedRecord, Db, JobEstimate};
 use kphi::sched::*;
 use kphi::sweep::{parse, ExpandOptions};
 use std::sync::{Arc, Mutex};
@@ -26,7 +26,7 @@ impl Executor for NoOp {
                 }))
             });
         }
-        Box::pin(async { ExecOutcome::Done(Box::new(ResultRecord::default())) })
+        Box::pin(async { ExecOutcome::Done(Box::default()) })
     }
 }
 

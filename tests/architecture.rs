@@ -94,7 +94,7 @@ fn check(src: &Path, allowed_long: &[String]) -> Vec<Violation> {
             }
         }
         let lines = text.lines().count();
-        if lines > MAX_FILE_LINES && !allowed_long.iter().any(|a| *a == rel) {
+        if lines > MAX_FILE_LINES && !allowed_long.contains(&rel) {
             push(
                 lines,
                 "file longer than the limit",

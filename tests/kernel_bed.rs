@@ -368,7 +368,7 @@ fn energy_drift(dt_fraction: f64) -> (f64, u64) {
             .filter(|c| touching.binary_search(c).is_err())
             .count() as u64;
         touching = now;
-        if sim.step_count % 10 == 0 {
+        if sim.step_count.is_multiple_of(10) {
             worst = worst.max(((energy(&sim) - e0) / e0).abs());
         }
     }

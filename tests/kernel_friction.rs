@@ -105,6 +105,7 @@ fn oblique_impact_of_two_stiff_spheres() {
         v_t - relative_tangential
     );
     let expected = 1.25 * mu * (1.0 + e) * v_n / R;
+    #[allow(clippy::needless_range_loop)] // k names the sphere in the message
     for k in 0..2 {
         assert!(
             relative_error(w[k][2].abs(), expected) < 0.01,
@@ -223,9 +224,9 @@ fn rolling_resistance_decelerates_at_five_sevenths_mu_r_g() {
 
 #[test]
 fn a_sphere_on_a_slope_holds_below_mu_r_and_rolls_above() {
-    let mu_r = 0.02;
+    let mu_r: f64 = 0.02;
     // tan θ = 0.5 μ_r: at rest, no chatter.
-    let theta = (0.5 * mu_r as f64).atan();
+    let theta = (0.5 * mu_r).atan();
     let mut sim = resting_sphere(0.5, mu_r, [G * theta.sin(), 0.0, -G * theta.cos()]);
     let x0 = sim.particles.position[0];
     let mut max_spin = 0.0f64;
@@ -242,7 +243,7 @@ fn a_sphere_on_a_slope_holds_below_mu_r_and_rolls_above() {
         sim.particles.angular_velocity[0]
     );
     // tan θ = 2 μ_r: rolls with a = (5/7) g (sin θ − μ_r cos θ).
-    let theta = (2.0 * mu_r as f64).atan();
+    let theta = (2.0 * mu_r).atan();
     let mut sim = resting_sphere(0.5, mu_r, [G * theta.sin(), 0.0, -G * theta.cos()]);
     for _ in 0..2000 {
         sim.step().unwrap();

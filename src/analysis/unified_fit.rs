@@ -76,7 +76,7 @@ impl UnifiedParams {
     /// breakpoints at h̃_A, h̃_m and h̃_B.
     pub fn curve(&self, grid: &[f64]) -> Vec<f64> {
         let h_m = 0.5 * (self.h_a + self.h_b);
-        let mut breaks = vec![self.h_a, h_m, self.h_b];
+        let mut breaks = [self.h_a, h_m, self.h_b];
         breaks.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let mut out = Vec::with_capacity(grid.len());
         let mut p = self.p_start;

@@ -59,13 +59,13 @@ pub(super) fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow
             let parameter = text(&row[2]);
             curves.push(Curve {
                 label: format!(
-                    "{}{} (K_φ {})",
+                    "{}#{} (K_φ {})",
                     if parameter.is_empty() {
                         "baseline ".to_string()
                     } else {
                         format!("{parameter} = {} ", text(&row[3]))
                     },
-                    format!("#{}", text(&row[4])),
+                    text(&row[4]),
                     real(&row[8])
                         .map(|k| format!("{k:.1}"))
                         .unwrap_or("-".into())

@@ -45,7 +45,7 @@ impl Db {
                 params![key, attempt, now],
             )
             ?;
-            fail_dependants(&tx, key, now)?;
+            fail_dependants(tx, key, now)?;
         }
         Ok(stale.into_iter().map(|(k, _)| k).collect())
         })
@@ -166,7 +166,7 @@ impl Db {
                 params![claim.job_key, claim.attempt, now, error, wall_seconds],
             )
             ?;
-            fail_dependants(&tx, &claim.job_key, now)?;
+            fail_dependants(tx, &claim.job_key, now)?;
         }
         Ok(fenced == 1)
         })

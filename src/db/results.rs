@@ -83,7 +83,7 @@ impl Db {
             }
         }
         for f in &record.fits {
-            insert_fit(&tx, key, f)?;
+            insert_fit(tx, key, f)?;
         }
         for frame in &record.field_frames {
             tx.execute(
@@ -209,7 +209,7 @@ impl Db {
                 "DELETE FROM fits WHERE job_key = ?1 AND method = ?2",
                 params![job_key, fit.method],
             )?;
-            insert_fit(&tx, job_key, fit)?;
+            insert_fit(tx, job_key, fit)?;
             Ok(())
         })
     }

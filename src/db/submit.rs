@@ -29,14 +29,17 @@ impl Db {
         now: f64,
     ) -> Result<SubmitSummary> {
         self.write(|tx| {
-        let mut summary = SubmitSummary::default();
-        summary.campaign_created = tx
+        let campaign_created = tx
             .execute(
                 "INSERT OR IGNORE INTO campaigns (name, description, sweep_file, sweep_text, created_at) VALUES (?1, ?2, ?3, ?4, ?5)",
                 params![sweep.name, sweep.description, sweep.file, sweep.text, now],
             )
             ?
             == 1;
+        let mut summary = SubmitSummary {
+            campaign_created,
+            ..SubmitSummary::default()
+        };
         {
             let mut insert_job = tx
                 .prepare(

@@ -77,8 +77,8 @@ impl Clumps {
             }
         }
         let old = std::mem::take(self);
-        for i in 0..keep.len() {
-            if keep[i] {
+        for (i, &kept) in keep.iter().enumerate() {
+            if kept {
                 self.offset.push(old.offset[i]);
                 self.arm.push(old.arm[i]);
                 self.rolling_capacity.push(old.rolling_capacity[i]);
@@ -93,8 +93,8 @@ impl Clumps {
             let body = self.position.len() as u32;
             self.first_member.push(new_index[first]);
             self.member_count.push(old.member_count[b]);
-            for m in first..first + old.member_count[b] as usize {
-                self.body_of[new_index[m] as usize] = body;
+            for &m in &new_index[first..first + old.member_count[b] as usize] {
+                self.body_of[m as usize] = body;
             }
             self.position.push(old.position[b]);
             self.velocity.push(old.velocity[b]);

@@ -37,6 +37,9 @@ impl Quaternion {
         }
     }
 
+    /// The Hamilton product `self ⊗ o` (a method, not `std::ops::Mul`, so every product in the
+    /// kernel reads as the explicit rotation composition it is).
+    #[allow(clippy::should_implement_trait)]
     pub fn mul(self, o: Quaternion) -> Quaternion {
         Quaternion {
             w: self.w * o.w - self.x * o.x - self.y * o.y - self.z * o.z,

@@ -59,7 +59,7 @@ pub fn field_estimators(scene: &SceneDescription, index: usize) -> Vec<Estimator
         Estimator::Paper { grain_diameter: d },
         Estimator::Gauss { width: 0.5 * d },
     ];
-    if index % SENSITIVITY_EVERY_FRAMES == 0 {
+    if index.is_multiple_of(SENSITIVITY_EVERY_FRAMES) {
         estimators.push(Estimator::Gauss { width: 0.25 * d });
         estimators.push(Estimator::Gauss { width: d });
     }

@@ -44,7 +44,7 @@ pub fn bed_params(params: &Params) -> Params {
     params
         .iter()
         .filter(|(k, _)| {
-            !PENETRATION_ONLY_KEYS.contains(k) && !(insert && INSERT_INTRUDER_KEYS.contains(k))
+            !PENETRATION_ONLY_KEYS.contains(k) && (!insert || !INSERT_INTRUDER_KEYS.contains(k))
         })
         .map(|(k, v)| (*k, v.clone()))
         .collect()

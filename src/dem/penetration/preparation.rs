@@ -81,7 +81,7 @@ impl SceneRun {
             }
             Phase::Settle => {
                 let elapsed = self.sim.step_count - self.settle_start_step;
-                if elapsed % SETTLE_CHECK_INTERVAL == 0 && elapsed > 0 {
+                if elapsed.is_multiple_of(SETTLE_CHECK_INTERVAL) && elapsed > 0 {
                     let kinetic = self.sim.kinetic_energy();
                     let converged =
                         kinetic < self.scene.settle_energy_ratio * self.kinetic_reference;

@@ -354,7 +354,7 @@ impl Simulation {
             // saves (measured: −8 % on the settled 38 000-grain bench bed).
             if n >= self.numerics.spatial_sort_min_grains
                 && self.clumps.is_none()
-                && self.neighbours.builds % SORT_EVERY_REBUILDS == 0
+                && self.neighbours.builds.is_multiple_of(SORT_EVERY_REBUILDS)
             {
                 self.sort_spatially();
             }
@@ -382,7 +382,7 @@ impl Simulation {
         if cdt {
             self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
         }
-        let diagnose = step % DIAGNOSTIC_INTERVAL == 0;
+        let diagnose = step.is_multiple_of(DIAGNOSTIC_INTERVAL);
         let pair_stats = match (self.uniform_grains, diagnose, cdt) {
             (Some(u), false, false) => self.pair_pass::<true, false, false>(&k, Some(u)),
             (Some(u), true, false) => self.pair_pass::<true, true, false>(&k, Some(u)),
@@ -441,7 +441,7 @@ impl Simulation {
                 overlap_fraction: stats.max_overlap_fraction,
             });
         }
-        if self.step_count % 256 == 0 {
+        if self.step_count.is_multiple_of(256) {
             let kinetic = self.kinetic_energy();
             let floor = self.weight_energy_scale();
             if kinetic > 100.0 * self.last_energy_check.max(floor) {
