@@ -3,9 +3,11 @@
 //! curve. Nothing here runs a simulation or touches the database.
 
 pub mod coarse_grain;
+pub mod comoving;
 pub mod fdr_fit;
 pub mod field_frame;
 pub mod friction_angle;
 pub mod malt;
+pub mod phi_readings;
 pub mod quadrature;
 pub mod unified_fit;
