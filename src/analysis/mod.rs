@@ -10,4 +10,5 @@ pub mod friction_angle;
 pub mod malt;
 pub mod phi_readings;
 pub mod quadrature;
+pub mod slope_profile;
 pub mod unified_fit;

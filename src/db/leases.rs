@@ -17,37 +17,33 @@ impl Db {
         max_counted_failures: i64,
     ) -> Result<Vec<String>> {
         self.write(|tx| {
-        let stale: Vec<(String, i64)> = {
-            let mut stmt = tx
-                .prepare(
-                    "SELECT job_key, attempts FROM jobs WHERE state = 'running' AND heartbeat_at < ?1
-                     AND (lease_owner IS NULL OR lease_owner NOT LIKE 'external:%') ORDER BY job_key",
-                )
-                ?;
-            let rows = stmt
-                .query_map([now - grace], |r| Ok((r.get(0)?, r.get(1)?)))
-                ?;
-            rows.collect::<std::result::Result<_, _>>()?
-        };
-        for (key, attempt) in &stale {
-            tx.execute(
-                "UPDATE jobs SET counted_failures = counted_failures + 1,
-                    state = CASE WHEN counted_failures + 1 >= ?3 THEN 'failed' ELSE 'queued' END,
-                    last_error = CASE WHEN counted_failures + 1 >= ?3 THEN 'lease lost too often (worker stopped heart-beating)' ELSE last_error END,
-                    lease_owner = NULL, heartbeat_at = NULL, updated_at = ?2
-                 WHERE job_key = ?1 AND state = 'running'",
-                params![key, now, max_counted_failures],
-            )
-            ?;
-            tx.execute(
-                "UPDATE attempts SET outcome = 'lost', ended_at = ?3, error = 'no heartbeat within the grace period'
-                 WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
-                params![key, attempt, now],
-            )
-            ?;
-            fail_dependants(tx, key, now)?;
-        }
-        Ok(stale.into_iter().map(|(k, _)| k).collect())
+            let stale: Vec<(String, i64)> = {
+                let mut stmt = tx
+                    .prepare(
+                        "SELECT job_key, attempts FROM jobs WHERE state = 'running' AND heartbeat_at < ?1
+                         AND (lease_owner IS NULL OR lease_owner NOT LIKE 'external:%') ORDER BY job_key",
+                    )?;
+                let rows = stmt
+                    .query_map([now - grace], |r| Ok((r.get(0)?, r.get(1)?)))?;
+                rows.collect::<std::result::Result<_, _>>()?
+            };
+            for (key, attempt) in &stale {
+                tx.execute(
+                    "UPDATE jobs SET counted_failures = counted_failures + 1,
+                        state = CASE WHEN counted_failures + 1 >= ?3 THEN 'failed' ELSE 'queued' END,
+                        last_error = CASE WHEN counted_failures + 1 >= ?3 THEN 'lease lost too often (worker stopped heart-beating)' ELSE last_error END,
+                        lease_owner = NULL, heartbeat_at = NULL, updated_at = ?2
+                     WHERE job_key = ?1 AND state = 'running'",
+                    params![key, now, max_counted_failures],
+                )?;
+                tx.execute(
+                    "UPDATE attempts SET outcome = 'lost', ended_at = ?3, error = 'no heartbeat within the grace period'
+                     WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
+                    params![key, attempt, now],
+                )?;
+                fail_dependants(tx, key, now)?;
+            }
+            Ok(stale.into_iter().map(|(k, _)| k).collect())
         })
     }
 
@@ -61,81 +57,74 @@ impl Db {
         memory_budget: i64,
     ) -> Result<Option<Claim>> {
         self.write(|tx| {
-        let candidate: Option<(JobKey, String, f64, i64, JobKind, Option<String>)> = tx
-            .query_row(
-                "SELECT job_key, params_json, estimated_cost, estimated_memory, kind, bed_key FROM jobs j
-                 WHERE state = 'queued' AND estimated_memory <= ?2
-                   AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.job_key = j.job_key AND c.campaign = ?1))
-                   AND (j.bed_key IS NULL OR EXISTS (SELECT 1 FROM jobs b WHERE b.job_key = j.bed_key AND b.state = 'done'))
-                 ORDER BY priority DESC, job_key LIMIT 1",
-                params![campaign, memory_budget],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?)),
-            )
-            .optional()
-            ?;
-        let Some((job_key, params_json, estimated_cost, estimated_memory, kind, bed_key)) =
-            candidate
-        else {
-            return Ok(None);
-        };
-        let changed = tx
-            .execute(
-                "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = ?2, heartbeat_at = ?3, updated_at = ?3
-                 WHERE job_key = ?1 AND state = 'queued'",
-                params![job_key, worker, now],
-            )
-            ?;
-        if changed != 1 {
-            return Ok(None);
-        }
-        let attempt: i64 = tx
-            .query_row(
-                "SELECT attempts FROM jobs WHERE job_key = ?1",
-                [&job_key],
-                |r| r.get(0),
-            )
-            ?;
-        tx.execute(
-            "INSERT INTO attempts (job_key, attempt, worker, started_at, estimated_cost, kernel_version) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-            params![job_key, attempt, worker, now, estimated_cost, crate::dem::MODEL_VERSION],
-        )
-        ?;
-        Ok(Some(Claim {
-            job_key,
-            kind,
-            bed_key,
-            attempt,
-            params_json,
-            estimated_cost,
-            estimated_memory,
-        }))
+            let candidate: Option<(JobKey, String, f64, i64, JobKind, Option<String>)> = tx
+                .query_row(
+                    "SELECT job_key, params_json, estimated_cost, estimated_memory, kind, bed_key FROM jobs j
+                     WHERE state = 'queued' AND estimated_memory <= ?2
+                       AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.job_key = j.job_key AND c.campaign = ?1))
+                       AND (j.bed_key IS NULL OR EXISTS (SELECT 1 FROM jobs b WHERE b.job_key = j.bed_key AND b.state = 'done'))
+                     ORDER BY priority DESC, job_key LIMIT 1",
+                    params![campaign, memory_budget],
+                    |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?)),
+                )
+                .optional()?;
+            let Some((job_key, params_json, estimated_cost, estimated_memory, kind, bed_key)) =
+                candidate
+            else {
+                return Ok(None);
+            };
+            let changed = tx
+                .execute(
+                    "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_owner = ?2, heartbeat_at = ?3, updated_at = ?3
+                     WHERE job_key = ?1 AND state = 'queued'",
+                    params![job_key, worker, now],
+                )?;
+            if changed != 1 {
+                return Ok(None);
+            }
+            let attempt: i64 = tx
+                .query_row(
+                    "SELECT attempts FROM jobs WHERE job_key = ?1",
+                    [&job_key],
+                    |r| r.get(0),
+                )?;
+            tx.execute(
+                "INSERT INTO attempts (job_key, attempt, worker, started_at, estimated_cost, kernel_version) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                params![job_key, attempt, worker, now, estimated_cost, crate::dem::MODEL_VERSION],
+            )?;
+            Ok(Some(Claim {
+                job_key,
+                kind,
+                bed_key,
+                attempt,
+                params_json,
+                estimated_cost,
+                estimated_memory,
+            }))
         })
     }
 
     /// Renews a lease. False if the lease is no longer this attempt's (reaped, cancelled).
     pub fn heartbeat(&mut self, job_key: &str, attempt: i64, now: f64) -> Result<bool> {
         self.write(|tx| {
-        let n = tx
-            .execute(
-                "UPDATE jobs SET heartbeat_at = ?3 WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
-                params![job_key, attempt, now],
-            )
-            ?;
-        Ok(n == 1)
+            let n = tx
+                .execute(
+                    "UPDATE jobs SET heartbeat_at = ?3 WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
+                    params![job_key, attempt, now],
+                )?;
+            Ok(n == 1)
         })
     }
 
     /// A bed whose file has gone missing is prepared again: back to `queued`.
     pub fn requeue_bed(&mut self, bed_key: &str, now: f64) -> Result<()> {
         self.write(|tx| {
-        tx.execute("DELETE FROM beds WHERE bed_key = ?1", [bed_key])
-            ?;
-        tx.execute(
-            "UPDATE jobs SET state = 'queued', last_error = 'bed file missing; preparing again', updated_at = ?2 WHERE job_key = ?1 AND state = 'done'",
-            params![bed_key, now],
-        )
-        ?;
-        Ok(())
+            tx.execute("DELETE FROM beds WHERE bed_key = ?1", [bed_key])?;
+            tx.execute(
+                "UPDATE jobs SET state = 'queued', last_error = 'bed file missing; preparing again', updated_at = ?2 WHERE job_key = ?1 AND state = 'done'",
+                params![bed_key, now],
+            )?;
+            Ok(())
         })
     }
 
@@ -151,43 +140,39 @@ impl Db {
         now: f64,
     ) -> Result<bool> {
         self.write(|tx| {
-        let fenced = tx
-            .execute(
-                "UPDATE jobs SET counted_failures = counted_failures + 1,
-                    state = CASE WHEN ?4 OR counted_failures + 1 >= ?5 THEN 'failed' ELSE 'queued' END,
-                    last_error = ?3, lease_owner = NULL, heartbeat_at = NULL, updated_at = ?6
-                 WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
-                params![claim.job_key, claim.attempt, error, deterministic, max_counted_failures, now],
-            )
-            ?;
-        if fenced == 1 {
-            tx.execute(
-                "UPDATE attempts SET outcome = 'failed', ended_at = ?3, error = ?4, wall_seconds = ?5 WHERE job_key = ?1 AND attempt = ?2",
-                params![claim.job_key, claim.attempt, now, error, wall_seconds],
-            )
-            ?;
-            fail_dependants(tx, &claim.job_key, now)?;
-        }
-        Ok(fenced == 1)
+            let fenced = tx
+                .execute(
+                    "UPDATE jobs SET counted_failures = counted_failures + 1,
+                        state = CASE WHEN ?4 OR counted_failures + 1 >= ?5 THEN 'failed' ELSE 'queued' END,
+                        last_error = ?3, lease_owner = NULL, heartbeat_at = NULL, updated_at = ?6
+                     WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
+                    params![claim.job_key, claim.attempt, error, deterministic, max_counted_failures, now],
+                )?;
+            if fenced == 1 {
+                tx.execute(
+                    "UPDATE attempts SET outcome = 'failed', ended_at = ?3, error = ?4, wall_seconds = ?5 WHERE job_key = ?1 AND attempt = ?2",
+                    params![claim.job_key, claim.attempt, now, error, wall_seconds],
+                )?;
+                fail_dependants(tx, &claim.job_key, now)?;
+            }
+            Ok(fenced == 1)
         })
     }
 
     /// Returns an interrupted job to the queue without counting the attempt.
     pub fn interrupt(&mut self, claim: &Claim, wall_seconds: f64, now: f64) -> Result<bool> {
         self.write(|tx| {
-        let fenced = tx
-            .execute(
-                "UPDATE jobs SET state = 'queued', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
-                 WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
-                params![claim.job_key, claim.attempt, now],
-            )
-            ?;
-        tx.execute(
-            "UPDATE attempts SET outcome = 'interrupted', ended_at = ?3, wall_seconds = ?4 WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
-            params![claim.job_key, claim.attempt, now, wall_seconds],
-        )
-        ?;
-        Ok(fenced == 1)
+            let fenced = tx
+                .execute(
+                    "UPDATE jobs SET state = 'queued', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
+                     WHERE job_key = ?1 AND attempts = ?2 AND state = 'running'",
+                    params![claim.job_key, claim.attempt, now],
+                )?;
+            tx.execute(
+                "UPDATE attempts SET outcome = 'interrupted', ended_at = ?3, wall_seconds = ?4 WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
+                params![claim.job_key, claim.attempt, now, wall_seconds],
+            )?;
+            Ok(fenced == 1)
         })
     }
 
@@ -203,14 +188,13 @@ impl Db {
         now: f64,
     ) -> Result<bool> {
         self.write(|tx| {
-        let n = tx
-            .execute(
-                "INSERT OR REPLACE INTO checkpoints (job_key, path, phase, step, model_version, written_at)
-                 SELECT ?1, ?2, ?3, ?4, ?5, ?6 WHERE EXISTS (SELECT 1 FROM jobs WHERE job_key = ?1 AND attempts = ?7 AND state = 'running')",
-                params![job_key, path, phase, step, crate::dem::MODEL_VERSION, now, attempt],
-            )
-            ?;
-        Ok(n == 1)
+            let n = tx
+                .execute(
+                    "INSERT OR REPLACE INTO checkpoints (job_key, path, phase, step, model_version, written_at)
+                     SELECT ?1, ?2, ?3, ?4, ?5, ?6 WHERE EXISTS (SELECT 1 FROM jobs WHERE job_key = ?1 AND attempts = ?7 AND state = 'running')",
+                    params![job_key, path, phase, step, crate::dem::MODEL_VERSION, now, attempt],
+                )?;
+            Ok(n == 1)
         })
     }
 
@@ -222,12 +206,11 @@ impl Db {
         note: Option<&str>,
     ) -> Result<()> {
         self.write(|tx| {
-        tx.execute(
-            "UPDATE attempts SET resumed_from_step = ?3, error = COALESCE(?4, error) WHERE job_key = ?1 AND attempt = ?2",
-            params![job_key, attempt, resumed_from_step, note],
-        )
-        ?;
-        Ok(())
+            tx.execute(
+                "UPDATE attempts SET resumed_from_step = ?3, error = COALESCE(?4, error) WHERE job_key = ?1 AND attempt = ?2",
+                params![job_key, attempt, resumed_from_step, note],
+            )?;
+            Ok(())
         })
     }
 
@@ -239,16 +222,15 @@ impl Db {
         now: f64,
     ) -> Result<usize> {
         self.write(|tx| {
-        let n = tx
-            .execute(
-                "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
-                 WHERE state IN ('queued', 'running')
-                   AND (?1 IS NULL OR job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))
-                   AND (?2 IS NULL OR job_key LIKE ?2 || '%')",
-                params![campaign, job_prefix, now],
-            )
-            ?;
-        Ok(n)
+            let n = tx
+                .execute(
+                    "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
+                     WHERE state IN ('queued', 'running')
+                       AND (?1 IS NULL OR job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))
+                       AND (?2 IS NULL OR job_key LIKE ?2 || '%')",
+                    params![campaign, job_prefix, now],
+                )?;
+            Ok(n)
         })
     }
 
@@ -260,15 +242,14 @@ impl Db {
         now: f64,
     ) -> Result<usize> {
         self.write(|tx| {
-        let n = tx
-            .execute(
-                "UPDATE jobs SET state = 'queued', counted_failures = 0, updated_at = ?2
-                 WHERE (state = 'failed' OR (?3 AND state = 'cancelled'))
-                   AND (?1 IS NULL OR job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))",
-                params![campaign, now, include_cancelled],
-            )
-            ?;
-        Ok(n)
+            let n = tx
+                .execute(
+                    "UPDATE jobs SET state = 'queued', counted_failures = 0, updated_at = ?2
+                     WHERE (state = 'failed' OR (?3 AND state = 'cancelled'))
+                       AND (?1 IS NULL OR job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))",
+                    params![campaign, now, include_cancelled],
+                )?;
+            Ok(n)
         })
     }
 }

@@ -51,6 +51,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
         "0007_fig7_view.sql",
         include_str!("../../migrations/0007_fig7_view.sql"),
     ),
+    (
+        "0008_measurement.sql",
+        include_str!("../../migrations/0008_measurement.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]

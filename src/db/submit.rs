@@ -29,135 +29,127 @@ impl Db {
         now: f64,
     ) -> Result<SubmitSummary> {
         self.write(|tx| {
-        let campaign_created = tx
-            .execute(
-                "INSERT OR IGNORE INTO campaigns (name, description, sweep_file, sweep_text, created_at) VALUES (?1, ?2, ?3, ?4, ?5)",
-                params![sweep.name, sweep.description, sweep.file, sweep.text, now],
-            )
-            ?
-            == 1;
-        let mut summary = SubmitSummary {
-            campaign_created,
-            ..SubmitSummary::default()
-        };
-        {
-            let mut insert_job = tx
-                .prepare(
-                    "INSERT OR IGNORE INTO jobs (job_key, kind, params_json, model_version, preset, grain_shape, grain_diameter, grain_density,
-                        shear_modulus, poisson_ratio, restitution, friction_gg, friction_gi, friction_gw, rolling_friction,
-                        container_diameter, intruder_diameter, intruder_speed, target_depth, dt_fraction, protocol, seed,
-                        estimated_cost, estimated_memory, priority, bed_key, created_at, updated_at)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?25, ?26, ?27, ?27)",
-                )
-                ?;
-            let mut raise_bed_priority = tx
-                .prepare("UPDATE jobs SET priority = ?2 WHERE job_key = ?1 AND priority < ?2")
-                ?;
-            let mut insert_link = tx
-                .prepare(
-                    "INSERT OR IGNORE INTO campaign_jobs (campaign, job_key, study, parameter, value, replica) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-                )
-                ?;
-            for job in &sweep.jobs {
-                let seed = match job.params.get("seed") {
-                    Some(Value::Integer(s)) => *s as i64,
-                    _ => 0,
-                };
-                let e = estimate(job);
-                let bed_priority = e.bed_cost + e.cost;
-                for (key, kind, json, cost, priority, bed) in [
-                    (
-                        &job.bed_key,
-                        "bed",
-                        &job.bed_json,
-                        e.bed_cost,
-                        bed_priority,
-                        None,
-                    ),
-                    (
-                        &job.key,
-                        "penetration",
-                        &job.canonical_json,
-                        e.cost,
-                        e.cost,
-                        Some(&job.bed_key),
-                    ),
-                ] {
-                    let penetration = kind == "penetration";
-                    let inserted = insert_job
-                        .execute(params![
-                            key,
-                            kind,
-                            json,
-                            crate::dem::MODEL_VERSION,
-                            job.preset,
-                            text(job, "grain.shape"),
-                            number(job, "grain.diameter"),
-                            number(job, "grain.density"),
-                            number(job, "grain.shear_modulus"),
-                            number(job, "grain.poisson_ratio"),
-                            number(job, "grain.restitution"),
-                            number(job, "friction.grain_grain"),
-                            number(job, "friction.grain_intruder"),
-                            number(job, "friction.grain_wall"),
-                            number(job, "friction.rolling"),
-                            number(job, "container.diameter"),
-                            number(job, "intruder.diameter"),
-                            if penetration {
-                                number(job, "intruder.speed")
-                            } else {
-                                None
-                            },
-                            if penetration {
-                                number(job, "penetration.target_depth")
-                            } else {
-                                None
-                            },
-                            number(job, "numerics.dt_fraction"),
-                            text(job, "preparation.protocol"),
-                            seed,
-                            cost,
-                            e.memory,
-                            priority,
-                            bed,
-                            now
-                        ])
-                        ?;
-                    match (inserted, penetration) {
-                        (1, true) => summary.new_jobs += 1,
-                        (1, false) => summary.new_beds += 1,
-                        (_, false) => {
-                            raise_bed_priority
-                                .execute(params![key, priority])
-                                ?;
+            let campaign_created = tx
+                .execute(
+                    "INSERT OR IGNORE INTO campaigns (name, description, sweep_file, sweep_text, created_at) VALUES (?1, ?2, ?3, ?4, ?5)",
+                    params![sweep.name, sweep.description, sweep.file, sweep.text, now],
+                )?
+                == 1;
+            let mut summary = SubmitSummary {
+                campaign_created,
+                ..SubmitSummary::default()
+            };
+            {
+                let mut insert_job = tx
+                    .prepare(
+                        "INSERT OR IGNORE INTO jobs (job_key, kind, params_json, model_version, preset, grain_shape, grain_diameter, grain_density,
+                            shear_modulus, poisson_ratio, restitution, friction_gg, friction_gi, friction_gw, rolling_friction,
+                            container_diameter, intruder_diameter, intruder_speed, target_depth, dt_fraction, protocol, seed,
+                            estimated_cost, estimated_memory, priority, bed_key, created_at, updated_at)
+                         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?25, ?26, ?27, ?27)",
+                    )?;
+                let mut raise_bed_priority = tx
+                    .prepare("UPDATE jobs SET priority = ?2 WHERE job_key = ?1 AND priority < ?2")?;
+                let mut insert_link = tx
+                    .prepare(
+                        "INSERT OR IGNORE INTO campaign_jobs (campaign, job_key, study, parameter, value, replica) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                    )?;
+                for job in &sweep.jobs {
+                    let seed = match job.params.get("seed") {
+                        Some(Value::Integer(s)) => *s as i64,
+                        _ => 0,
+                    };
+                    let e = estimate(job);
+                    let bed_priority = e.bed_cost + e.cost;
+                    for (key, kind, json, cost, priority, bed) in [
+                        (
+                            &job.bed_key,
+                            "bed",
+                            &job.bed_json,
+                            e.bed_cost,
+                            bed_priority,
+                            None,
+                        ),
+                        (
+                            &job.key,
+                            "penetration",
+                            &job.canonical_json,
+                            e.cost,
+                            e.cost,
+                            Some(&job.bed_key),
+                        ),
+                    ] {
+                        let penetration = kind == "penetration";
+                        let inserted = insert_job
+                            .execute(params![
+                                key,
+                                kind,
+                                json,
+                                crate::dem::MODEL_VERSION,
+                                job.preset,
+                                text(job, "grain.shape"),
+                                number(job, "grain.diameter"),
+                                number(job, "grain.density"),
+                                number(job, "grain.shear_modulus"),
+                                number(job, "grain.poisson_ratio"),
+                                number(job, "grain.restitution"),
+                                number(job, "friction.grain_grain"),
+                                number(job, "friction.grain_intruder"),
+                                number(job, "friction.grain_wall"),
+                                number(job, "friction.rolling"),
+                                number(job, "container.diameter"),
+                                number(job, "intruder.diameter"),
+                                if penetration {
+                                    number(job, "intruder.speed")
+                                } else {
+                                    None
+                                },
+                                if penetration {
+                                    number(job, "penetration.target_depth")
+                                } else {
+                                    None
+                                },
+                                number(job, "numerics.dt_fraction"),
+                                text(job, "preparation.protocol"),
+                                seed,
+                                cost,
+                                e.memory,
+                                priority,
+                                bed,
+                                now
+                            ])?;
+                        match (inserted, penetration) {
+                            (1, true) => summary.new_jobs += 1,
+                            (1, false) => summary.new_beds += 1,
+                            (_, false) => {
+                                raise_bed_priority
+                                    .execute(params![key, priority])?;
+                            }
+                            _ => {}
                         }
-                        _ => {}
                     }
+                    summary.new_links += insert_link
+                        .execute(params![
+                            sweep.name,
+                            job.key,
+                            job.study,
+                            job.parameter,
+                            job.value,
+                            job.replica
+                        ])?;
+                    insert_link
+                        .execute(params![
+                            sweep.name,
+                            job.bed_key,
+                            "(beds)",
+                            "",
+                            Option::<String>::None,
+                            0
+                        ])?;
                 }
-                summary.new_links += insert_link
-                    .execute(params![
-                        sweep.name,
-                        job.key,
-                        job.study,
-                        job.parameter,
-                        job.value,
-                        job.replica
-                    ])
-                    ?;
-                insert_link
-                    .execute(params![
-                        sweep.name,
-                        job.bed_key,
-                        "(beds)",
-                        "",
-                        Option::<String>::None,
-                        0
-                    ])
-                    ?;
             }
-        }
-        summary.existing_jobs = sweep.unique_job_count() - summary.new_jobs;
-        Ok(summary)
+            summary.existing_jobs = sweep.unique_job_count() - summary.new_jobs;
+            Ok(summary)
         })
     }
 }
