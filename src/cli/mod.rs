@@ -203,6 +203,10 @@ struct RunArgs {
     /// frame at `reduced` scale), for `kphi export fields`; κ summaries and φ are always kept.
     #[arg(long)]
     field_grids: bool,
+    /// Also coarse-grain the co-moving frames at w = d/4, 0.67 d and d, so φ's convergence in
+    /// the width is measured (several times the cost of the default frames; never in a job key).
+    #[arg(long)]
+    field_sensitivity: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

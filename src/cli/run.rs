@@ -48,6 +48,7 @@ pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
         db.clone(),
         Arc::new(DemExecutor {
             store_field_grids: args.field_grids,
+            field_sensitivity: args.field_sensitivity,
             ..DemExecutor::default()
         }),
         Arc::new(DatabaseClock),

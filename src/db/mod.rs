@@ -8,6 +8,7 @@
 //! tests): no statement here calls `now()` itself.
 
 mod leases;
+mod measurements;
 mod reads;
 mod results;
 mod rows;

@@ -20,9 +20,17 @@ impl Db {
             }
             let key = &claim.job_key;
             tx.execute("DELETE FROM fdr_samples WHERE job_key = ?1", [key])?;
-            for table in ["fits", "field_frames", "field_summaries", "phi_estimates"] {
+            for table in [
+                "fits",
+                "field_frames",
+                "field_summaries",
+                "phi_estimates",
+                "slope_profiles",
+                "comoving_fields",
+            ] {
                 tx.execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])?;
             }
+            super::measurements::insert_job_measurements(tx, key, record)?;
             tx.execute(
                 "INSERT OR REPLACE INTO results (job_key, attempt, grains, surface_height_m, surface_footprint_m, intruder_start_m, immersion_d,
                     psi_global, psi_core, settle_converged, kinetic_ratio, adjustments, steps, particle_steps, wall_seconds, pour_seconds,
@@ -57,8 +65,8 @@ impl Db {
             {
                 let mut stmt = tx
                     .prepare(
-                        "INSERT INTO fdr_samples (job_key, sample, depth_m, force_n, h, p, force_bottom_n, force_side_n, force_rim_n, force_lateral_n, steps)
-                         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+                        "INSERT INTO fdr_samples (job_key, sample, depth_m, force_n, h, p, force_bottom_n, force_side_n, force_rim_n, force_lateral_n, steps, h_s)
+                         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
                     )?;
                 for (i, s) in record.fdr.iter().enumerate() {
                     stmt.execute(params![
@@ -72,7 +80,8 @@ impl Db {
                         s.force_side_n,
                         s.force_rim_n,
                         s.force_lateral_n,
-                        s.steps
+                        s.steps,
+                        s.h_s
                     ])?;
                 }
             }
@@ -203,8 +212,8 @@ impl Db {
 fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Result<usize> {
     tx.execute(
         "INSERT INTO fits (job_key, method, k_phi, k_phi_stderr, k_phi_stderr_naive, p0, r2, h_a, h_b, fit_h_min, fit_h_max, n_points,
-            correlation_length, phi_deg, phi_spread_deg, k_theory, psi_used, k_a, delta, h_ss, rms_residual)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21)",
+            correlation_length, phi_deg, phi_spread_deg, k_theory, psi_used, k_a, delta, h_ss, rms_residual, fit_hs_min, fit_hs_max, steady)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24)",
         params![
             key,
             f.method,
@@ -226,7 +235,10 @@ fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Re
             f.k_a,
             f.delta,
             f.h_ss,
-            f.rms_residual
+            f.rms_residual,
+            f.fit_hs_min,
+            f.fit_hs_max,
+            f.steady
         ],
     )
 }

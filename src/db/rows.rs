@@ -35,6 +35,8 @@ pub struct FdrRow {
     pub force_rim_n: f64,
     pub force_lateral_n: f64,
     pub steps: i64,
+    /// Depth of the intruder bottom below the settled surface \[R\].
+    pub h_s: Option<f64>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -59,6 +61,47 @@ pub struct FitRow {
     pub delta: Option<f64>,
     pub h_ss: Option<f64>,
     pub rms_residual: Option<f64>,
+    /// The fit window in h_s \[R\].
+    pub fit_hs_min: Option<f64>,
+    pub fit_hs_max: Option<f64>,
+    /// Whether the window's two halves agree within their errors.
+    pub steady: Option<bool>,
+}
+
+/// One window of a job's local-slope profile.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SlopeRow {
+    pub h_s: f64,
+    pub slope: f64,
+    pub stderr: f64,
+    pub points: i64,
+}
+
+/// One φ reading of an averaged co-moving field (see `analysis::phi_readings`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PhiReadingRow {
+    pub reading: String,
+    pub estimator: String,
+    pub width_d: f64,
+    pub strain_rate_threshold: f64,
+    pub configurations: i64,
+    pub all_configurations: i64,
+    pub phi_deg: Option<f64>,
+    pub error_deg: Option<f64>,
+    pub zone_cells: i64,
+    pub zone_connected: i64,
+    pub band_cells: Option<i64>,
+    pub band_r_m: Option<f64>,
+    pub band_z_m: Option<f64>,
+    pub frames: i64,
+    pub lode: Option<f64>,
+    pub misalignment_deg: Option<f64>,
+    pub inertial_number: Option<f64>,
+    pub regime_c_reached: bool,
+    pub window_h_min: Option<f64>,
+    pub window_h_max: Option<f64>,
+    pub converged: Option<bool>,
+    pub note: Option<String>,
 }
 
 /// Estimates of one penetration job and its bed.
@@ -158,6 +201,10 @@ pub struct ResultRecord {
     pub fits: Vec<FitRow>,
     pub field_frames: Vec<FieldFrameRow>,
     pub phi_estimates: Vec<PhiRow>,
+    pub slope_profile: Vec<SlopeRow>,
+    pub phi_readings: Vec<PhiReadingRow>,
+    /// (estimator label, encoded co-moving configurations).
+    pub comoving: Vec<(String, Vec<u8>)>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -2,16 +2,18 @@
 //! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
+mod fields;
+mod measurement;
 pub mod refit;
 
-use crate::analysis::coarse_grain::{
-    coarse_grain, Contact, Estimator, FieldGrid, Grain, RingGrid, Snapshot,
+pub use fields::{
+    analyse_field_frames, contact_snapshot, field_depths, field_estimators, record_field_frame,
+    PHI_THRESHOLDS, PHI_WINDOWS,
 };
+
 use crate::analysis::fdr_fit::fit_steady_state;
 use crate::analysis::field_frame::FieldFrame;
-use crate::analysis::friction_angle::{frame_phi, friction_angle, FrameGeometry, RuleSet};
-use crate::db::{BedRecord, FdrRow, FieldFrameRow, FieldSummaryRow, FitRow, PhiRow, ResultRecord};
-use crate::dem::measure::measure_bed;
+use crate::db::{BedRecord, FdrRow, FitRow, ResultRecord};
 use crate::dem::penetration::{FieldSampler, JobResult, Phase, RunControl, RunStatus, SceneRun};
 use crate::dem::scene::{SceneDescription, GRAVITY};
 use crate::dem::Simulation;
@@ -27,6 +29,9 @@ pub struct DemExecutor {
     pub checkpoint_interval: Duration,
     /// Keep the full coarse-grained grids of every frame in the database (summaries always).
     pub store_field_grids: bool,
+    /// Also coarse-grain the co-moving frames at w = d/4, 0.67 d and d (for φ(w) convergence).
+    /// An optional output: never part of a job key; a job run with it is bitwise the same run.
+    pub field_sensitivity: bool,
 }
 
 impl Default for DemExecutor {
@@ -34,229 +39,9 @@ impl Default for DemExecutor {
         DemExecutor {
             checkpoint_interval: CHECKPOINT_INTERVAL,
             store_field_grids: false,
+            field_sensitivity: false,
         }
     }
-}
-
-/// Depths at which fields are recorded: h̃ = 0.2, 0.3, … up to the target depth.
-pub fn field_depths(scene: &SceneDescription) -> Vec<f64> {
-    let radius = scene.intruder_radius();
-    (0..)
-        .map(|k| (0.2 + 0.1 * k as f64) * radius)
-        .take_while(|h| *h <= scene.target_depth * (1.0 + 1e-9))
-        .collect()
-}
-
-/// Every this-many frames also carry the width-sensitivity estimators (`gauss` at d/4 and d;
-/// the one at d costs six times the rest of a frame).
-pub const SENSITIVITY_EVERY_FRAMES: usize = 3;
-
-/// The estimators of frame `index` (0 at h̃ = 0.2): `paper` (eq 9) and `gauss` at w = d/2 on
-/// every frame, `gauss` at d/4 and d on every [`SENSITIVITY_EVERY_FRAMES`]-th.
-pub fn field_estimators(scene: &SceneDescription, index: usize) -> Vec<Estimator> {
-    let d = scene.grain_diameter;
-    let mut estimators = vec![
-        Estimator::Paper { grain_diameter: d },
-        Estimator::Gauss { width: 0.5 * d },
-    ];
-    if index.is_multiple_of(SENSITIVITY_EVERY_FRAMES) {
-        estimators.push(Estimator::Gauss { width: 0.25 * d });
-        estimators.push(Estimator::Gauss { width: d });
-    }
-    estimators
-}
-
-/// The index of the frame recorded at intruder displacement `depth` (frames every 0.1 R from
-/// 0.2 R), from the depth itself so that it survives a restart.
-pub fn field_frame_index(scene: &SceneDescription, depth: f64) -> usize {
-    ((depth / scene.intruder_radius() - 0.2) / 0.1)
-        .round()
-        .max(0.0) as usize
-}
-
-/// The kernel's state as the coarse-graining sees it: grains, pair contacts (force on the first
-/// grain, acting at the middle of the overlap) and boundary contacts of the last step (which
-/// must have run with `record_boundary_contacts`).
-pub fn contact_snapshot(sim: &Simulation) -> Snapshot {
-    let p = &sim.particles;
-    let grains = (0..p.len())
-        .map(|i| Grain {
-            position: p.position[i],
-            velocity: p.velocity[i],
-            mass: if p.mass[i].is_finite() {
-                p.mass[i]
-            } else {
-                0.0
-            },
-            radius: p.radius[i],
-        })
-        .collect();
-    let mut contacts: Vec<Contact> = sim
-        .pair_contacts()
-        .map(|(i, j, force, overlap)| {
-            let (xi, xj) = (p.position[i], p.position[j]);
-            let d = [xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]];
-            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            let to_point = (p.radius[i] - 0.5 * overlap) / dist;
-            Contact {
-                grain: i as u32,
-                other: Some(j as u32),
-                point: [
-                    xi[0] + to_point * d[0],
-                    xi[1] + to_point * d[1],
-                    xi[2] + to_point * d[2],
-                ],
-                force,
-            }
-        })
-        .collect();
-    contacts.extend(sim.boundary_contacts().iter().map(|b| Contact {
-        grain: b.grain as u32,
-        other: None,
-        point: b.point,
-        force: b.force,
-    }));
-    Snapshot { grains, contacts }
-}
-
-/// Coarse-grains the current state of a penetration run into one frame.
-pub fn record_field_frame(sim: &Simulation, scene: &SceneDescription, depth: f64) -> FieldFrame {
-    let d = scene.grain_diameter;
-    let container_radius = 0.5 * scene.container_diameter;
-    let (bottom, radius, length) = sim
-        .intruder
-        .as_ref()
-        .map(|b| (b.bottom_centre[2], b.radius, b.length))
-        .unwrap_or((f64::INFINITY, 0.0, 0.0));
-    let scale = sim.volume_scale();
-    let bed = measure_bed(
-        &sim.particles,
-        container_radius,
-        radius,
-        Some(bottom),
-        d,
-        scale.as_deref(),
-    );
-    let spacing = 0.5 * d;
-    let grid = RingGrid {
-        dr: spacing,
-        dz: spacing,
-        n_r: (container_radius / spacing).ceil() as usize,
-        n_z: ((scene.bed_height + 3.0 * d) / spacing).ceil() as usize,
-        z0: 0.0,
-        azimuth_spacing: d,
-    };
-    let snapshot = contact_snapshot(sim);
-    let fields = field_estimators(scene, field_frame_index(scene, depth))
-        .into_iter()
-        .map(|e| coarse_grain(&snapshot, &grid, e, d))
-        .collect();
-    FieldFrame {
-        geometry: FrameGeometry {
-            depth,
-            surface_height: bed.surface_height,
-            intruder_bottom: bottom,
-            intruder_radius: radius,
-            intruder_length: length,
-            container_radius,
-            grain_diameter: d,
-            lithostatic_gradient: scene.material.density * bed.psi_core.max(0.5) * GRAVITY,
-        },
-        fields,
-    }
-}
-
-/// Thresholds and averaging windows of the φ sensitivity table.
-pub const PHI_THRESHOLDS: [f64; 3] = [0.995, 0.99, 0.98];
-pub const PHI_WINDOWS: [i64; 2] = [1, 3];
-
-/// Frame summaries and φ estimates from the recorded frames; regime C starts at
-/// `regime_c_start` (m of intruder displacement).
-pub fn analyse_field_frames(
-    frames: &[FieldFrame],
-    regime_c_start: f64,
-    scene: &SceneDescription,
-    store_grids: bool,
-    encoded: &[Vec<u8>],
-) -> (Vec<FieldFrameRow>, Vec<PhiRow>) {
-    let radius = scene.intruder_radius();
-    let d = scene.grain_diameter;
-    let rules = RuleSet::default();
-    let rows = frames
-        .iter()
-        .enumerate()
-        .map(|(index, frame)| FieldFrameRow {
-            frame: index as i64,
-            depth_m: frame.geometry.depth,
-            h: frame.geometry.depth / radius,
-            surface_m: frame.geometry.surface_height,
-            intruder_bottom_m: frame.geometry.intruder_bottom,
-            grid: store_grids.then(|| encoded[index].clone()),
-            summaries: frame
-                .fields
-                .iter()
-                .map(|field| {
-                    let phi = frame_phi(field, &frame.geometry, &rules);
-                    FieldSummaryRow {
-                        estimator: field.estimator.label(d),
-                        kappa_max: phi.map(|f| f.kappa_max),
-                        sin_phi: phi.map(|f| f.sin_phi),
-                        phi_deg: phi.map(|f| f.phi_deg),
-                        cells_yielding: phi.map(|f| f.cells_yielding as i64),
-                        cells_admissible: phi.map(|f| f.cells_admissible as i64),
-                        max_speed: field
-                            .cells
-                            .iter()
-                            .map(|c| c.velocity.iter().map(|v| v * v).sum::<f64>().sqrt())
-                            .reduce(f64::max),
-                    }
-                })
-                .collect(),
-        })
-        .collect();
-    let mut estimates = Vec::new();
-    // Estimators in order of first appearance; each series holds the frames that carry it.
-    let mut labels: Vec<String> = Vec::new();
-    for frame in frames {
-        for field in &frame.fields {
-            let label = field.estimator.label(d);
-            if !labels.contains(&label) {
-                labels.push(label);
-            }
-        }
-    }
-    for label in &labels {
-        let series: Vec<(&FieldGrid, FrameGeometry)> = frames
-            .iter()
-            .filter_map(|f| {
-                f.fields
-                    .iter()
-                    .find(|g| g.estimator.label(d) == *label)
-                    .map(|g| (g, f.geometry))
-            })
-            .collect();
-        for threshold in PHI_THRESHOLDS {
-            for window in PHI_WINDOWS {
-                let rules = RuleSet {
-                    threshold,
-                    ..RuleSet::default()
-                };
-                if let Some(e) = friction_angle(&series, regime_c_start, window as usize, &rules) {
-                    estimates.push(PhiRow {
-                        estimator: label.clone(),
-                        threshold,
-                        window,
-                        phi_deg: e.phi_deg,
-                        spread_deg: e.spread_deg,
-                        frames: e.frames.len() as i64,
-                        k_theory: crate::analysis::malt::k_of_phi_deg(e.phi_deg).ok(),
-                        regime_c_start_h: regime_c_start / radius,
-                    });
-                }
-            }
-        }
-    }
-    (rows, estimates)
 }
 
 /// Converts a finished run into the stored record: p̃ = F/(ρ_g ψ_core g π R³), h̃ = h/R.
@@ -268,6 +53,8 @@ pub fn record_from_result(
 ) -> ResultRecord {
     let radius = scene.intruder_radius();
     let psi = result.bed.measurement.psi_core;
+    // h_s = h̃ + (settled surface − intruder start)/R: depth of the bottom below the surface.
+    let h_s_offset = (result.bed.measurement.surface_height - result.bed.intruder_start) / radius;
     let scale = scene.material.density * psi * GRAVITY * std::f64::consts::PI * radius.powi(3);
     let fdr: Vec<FdrRow> = result
         .fdr
@@ -282,6 +69,7 @@ pub fn record_from_result(
             force_rim_n: s.force_rim,
             force_lateral_n: s.force_lateral,
             steps: s.steps as i64,
+            h_s: Some(s.depth / radius + h_s_offset),
         })
         .collect();
     let h: Vec<f64> = fdr.iter().map(|r| r.h).collect();
@@ -289,7 +77,17 @@ pub fn record_from_result(
     let mut fits = Vec::new();
     let steady = fit_steady_state(&h, &p, None);
     if let Some(fit) = &steady {
-        fits.push(linear_fit_row(fit, Some(psi), scene.fdr_interval / radius));
+        let mut row = linear_fit_row(fit, Some(psi), scene.fdr_interval / radius);
+        let h_s: Vec<f64> = h.iter().map(|x| x + h_s_offset).collect();
+        row.fit_hs_min = Some(fit.h_min + h_s_offset);
+        row.fit_hs_max = Some(fit.h_max + h_s_offset);
+        row.steady = crate::analysis::slope_profile::steady_in(
+            &h_s,
+            &p,
+            fit.h_min + h_s_offset,
+            fit.h_max + h_s_offset,
+        );
+        fits.push(row);
     }
     // Regime C: from h_B when the regimes were found, else from the fallback fit's start.
     let regime_c_start = steady
@@ -318,6 +116,20 @@ pub fn record_from_result(
         auto.phi_deg = Some(phi.phi_deg);
         auto.phi_spread_deg = Some(phi.spread_deg);
         auto.k_theory = phi.k_theory;
+    }
+    let measurement = measurement::measure_job(scene, &decoded, &fdr);
+    if let (Some(auto), Some(chosen)) = (
+        fits.first(),
+        measurement.chosen(&measurement::default_estimator_label(scene)),
+    ) {
+        if let Some(phi) = chosen.phi_deg {
+            let mut row = auto.clone();
+            row.method = "auto-mc".into();
+            row.phi_deg = Some(phi);
+            row.phi_spread_deg = chosen.error_deg;
+            row.k_theory = crate::analysis::malt::k_of_phi_deg(phi).ok();
+            fits.push(row);
+        }
     }
     let seconds = |phase: Phase| {
         result
@@ -355,6 +167,9 @@ pub fn record_from_result(
         fits,
         field_frames,
         phi_estimates,
+        slope_profile: measurement.slope_profile,
+        phi_readings: measurement.phi_readings,
+        comoving: measurement.comoving,
     }
 }
 
@@ -457,9 +272,10 @@ impl Executor for DemExecutor {
     fn execute(&self, ticket: JobTicket, context: ExecContext) -> ExecFuture {
         let interval = self.checkpoint_interval;
         let store_grids = self.store_field_grids;
+        let sensitivity = self.field_sensitivity;
         Box::pin(async move {
             let blocking = tokio::task::spawn_blocking(move || {
-                run_blocking(ticket, context, interval, store_grids)
+                run_blocking(ticket, context, interval, store_grids, sensitivity)
             });
             match blocking.await {
                 Ok(outcome) => outcome,
@@ -481,6 +297,7 @@ fn run_blocking(
     context: ExecContext,
     interval: Duration,
     store_grids: bool,
+    sensitivity: bool,
 ) -> ExecOutcome {
     let is_bed = ticket.kind == "bed";
     let params = match if is_bed {
@@ -583,8 +400,9 @@ fn run_blocking(
     };
     control.on_checkpoint = Some(&mut register);
     let field_scene = scene.clone();
-    let mut sample =
-        move |sim: &Simulation, depth: f64| record_field_frame(sim, &field_scene, depth).encode();
+    let mut sample = move |sim: &Simulation, depth: f64| {
+        record_field_frame(sim, &field_scene, depth, sensitivity).encode()
+    };
     if !is_bed {
         control.field_sampler = Some(FieldSampler {
             depths: field_depths(&scene),
