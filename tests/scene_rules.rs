@@ -115,3 +115,30 @@ fn exact_sphere_region_volumes() {
         (sphere_volume_in_cylinder([0.0, 0.0, 0.0], r, 10.0, -10.0, 10.0) - full).abs() < 1e-12
     );
 }
+
+/// Protocol `insert` places the intruder above the highest grain top within its footprint: a
+/// rough surface has grains standing well above its mean, and an intruder placed half a grain
+/// above the mean surface starts inside them (the `reduced` insert jobs failed at the first step
+/// of lowering with overlaps of 1.9–2.3 r). Grains outside the footprint do not count; a grain
+/// overlapping its rim in plan view does.
+#[test]
+fn the_insertion_height_clears_the_highest_grain_in_the_footprint() {
+    use kphi::dem::measure::highest_top_in_footprint;
+    use kphi::dem::Particles;
+    let (r, radius) = (1.5e-3, 15e-3);
+    let mut grains = Particles::default();
+    // A flat layer with tops at 80 mm, one grain 1.2 d higher on the axis, a taller one outside.
+    for i in -8..=8 {
+        grains.push_sphere([i as f64 * 2.0 * r, 0.0, 0.080 - r], [0.0; 3], r, 2500.0);
+    }
+    grains.push_sphere([0.003, 0.002, 0.080 - r + 3.6e-3], [0.0; 3], r, 2500.0);
+    grains.push_sphere([0.030, 0.0, 0.090], [0.0; 3], r, 2500.0);
+    assert!((highest_top_in_footprint(&grains, radius).unwrap() - (0.080 + 3.6e-3)).abs() < 1e-12);
+    // A grain whose centre is outside the disc but which overlaps its rim counts.
+    grains.push_sphere([radius + 0.9 * r, 0.0, 0.086], [0.0; 3], r, 2500.0);
+    assert!((highest_top_in_footprint(&grains, radius).unwrap() - (0.086 + r)).abs() < 1e-12);
+    assert_eq!(
+        highest_top_in_footprint(&Particles::default(), radius),
+        None
+    );
+}

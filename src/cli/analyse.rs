@@ -1,59 +1,193 @@
-//! `kphi analyse`: re-fits stored force–depth curves (automatic, manual range, unified).
+//! `kphi analyse`: re-fits stored force–depth curves (automatic, manual range in h̃, a campaign
+//! window in h_s, unified) and pools the φ readings of each parameter point over its replicas.
 
 use super::*;
+use crate::pipeline::refit::{refit_curve, RefitInputs};
+
+/// "a,b" with finite a < b (and a ≥ `min`), in units of R.
+fn parse_window(flag: &str, text: &str, min: f64) -> Result<(f64, f64), UsageError> {
+    let parts: Vec<Option<f64>> = text
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().ok())
+        .collect();
+    match parts.as_slice() {
+        [Some(a), Some(b)] if a.is_finite() && b.is_finite() && *a >= min && a < b => Ok((*a, *b)),
+        _ => Err(UsageError(format!(
+            "{flag} {text:?}: expected \"min,max\" in units of R with {min} ≤ min < max, e.g. \"1.0,2.0\""
+        ))),
+    }
+}
 
 pub(super) fn analyse(
     db_path: &Path,
     campaign: Option<&str>,
     fit_range: Option<&str>,
+    fit_window_hs: Option<&str>,
 ) -> anyhow::Result<i32> {
-    let range = match fit_range {
+    let range = match fit_range.map(|t| parse_window("--fit-range", t, 0.0)) {
         None => None,
-        Some(text) => {
-            let parts: Vec<Option<f64>> = text
-                .split(',')
-                .map(|x| x.trim().parse::<f64>().ok())
-                .collect();
-            match parts.as_slice() {
-                [Some(a), Some(b)] if a.is_finite() && b.is_finite() && *a >= 0.0 && a < b => {
-                    Some((*a, *b))
-                }
-                _ => {
-                    eprintln!("error: --fit-range {text:?}: expected \"h_min,h_max\" in units of R with 0 ≤ h_min < h_max, e.g. \"0.5,1.5\"");
-                    return Ok(2);
-                }
-            }
+        Some(Ok(r)) => Some(r),
+        Some(Err(UsageError(msg))) => {
+            eprintln!("error: {msg}");
+            return Ok(2);
         }
     };
+    let window_hs = match fit_window_hs.map(|t| parse_window("--fit-window-hs", t, -10.0)) {
+        None => None,
+        Some(Ok(r)) => Some(r),
+        Some(Err(UsageError(msg))) => {
+            eprintln!("error: {msg}");
+            return Ok(2);
+        }
+    };
+    if window_hs.is_some() && campaign.is_none() {
+        eprintln!("error: --fit-window-hs is a campaign's analysis setting: give --campaign");
+        return Ok(2);
+    }
+    if !db_path.exists() {
+        eprintln!("error: database {} does not exist", db_path.display());
+        return Ok(2);
+    }
     let mut db = open_db(db_path)?;
+    if let Some(c) = campaign {
+        if !db.campaign_exists(c)? {
+            eprintln!(
+                "error: --campaign {c:?}: no such campaign in {}",
+                db_path.display()
+            );
+            return Ok(2);
+        }
+    }
+    if let (Some(c), Some(text)) = (campaign, fit_window_hs) {
+        db.set_campaign_setting(c, "fit_window_hs", text)?;
+    }
     let curves = db.finished_curves(campaign)?;
     println!(
-        "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}",
-        "job", "method", "K_phi", "h_A", "h_B", "rms residual", "R^2"
+        "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14} {:>15} {:>7}",
+        "job", "method", "K_phi", "h_A", "h_B", "rms residual", "R^2", "window h_s", "steady"
     );
     for (key, h, p) in curves {
-        let psi = db.psi_used(&key)?;
-        // The stress φ of the paper's rule, recorded when the job finished.
-        let phi = db.stored_paper_phi(&key)?;
-        let refit = crate::pipeline::refit::refit_curve(&h, &p, psi, phi, range);
+        let phi_mc = db
+            .job_readings(&key)?
+            .into_iter()
+            .find(|r| {
+                r.reading == crate::pipeline::measurement::CHOSEN_READING
+                    && r.estimator == "gauss-w0.500d"
+                    && r.strain_rate_threshold
+                        == crate::pipeline::measurement::STRAIN_RATE_THRESHOLDS[0]
+                    && r.configurations == r.all_configurations
+            })
+            .and_then(|r| r.phi_deg.map(|phi| (phi, r.error_deg)));
+        let inputs = RefitInputs {
+            h: &h,
+            p: &p,
+            hs_offset: db.hs_offset(&key)?,
+            psi: db.psi_used(&key)?,
+            // The stress φ of the paper's rule, recorded when the job finished.
+            phi: db.stored_paper_phi(&key)?,
+            phi_mc,
+        };
+        let refit = refit_curve(&inputs, range, window_hs);
         for note in &refit.notes {
             eprintln!("warning: job {}: {note}", &key[..12]);
         }
-        let rows = refit.rows;
-        for row in rows {
+        for row in refit.rows {
             let fmt = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+            let window = match (row.fit_hs_min, row.fit_hs_max) {
+                (Some(a), Some(b)) => format!("{a:.2}–{b:.2}"),
+                _ => "-".into(),
+            };
             println!(
-                "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14}",
+                "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14} {:>15} {:>7}",
                 &key[..12],
                 row.method.replace("unified-", "u-"),
                 fmt(row.k_phi),
                 fmt(row.h_a),
                 fmt(row.h_b),
                 fmt(row.rms_residual),
-                fmt(row.r2)
+                fmt(row.r2),
+                window,
+                row.steady
+                    .map(|s| if s { "yes" } else { "no" })
+                    .unwrap_or("-")
             );
             db.store_fit(&key, &row)?;
         }
+    }
+    pool_points(&mut db, campaign)
+}
+
+/// Groups the done jobs by point key and stores each point's pooled φ readings.
+fn pool_points(db: &mut Db, campaign: Option<&str>) -> anyhow::Result<i32> {
+    use std::collections::BTreeMap;
+    let mut points: BTreeMap<String, (crate::dem::scene::SceneDescription, Vec<String>)> =
+        BTreeMap::new();
+    for (key, json) in db.done_penetration_jobs(campaign)? {
+        let Ok(params) = crate::sweep::params::params_from_json(&json) else {
+            continue;
+        };
+        let (point, _) = crate::sweep::point_identity(&params);
+        let scene = crate::sweep::params::scene_from_params(&params);
+        points
+            .entry(point)
+            .or_insert((scene, Vec::new()))
+            .1
+            .push(key);
+    }
+    if points.is_empty() {
+        return Ok(0);
+    }
+    println!();
+    println!(
+        "{:<14} {:>8} {:>8} {:>16} {:>16} {:>9} {:>6} {:>10}",
+        "point", "replicas", "configs", "φ Mohr–Coulomb", "φ mean κ", "zone", "regime", "converged"
+    );
+    for (point, (scene, jobs)) in points {
+        let mut blobs = Vec::new();
+        let mut reached = true;
+        for job in &jobs {
+            blobs.push(db.comoving_sums(job)?);
+            reached &= db.job_readings(job)?.iter().any(|r| r.regime_c_reached);
+        }
+        let rows = match crate::pipeline::pool::pooled_readings(&scene, &blobs, reached) {
+            Ok(rows) => rows,
+            Err(e) => {
+                eprintln!("warning: point {}: {e}", &point[..12]);
+                continue;
+            }
+        };
+        db.store_point_readings(&point, &rows)?;
+        let pick = |reading: &str| {
+            rows.iter().find(|r| {
+                r.reading == reading
+                    && r.estimator == "gauss-w0.500d"
+                    && r.strain_rate_threshold == 0.02
+                    && r.configurations == r.all_configurations
+            })
+        };
+        let show = |r: Option<&crate::db::PhiReadingRow>| match r
+            .and_then(|r| r.phi_deg.map(|p| (p, r.error_deg)))
+        {
+            Some((p, Some(e))) => format!("{p:.2} ± {e:.2}°"),
+            Some((p, None)) => format!("{p:.2}°"),
+            None => "-".into(),
+        };
+        let mc = pick("mohr-coulomb");
+        println!(
+            "{:<14} {:>8} {:>8} {:>16} {:>16} {:>9} {:>6} {:>10}",
+            &point[..12],
+            jobs.len(),
+            mc.map(|r| r.all_configurations).unwrap_or(0),
+            show(mc),
+            show(pick("mean-kappa")),
+            mc.map(|r| r.zone_cells.to_string()).unwrap_or("-".into()),
+            if reached { "C" } else { "not C" },
+            match mc.and_then(|r| r.converged) {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "unknown",
+            }
+        );
     }
     Ok(0)
 }

@@ -130,6 +130,11 @@ enum Command {
         /// (the automatic fit is kept).
         #[arg(long)]
         fit_range: Option<String>,
+        /// Fit K_φ over a fixed window of h_s (depth of the intruder bottom below the settled
+        /// surface, in R), e.g. "1.0,2.0": method `window-hs`, recorded on the campaign as an
+        /// analysis setting (needs --campaign).
+        #[arg(long)]
+        fit_window_hs: Option<String>,
     },
     /// The paper's Fig. 7 dataset: fig7_points.csv, theory_curve.csv, fig7.svg/.png (φ–K_φ points
     /// by study on the MALT curve) and Fig. 3-style FDR panels per study (fdr_<study>.svg/.png).
@@ -447,7 +452,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         Command::Analyse {
             campaign,
             fit_range,
-        } => analyse(&db_path, campaign.as_deref(), fit_range.as_deref()),
+            fit_window_hs,
+        } => analyse(
+            &db_path,
+            campaign.as_deref(),
+            fit_range.as_deref(),
+            fit_window_hs.as_deref(),
+        ),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
         Command::Bench {
             grains,

@@ -80,16 +80,21 @@ impl Db {
         self.write(|tx| insert_readings(tx, point_key, "point", rows))
     }
 
-    /// The stored co-moving sums of a job and estimator.
-    pub fn comoving_sums(&self, job_key: &str, estimator: &str) -> Result<Option<Vec<u8>>> {
-        self.conn
-            .query_row(
-                "SELECT sums FROM comoving_fields WHERE job_key = ?1 AND estimator = ?2",
-                params![job_key, estimator],
-                |r| r.get(0),
+    /// The stored co-moving sums of a job: (estimator label, encoded configurations).
+    pub fn comoving_sums(&self, job_key: &str) -> Result<Vec<(String, Vec<u8>)>> {
+        let w = self.err();
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT estimator, sums FROM comoving_fields WHERE job_key = ?1 ORDER BY estimator",
             )
-            .optional()
-            .map_err(self.err())
+            .map_err(&w)?;
+        let rows = stmt
+            .query_map([job_key], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map_err(&w)?
+            .collect::<rusqlite::Result<Vec<_>>>()
+            .map_err(&w)?;
+        Ok(rows)
     }
 
     /// A job's FDR as (h̃, h_s, p̃) and its fits' shared inputs, for re-analysis.

@@ -104,6 +104,19 @@ pub struct BedMeasurement {
     pub grains: usize,
 }
 
+/// The highest grain top (z + r) among the grains that overlap the disc of radius `radius`
+/// around the axis in plan view: where an intruder of that radius lowered from above first
+/// meets the bed. None for an empty set.
+pub fn highest_top_in_footprint(particles: &Particles, radius: f64) -> Option<f64> {
+    (0..particles.len())
+        .filter(|&i| {
+            let [x, y, _] = particles.position[i];
+            (x * x + y * y).sqrt() < radius + particles.radius[i]
+        })
+        .map(|i| particles.position[i][2] + particles.radius[i])
+        .reduce(f64::max)
+}
+
 /// Measures the bed; the container axis is the z axis, the floor at z = 0.
 /// `volume_scale[i]`, when given, is the share of its grain's volume that sphere i stands for
 /// (clump members: V_clump / Σ V_members, so overlaps are not counted twice).

@@ -29,4 +29,4 @@ pub use simulation::{Diagnostics, KernelAbort, Simulation};
 
 /// Version of the physics model; part of every job key and checkpoint. Bump it whenever a change
 /// can alter any result bit.
-pub const MODEL_VERSION: &str = "kphi-dem-1";
+pub const MODEL_VERSION: &str = "kphi-dem-2";

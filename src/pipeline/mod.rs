@@ -3,7 +3,8 @@
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
 mod fields;
-mod measurement;
+pub mod measurement;
+pub mod pool;
 pub mod refit;
 
 pub use fields::{

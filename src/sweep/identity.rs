@@ -21,6 +21,17 @@ pub fn canonical_identity(params: &Params) -> (String, String) {
     (hex(&hash.as_bytes()[..16]), json)
 }
 
+/// Identity of a *parameter point*: the job identity without the seed, so the replicas of one
+/// point share it (the key pooled φ readings are stored under).
+pub fn point_identity(params: &Params) -> (String, String) {
+    let without_seed: Params = params
+        .iter()
+        .filter(|(k, _)| **k != "seed")
+        .map(|(k, v)| (*k, v.clone()))
+        .collect();
+    canonical_identity(&without_seed)
+}
+
 /// Keys that do not shape the prepared bed: jobs differing only in these share one bed.
 pub const PENETRATION_ONLY_KEYS: [&str; 3] = [
     "intruder.speed",

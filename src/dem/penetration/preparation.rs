@@ -286,8 +286,14 @@ impl SceneRun {
         let d = self.scene.grain_diameter;
         let m = self.measure();
         self.intruder_start = m.surface_height - self.scene.immersion_target * d;
+        // Above the highest grain top within the footprint (the rough surface's tallest grains
+        // stand above the mean surface), plus half a grain, then lowered onto the bed.
+        let radius = self.scene.intruder_radius();
+        let highest = super::super::measure::highest_top_in_footprint(&self.sim.particles, radius)
+            .unwrap_or(m.surface_height)
+            .max(m.surface_height);
         self.sim.set_intruder(Intruder {
-            bottom_centre: [0.0, 0.0, m.surface_height + 0.5 * d],
+            bottom_centre: [0.0, 0.0, highest + 0.5 * d],
             radius: self.scene.intruder_radius(),
             length: self.scene.intruder_length,
             velocity: [0.0, 0.0, -0.25 * self.scene.intruder_speed],

@@ -1,0 +1,92 @@
+//! Pooling the replicas of one parameter point: their co-moving configurations are independent,
+//! so the point's averaged field is the sum of all of them, and its φ readings carry a jackknife
+//! error over every configuration of every replica.
+
+use super::measurement::{
+    mark_convergence, reading_rows, CHOSEN_READING, CONFIGURATION_SUBSETS, STRAIN_RATE_THRESHOLDS,
+};
+use crate::analysis::comoving::{decode_configurations, ComovingSums};
+use crate::analysis::phi_readings::{read_phi, FlowScales, ReadingSettings};
+use crate::db::PhiReadingRow;
+use crate::dem::scene::SceneDescription;
+
+/// The pooled readings of one point from its jobs' stored sums (estimator label, blob).
+/// `regime_c_reached` is true only when every replica reached it.
+pub fn pooled_readings(
+    scene: &SceneDescription,
+    jobs: &[Vec<(String, Vec<u8>)>],
+    regime_c_reached: bool,
+) -> Result<Vec<PhiReadingRow>, String> {
+    let d = scene.grain_diameter;
+    let scales = FlowScales {
+        intruder_speed: scene.intruder_speed,
+        intruder_radius: scene.intruder_radius(),
+        grain_diameter: d,
+        grain_density: scene.material.density,
+    };
+    let mut labels: Vec<String> = jobs
+        .iter()
+        .flat_map(|j| j.iter().map(|(l, _)| l.clone()))
+        .collect();
+    labels.sort();
+    labels.dedup();
+    let mut rows = Vec::new();
+    for label in labels {
+        let mut configurations: Vec<ComovingSums> = Vec::new();
+        for job in jobs {
+            for (l, blob) in job {
+                if *l == label {
+                    configurations.extend(decode_configurations(blob)?);
+                }
+            }
+        }
+        // Replicas of one point share the scene and so the grid; a grid mismatch is an error.
+        if configurations.is_empty() {
+            continue;
+        }
+        let width_d = label
+            .strip_prefix("gauss-w")
+            .and_then(|s| s.strip_suffix('d'))
+            .and_then(|s| s.parse::<f64>().ok())
+            .unwrap_or(f64::NAN);
+        for threshold in STRAIN_RATE_THRESHOLDS {
+            let settings = ReadingSettings {
+                strain_rate_threshold: threshold,
+                ..ReadingSettings::default()
+            };
+            if let Some(r) = read_phi(&configurations, &scales, &settings)? {
+                rows.extend(reading_rows(
+                    &r,
+                    &label,
+                    width_d,
+                    threshold,
+                    configurations.len(),
+                    (None, None),
+                    regime_c_reached,
+                ));
+            }
+        }
+        for n in CONFIGURATION_SUBSETS {
+            if n >= configurations.len() {
+                continue;
+            }
+            if let Some(r) = read_phi(&configurations[..n], &scales, &ReadingSettings::default())? {
+                rows.extend(
+                    reading_rows(
+                        &r,
+                        &label,
+                        width_d,
+                        STRAIN_RATE_THRESHOLDS[0],
+                        configurations.len(),
+                        (None, None),
+                        regime_c_reached,
+                    )
+                    .into_iter()
+                    .filter(|row| row.reading == CHOSEN_READING),
+                );
+            }
+        }
+    }
+    mark_convergence(&mut rows);
+    Ok(rows)
+}
