@@ -197,6 +197,34 @@ fn a_bad_sweep_exits_2_and_writes_nothing() {
     assert!(!db.exists(), "no database may be created on bad input");
 }
 
+/// Bad flags are refused before anything is opened: `run --workers 0` with a sweep file neither
+/// creates the database nor submits the campaign (it used to do both, then refuse the flag).
+#[test]
+fn bad_run_flags_exit_2_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("kphi.sqlite");
+    for flags in [
+        &["--workers", "0"][..],
+        &["--grace", "0"][..],
+        &["--max-memory", "lots"][..],
+    ] {
+        let mut args = vec!["--db", db.to_str().unwrap(), "run", "sweeps/smoke.toml"];
+        args.extend_from_slice(flags);
+        let out = kphi().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{flags:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(flags[0]),
+            "{flags:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!db.exists(), "{flags:?}: no database may be created");
+        assert!(
+            std::fs::read_dir(dir.path()).unwrap().next().is_none(),
+            "{flags:?}: nothing may be written"
+        );
+    }
+}
+
 /// SIGSTOPs `pid` at a moment it holds no SQLite write lock: a process frozen inside a write
 /// transaction would block every other writer for the busy timeout, which no lease scheme can
 /// prevent (transactions are kept to milliseconds so this window is rare, but a test must not

@@ -22,10 +22,27 @@ use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+/// The build's commit (from build.rs).
+pub const COMMIT: &str = env!("KPHI_COMMIT");
+
+/// `kphi --version`: the crate version, the commit and the kernel model version (part of every
+/// job key: results from another model version are not found under this one's keys).
+pub fn version_text() -> &'static str {
+    static TEXT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    TEXT.get_or_init(|| {
+        format!(
+            "{} (commit {COMMIT}, kernel model {})",
+            env!("CARGO_PKG_VERSION"),
+            crate::dem::MODEL_VERSION
+        )
+    })
+}
+
 #[derive(Parser)]
 #[command(
     name = "kphi",
-    version,
+    version = version_text(),
+    after_help = "Examples:\n  kphi run sweeps/quick.toml          submit a sweep and run it\n  kphi status                         what is queued, running, done\n  kphi query \"SELECT * FROM fig7_points\"\n  kphi analyse --campaign quick       re-fit curves, pool φ per parameter point\n  kphi fig7 --campaign quick --out fig7",
     about = "DEM penetration sweeps (Feng, Blumenfeld & Liu 2019) on an embedded kernel, kept in SQLite"
 )]
 struct Cli {
@@ -220,6 +237,7 @@ enum ExportWhat {
 }
 
 /// Usage or setup error: exit code 2.
+#[derive(Debug)]
 struct UsageError(String);
 
 fn parse_bytes(text: &str) -> Result<i64, UsageError> {
@@ -348,6 +366,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         },
         Command::Run { file, run, force } => {
             let mut run = run;
+            if let Err(UsageError(m)) = run::check_run_args(&run) {
+                eprintln!("error: {m}");
+                return Ok(2);
+            }
             if let Some(file) = file {
                 match submit(&db_path, &file, force, false)? {
                     Ok(sweep) => run.campaign = Some(sweep.name),

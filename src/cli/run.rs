@@ -2,7 +2,28 @@
 
 use super::*;
 
+/// Checks the run flags before anything is opened or written: bad arguments write nothing.
+pub(super) fn check_run_args(args: &RunArgs) -> Result<(), UsageError> {
+    if args.workers == Some(0) {
+        return Err(UsageError("--workers must be at least 1".into()));
+    }
+    if let Some(m) = &args.max_memory {
+        parse_bytes(m)?;
+    }
+    if !(args.grace > 0.0) {
+        return Err(UsageError(format!(
+            "--grace {}: must be positive (seconds)",
+            args.grace
+        )));
+    }
+    Ok(())
+}
+
 pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
+    if let Err(UsageError(msg)) = check_run_args(args) {
+        eprintln!("error: {msg}");
+        return Ok(2);
+    }
     let db = open_db(db_path)?;
     if let Some(c) = &args.campaign {
         if !db.campaign_exists(c)? {
@@ -13,24 +34,10 @@ pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
     let total = db.status(args.campaign.as_deref())?;
     let mut options = SchedulerOptions::new(checkpoint_dir(db_path));
     if let Some(w) = args.workers {
-        if w == 0 {
-            eprintln!("error: --workers must be at least 1");
-            return Ok(2);
-        }
         options.workers = w;
     }
     if let Some(m) = &args.max_memory {
-        match parse_bytes(m) {
-            Ok(b) => options.max_memory = b,
-            Err(UsageError(msg)) => {
-                eprintln!("error: {msg}");
-                return Ok(2);
-            }
-        }
-    }
-    if !(args.grace > 0.0) {
-        eprintln!("error: --grace must be positive");
-        return Ok(2);
+        options.max_memory = parse_bytes(m).expect("checked above");
     }
     options.grace_seconds = args.grace;
     // Several heartbeats per grace period, so a live job is never mistaken for a stale one.

@@ -94,6 +94,24 @@ pub(super) fn flatten<'a>(
     }
 }
 
+/// The known key nearest to a mistyped one: the smallest Damerau–Levenshtein distance over the
+/// whole dotted key (a typo anywhere: `grain.diamter`, `grian.diameter`), within a quarter of
+/// its length; else a key with the same last part (a right name under the wrong table).
+pub(super) fn suggest_key(key: &str) -> Option<&'static str> {
+    let nearest = params::PARAMS
+        .iter()
+        .map(|p| (strsim::damerau_levenshtein(key, p.key), p.key))
+        .min()?;
+    let allowed = (key.len() / 4).max(2);
+    if nearest.0 <= allowed {
+        return Some(nearest.1);
+    }
+    params::PARAMS
+        .iter()
+        .find(|p| p.key.rsplit('.').next() == key.rsplit('.').next())
+        .map(|p| p.key)
+}
+
 pub(super) fn known_keys_hint() -> String {
     params::PARAMS
         .iter()
@@ -111,10 +129,8 @@ pub(super) fn convert(
 ) -> Result<Setting, SweepError> {
     let raw = raw_text(item);
     let Some(spec) = spec(key) else {
-        let suggestion = params::PARAMS
-            .iter()
-            .find(|p| p.key.rsplit('.').next() == key.rsplit('.').next())
-            .map(|p| format!(" (did you mean {}?)", p.key))
+        let suggestion = suggest_key(key)
+            .map(|k| format!(" (did you mean {k}?)"))
             .unwrap_or_default();
         return Err(ctx.error(
             offset,
