@@ -7,6 +7,7 @@ mod analyse;
 mod bench;
 mod export;
 mod fig7;
+mod plot;
 mod progress;
 mod run;
 mod snapshot;
@@ -21,6 +22,25 @@ use crate::sweep::{self, ExpandOptions};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
+
+/// Today's date (UTC) as YYYY-MM-DD, for figure captions.
+pub fn today() -> String {
+    let days = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() / 86_400)
+        .unwrap_or(0) as i64;
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}-{month:02}-{day:02}")
+}
 
 /// The build's commit (from build.rs).
 pub const COMMIT: &str = env!("KPHI_COMMIT");
@@ -161,6 +181,11 @@ enum Command {
         #[arg(long, default_value = "fig7")]
         out: PathBuf,
     },
+    /// Figures of stored results (`kphi plot fields JOB`: the averaged co-moving field).
+    Plot {
+        #[command(subcommand)]
+        what: PlotCommand,
+    },
     /// The MALT theory curve K_φ(φ) (paper eqs 10–11) and its inverse.
     Theory {
         #[command(subcommand)]
@@ -186,6 +211,27 @@ enum Command {
         /// Spheres of Gaussian diameters (sd 0.1 d, ±2σ): the kernel's per-grain-size path.
         #[arg(long)]
         polydisperse: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum PlotCommand {
+    /// The averaged co-moving field of a job (or, with --pooled, of its parameter point over all
+    /// done replicas): grain speed, and κ with the plastic zone, the κ_max band and the stagnant
+    /// zone's outline (paper Fig. 5). Writes fields_*.svg/.png and a caption file.
+    Fields {
+        /// A job key or a unique prefix of one.
+        job: String,
+        /// Pool the replicas of the job's parameter point (same parameters but the seed).
+        #[arg(long)]
+        pooled: bool,
+        /// The coarse-graining estimator of the field (gauss-w0.250d … gauss-w1.000d when the
+        /// job ran with --field-sensitivity).
+        #[arg(long, default_value = "gauss-w0.500d")]
+        estimator: String,
+        /// Output folder.
+        #[arg(long, default_value = "figures")]
+        out: PathBuf,
     },
 }
 
@@ -481,6 +527,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             fit_range.as_deref(),
             fit_window_hs.as_deref(),
         ),
+        Command::Plot {
+            what:
+                PlotCommand::Fields {
+                    job,
+                    pooled,
+                    estimator,
+                    out,
+                },
+        } => plot_fields(&db_path, &job, pooled, &estimator, &out),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
         Command::Bench {
             grains,
@@ -505,6 +560,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
 use analyse::analyse;
 use export::{export, export_fields};
 use fig7::fig7;
+use plot::plot_fields;
 use run::run_jobs;
 use snapshot::snapshot;
 use status::status;

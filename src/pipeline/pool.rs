@@ -90,3 +90,50 @@ pub fn pooled_readings(
     mark_convergence(&mut rows);
     Ok(rows)
 }
+
+/// The cells of an averaged field for `plots::fields`, and the chosen φ reading of it.
+pub fn field_figure_cells(
+    scene: &SceneDescription,
+    configurations: &[ComovingSums],
+) -> Result<Option<(Vec<crate::plots::fields::FieldCell>, f64, f64, Option<f64>)>, String> {
+    use crate::analysis::comoving::pool;
+    use crate::analysis::phi_readings::analyse_field;
+    let Some(pooled) = pool(configurations)? else {
+        return Ok(None);
+    };
+    let scales = FlowScales {
+        intruder_speed: scene.intruder_speed,
+        intruder_radius: scene.intruder_radius(),
+        grain_diameter: scene.grain_diameter,
+        grain_density: scene.material.density,
+    };
+    let settings = ReadingSettings::default();
+    let field = analyse_field(&pooled, &scales, &settings);
+    let admissible = |c: &crate::analysis::phi_readings::AnalysedCell| {
+        c.sigma[2] > 0.0 && c.kappa.is_finite()
+    };
+    let kappa_max = field
+        .cells
+        .iter()
+        .flatten()
+        .filter(|c| admissible(c))
+        .map(|c| c.kappa)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let cells = field
+        .cells
+        .iter()
+        .flatten()
+        .map(|c| crate::plots::fields::FieldCell {
+            r: c.r,
+            z: c.z,
+            kappa: c.kappa,
+            speed: c.mean.velocity.iter().map(|v| v * v).sum::<f64>().sqrt(),
+            plastic: c.plastic,
+            band: admissible(c) && c.kappa >= settings.band_threshold * kappa_max,
+        })
+        .collect();
+    let phi = read_phi(configurations, &scales, &settings)?
+        .and_then(|r| r.mohr_coulomb)
+        .map(|r| r.phi_deg);
+    Ok(Some((cells, field.grid.dr, field.grid.dz, phi)))
+}

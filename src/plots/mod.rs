@@ -1,5 +1,8 @@
 //! Figures as SVG and PNG (plotters, with the DejaVu Sans font embedded so a bare machine renders
-//! text): the φ–K_φ scatter of the paper's Fig. 7 on the MALT curve, and Fig. 3-style FDR panels.
+//! text): the φ–K_φ scatter of the paper's Fig. 7 on the MALT curve, Fig. 3-style FDR panels with
+//! their local-slope profiles, and the averaged co-moving fields (`fields`).
+
+pub mod fields;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
