@@ -79,5 +79,9 @@ fn fig7_fdr_and_field_figures_render() {
     .unwrap();
     let svg = read(&dir.path().join("fields.svg"));
     assert!(svg.contains("fixture field"), "title");
-    assert!(svg.contains("SZ for"), "triangle legend: {}", &svg[..svg.len().min(3000)]);
+    assert!(
+        svg.contains("SZ for"),
+        "triangle legend: {}",
+        &svg[..svg.len().min(3000)]
+    );
 }

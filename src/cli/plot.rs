@@ -21,7 +21,11 @@ pub(super) fn plot_fields(
         _ => {
             eprintln!(
                 "error: {job:?} is ambiguous: {}",
-                matches.iter().map(|m| &m.0[..12]).collect::<Vec<_>>().join(", ")
+                matches
+                    .iter()
+                    .map(|m| &m.0[..12])
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
             return Ok(2);
         }

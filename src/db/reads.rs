@@ -339,7 +339,8 @@ impl Db {
     /// The rows of the `fig7_points` view, of one campaign or all.
     pub fn fig7_points(&self, campaign: Option<&str>) -> Result<QueryResult> {
         self.select(
-            "SELECT campaign, study, parameter, value, replica, job_key, phi_deg, phi_spread_deg, k_phi, k_phi_stderr, k_theory, k_residual, psi_used
+            "SELECT campaign, study, parameter, value, replica, job_key, phi_deg, phi_spread_deg, k_phi, k_phi_stderr, k_theory, k_residual, psi_used,
+                    phi_mc_deg, phi_mc_error_deg, k_theory_mc, k_residual_mc, fit_hs_min, fit_hs_max, steady
              FROM fig7_points WHERE ?1 IS NULL OR campaign = ?1 ORDER BY campaign, study, value, replica",
             &[&campaign],
         )

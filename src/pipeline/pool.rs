@@ -109,9 +109,8 @@ pub fn field_figure_cells(
     };
     let settings = ReadingSettings::default();
     let field = analyse_field(&pooled, &scales, &settings);
-    let admissible = |c: &crate::analysis::phi_readings::AnalysedCell| {
-        c.sigma[2] > 0.0 && c.kappa.is_finite()
-    };
+    let admissible =
+        |c: &crate::analysis::phi_readings::AnalysedCell| c.sigma[2] > 0.0 && c.kappa.is_finite();
     let kappa_max = field
         .cells
         .iter()

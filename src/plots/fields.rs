@@ -40,7 +40,11 @@ fn viridis(t: f64) -> RGBColor {
         (94.0, 201.0, 98.0),
         (253.0, 231.0, 37.0),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let x = t * 4.0;
     let i = (x.floor() as usize).min(3);
     let f = x - i as f64;
@@ -164,7 +168,10 @@ pub fn field_figure(stem: &Path, fig: &FieldFigure) -> anyhow::Result<()> {
     let png = stem.with_extension("png");
     draw(SVGBackend::new(&svg, (1400, 650)).into_drawing_area(), fig)
         .map_err(|e| anyhow::anyhow!("drawing {}: {e}", svg.display()))?;
-    draw(BitMapBackend::new(&png, (1400, 650)).into_drawing_area(), fig)
-        .map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))?;
+    draw(
+        BitMapBackend::new(&png, (1400, 650)).into_drawing_area(),
+        fig,
+    )
+    .map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))?;
     Ok(())
 }

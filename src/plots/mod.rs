@@ -51,6 +51,33 @@ const COLOURS: [RGBColor; 8] = [
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
+/// A marker shape per study (the paper's legend style: shape = study, colour = varied value).
+fn marker<DB: DrawingBackend>(
+    chart: &mut ChartContext<
+        DB,
+        Cartesian2d<
+            plotters::coord::types::RangedCoordf64,
+            plotters::coord::combinators::LogCoord<f64>,
+        >,
+    >,
+    shape: usize,
+    at: (f64, f64),
+    colour: RGBColor,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    match shape % 4 {
+        0 => chart.draw_series(std::iter::once(Circle::new(at, 5, colour.filled())))?,
+        1 => chart.draw_series(std::iter::once(TriangleMarker::new(at, 7, colour.filled())))?,
+        2 => chart.draw_series(std::iter::once(
+            EmptyElement::at(at) + Rectangle::new([(-5, -5), (5, 5)], colour.filled()),
+        ))?,
+        _ => chart.draw_series(std::iter::once(Cross::new(at, 6, colour.stroke_width(3))))?,
+    };
+    Ok(())
+}
+
 fn draw_fig7<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     points: &[PhiKPoint],
@@ -60,13 +87,13 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let phi_max = points
+    // Axes that hold every point with its bars, with a margin; the theory curve within them.
+    let phi_hi = points
         .iter()
         .map(|p| p.phi_deg + p.phi_spread_deg)
-        .fold(35.0, f64::max)
-        .min(48.0)
-        + 2.0;
-    let k_max = points
+        .fold(30.0, f64::max);
+    let phi_max = (phi_hi * 1.1 + 2.0).min(90.0);
+    let k_hi = points
         .iter()
         .map(|p| p.k_phi + p.k_error)
         .chain(
@@ -75,22 +102,28 @@ where
                 .filter(|(phi, _)| *phi <= phi_max)
                 .map(|t| t.1),
         )
-        .fold(10.0, f64::max)
-        * 1.3;
-    // K spans three decades over 0–50°: a log axis shows the points and the curve together.
+        .fold(10.0, f64::max);
+    let k_lo = points
+        .iter()
+        .map(|p| (p.k_phi - p.k_error).max(0.5 * p.k_phi))
+        .fold(1.0, f64::min);
+    // Log axis bounds on whole decades, so its ticks are clean powers of ten.
+    let k_min = 10f64.powf((k_lo * 0.8).log10().floor());
+    let k_max = 10f64.powf((k_hi * 1.25).log10().ceil());
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "φ–K_φ: DEM jobs on the MALT curve (paper Fig. 7)",
             ("sans-serif", 22),
         )
         .margin(12)
-        .x_label_area_size(45)
+        .x_label_area_size(50)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..phi_max, (0.8..k_max).log_scale())?;
+        .build_cartesian_2d(0.0..phi_max, (k_min..k_max).log_scale())?;
     chart
         .configure_mesh()
-        .x_desc("φ from the stress field (deg)")
+        .x_desc("φ, Mohr–Coulomb fit of the averaged co-moving stress (deg)")
         .y_desc("K_φ (log scale)")
+        .y_label_formatter(&|v| format!("{v}"))
         .label_style(("sans-serif", 15))
         .draw()?;
     chart
@@ -101,42 +134,66 @@ where
         .label("MALT, eqs 10–11")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2)));
     let mut studies: Vec<&str> = points.iter().map(|p| p.study.as_str()).collect();
-    studies.dedup();
     studies.sort();
     studies.dedup();
-    for (s, study) in studies.iter().enumerate() {
-        let colour = COLOURS[s % COLOURS.len()];
-        let mine: Vec<&PhiKPoint> = points.iter().filter(|p| p.study == *study).collect();
-        for p in &mine {
-            chart.draw_series(std::iter::once(PathElement::new(
-                vec![
-                    (p.phi_deg, (p.k_phi - p.k_error).max(0.85)),
-                    (p.phi_deg, p.k_phi + p.k_error),
-                ],
-                colour.stroke_width(1),
-            )))?;
-            chart.draw_series(std::iter::once(PathElement::new(
-                vec![
-                    (p.phi_deg - p.phi_spread_deg, p.k_phi),
-                    (p.phi_deg + p.phi_spread_deg, p.k_phi),
-                ],
-                colour.stroke_width(1),
-            )))?;
+    let mut values: Vec<&str> = points.iter().map(|p| p.label.as_str()).collect();
+    values.sort();
+    values.dedup();
+    for p in points {
+        let shape = studies.iter().position(|s| *s == p.study).unwrap_or(0);
+        let colour =
+            COLOURS[values.iter().position(|v| *v == p.label).unwrap_or(0) % COLOURS.len()];
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![
+                (p.phi_deg, (p.k_phi - p.k_error).max(k_min)),
+                (p.phi_deg, p.k_phi + p.k_error),
+            ],
+            colour.stroke_width(1),
+        )))?;
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![
+                (p.phi_deg - p.phi_spread_deg, p.k_phi),
+                (p.phi_deg + p.phi_spread_deg, p.k_phi),
+            ],
+            colour.stroke_width(1),
+        )))?;
+        marker(&mut chart, shape, (p.phi_deg, p.k_phi), colour)?;
+    }
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+        .label("bars: K_φ ± correlation-aware error, φ ± jackknife error")
+        .legend(|(x, y)| {
+            PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], BLACK.stroke_width(1))
+        });
+    // Legend: one entry per (study, value) drawn with its marker and colour.
+    let mut seen: Vec<(usize, usize)> = Vec::new();
+    for p in points {
+        let shape = studies.iter().position(|s| *s == p.study).unwrap_or(0);
+        let c = values.iter().position(|v| *v == p.label).unwrap_or(0);
+        if seen.contains(&(shape, c)) {
+            continue;
         }
+        seen.push((shape, c));
+        let colour = COLOURS[c % COLOURS.len()];
         chart
-            .draw_series(
-                mine.iter()
-                    .map(|p| Circle::new((p.phi_deg, p.k_phi), 4, colour.filled())),
-            )?
-            .label(study.to_string())
-            .legend(move |(x, y)| Circle::new((x + 9, y), 4, colour.filled()));
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+            .label(format!("{}: {}", p.study, p.label))
+            .legend(move |(x, y)| -> DynElement<'static, DB, (i32, i32)> {
+                match shape % 4 {
+                    0 => Circle::new((x + 9, y), 5, colour.filled()).into_dyn(),
+                    1 => TriangleMarker::new((x + 9, y), 7, colour.filled()).into_dyn(),
+                    2 => Rectangle::new([(x + 4, y - 5), (x + 14, y + 5)], colour.filled())
+                        .into_dyn(),
+                    _ => Cross::new((x + 9, y), 6, colour.stroke_width(3)).into_dyn(),
+                }
+            });
     }
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .label_font(("sans-serif", 15))
+        .label_font(("sans-serif", 14))
         .draw()?;
     root.present()?;
     Ok(())
