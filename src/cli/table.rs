@@ -8,37 +8,23 @@ fn cell(v: &Cell) -> String {
     v.to_text()
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+/// CSV by the `csv` crate (RFC 4180 quoting of commas, quotes, `\n` and `\r`), `\n` line ends.
+fn render_csv(result: &QueryResult) -> String {
+    let mut writer = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    let row_error = "writing CSV to memory cannot fail";
+    writer.write_record(&result.columns).expect(row_error);
+    for row in &result.rows {
+        writer.write_record(row.iter().map(cell)).expect(row_error);
     }
+    String::from_utf8(writer.into_inner().expect(row_error)).expect("CSV of UTF-8 text")
 }
 
 pub(super) fn render(result: &QueryResult, format: Format) -> String {
     let mut out = String::new();
     match format {
-        Format::Csv => {
-            out.push_str(
-                &result
-                    .columns
-                    .iter()
-                    .map(|c| csv_field(c))
-                    .collect::<Vec<_>>()
-                    .join(","),
-            );
-            out.push('\n');
-            for row in &result.rows {
-                out.push_str(
-                    &row.iter()
-                        .map(|v| csv_field(&cell(v)))
-                        .collect::<Vec<_>>()
-                        .join(","),
-                );
-                out.push('\n');
-            }
-        }
+        Format::Csv => out.push_str(&render_csv(result)),
         Format::Json => {
             let rows: Vec<serde_json::Value> = result
                 .rows
@@ -108,4 +94,18 @@ pub(super) fn render(result: &QueryResult, format: Format) -> String {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_quotes_separators_quotes_and_both_line_ends() {
+        let result = QueryResult {
+            columns: vec!["a".into(), "b,c".into()],
+            rows: vec![vec![Cell::Text("x\r\ny \"q\"".into()), Cell::Real(0.1)]],
+        };
+        assert_eq!(render_csv(&result), "a,\"b,c\"\n\"x\r\ny \"\"q\"\"\",0.1\n");
+    }
 }
