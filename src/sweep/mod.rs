@@ -24,6 +24,28 @@ use toml_edit::{ImDocument, Item};
 pub const DEFAULT_MAX_JOBS: usize = 10_000;
 pub const DEFAULT_PRESET: &str = "quick";
 
+/// How a study combines its varied keys.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// The Cartesian product of the lists (the default).
+    Grid,
+    /// The lists in lockstep (equal lengths).
+    Zip,
+    /// The baseline, then each listed value alone.
+    OneAtATime,
+}
+
+impl Mode {
+    pub fn parse(text: &str) -> Option<Mode> {
+        match text {
+            "grid" => Some(Mode::Grid),
+            "zip" => Some(Mode::Zip),
+            "one-at-a-time" => Some(Mode::OneAtATime),
+            _ => None,
+        }
+    }
+}
+
 /// A validation error, always pointing into the file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SweepError {
@@ -181,7 +203,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
 
     struct Study<'a> {
         name: String,
-        mode: String,
+        mode: Mode,
         mode_span: usize,
         replicas: u32,
         preset: Option<(String, usize)>,
@@ -216,7 +238,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     .to_string(),
                 None => format!("study{}", index + 1),
             };
-            let (mode, mode_span) = match table.get("mode") {
+            let (mode_text, mode_span) = match table.get("mode") {
                 Some(item) => (
                     item.as_str()
                         .ok_or_else(|| {
@@ -232,14 +254,14 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                 ),
                 None => ("grid".to_string(), span),
             };
-            if !["grid", "zip", "one-at-a-time"].contains(&mode.as_str()) {
+            let Some(mode) = Mode::parse(&mode_text) else {
                 return Err(ctx.error(
                     mode_span,
                     "study.mode",
-                    &mode,
+                    &mode_text,
                     "mode must be one of \"grid\", \"zip\", \"one-at-a-time\"",
                 ));
-            }
+            };
             let replicas = replicas_of(&ctx, table.get("replicas"), top_replicas)?;
             let (preset, settings) = match table.get("base") {
                 None => (None, Vec::new()),
@@ -282,7 +304,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
     if studies.is_empty() {
         studies.push(Study {
             name: "base".into(),
-            mode: "grid".into(),
+            mode: Mode::Grid,
             mode_span: 0,
             replicas: top_replicas,
             preset: None,
@@ -335,8 +357,8 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
         }
         // Points as lists of settings.
         let mut points: Vec<(String, Option<String>, Vec<Setting>)> = Vec::new();
-        match study.mode.as_str() {
-            "one-at-a-time" => {
+        match study.mode {
+            Mode::OneAtATime => {
                 points.push((String::new(), None, Vec::new()));
                 for (key, values) in &axes {
                     for v in values {
@@ -344,7 +366,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     }
                 }
             }
-            "zip" => {
+            Mode::Zip => {
                 let lengths: Vec<usize> = axes.iter().map(|(_, v)| v.len()).collect();
                 if lengths.iter().any(|&l| l != lengths[0]) {
                     let (key, values) = axes.iter().find(|(_, v)| v.len() != lengths[0]).unwrap();
@@ -373,7 +395,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     points.push((String::new(), None, Vec::new()));
                 }
             }
-            _ => {
+            Mode::Grid => {
                 let names = axes.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(",");
                 let mut combos: Vec<Vec<Setting>> = vec![Vec::new()];
                 for (_, values) in &axes {
