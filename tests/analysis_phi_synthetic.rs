@@ -308,6 +308,7 @@ fn the_single_frame_rule_fails_the_no_yield_field() {
     let mean = kappas.iter().sum::<f64>() / kappas.len() as f64;
     let spread =
         (kappas.iter().map(|k| (k - mean).powi(2)).sum::<f64>() / kappas.len() as f64).sqrt();
+    eprintln!("single-cell κ: mean {mean:.3} (true 0.333), spread {spread:.3}");
     assert!(
         (0.09..=0.18).contains(&spread),
         "single-cell κ spread {spread}"
