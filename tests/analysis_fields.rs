@@ -4,6 +4,8 @@
 //! momentum balance σ̄_zz A = g Σ m Q − Σ_wall f_z Q holds to 1 % of the lithostatic stress.
 //! Also: the paper estimator's absolute scale (8/27) and that φ comes out of a penetration job.
 
+mod common;
+
 use kphi::analysis::coarse_grain::{coarse_grain, Estimator, FieldGrid, RingGrid, PAPER_SCALE};
 use kphi::dem::penetration::{RunControl, RunStatus, SceneRun};
 use kphi::dem::scene::{preset, Protocol, SceneDescription, GRAVITY};
@@ -197,13 +199,7 @@ fn kphi(args: &[&str]) -> std::process::Output {
 
 /// The first result row of `kphi query --format csv SQL`, as text fields.
 fn first_row(db: &str, sql: &str) -> Vec<String> {
-    let out = kphi(&["--db", db, "query", "--format", "csv", sql]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
+    let text = common::query_csv(std::path::Path::new(db), sql);
     text.lines()
         .nth(1)
         .unwrap_or_else(|| panic!("no rows for {sql}"))

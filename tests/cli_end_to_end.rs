@@ -2,6 +2,8 @@
 //! the fit back with `kphi query`; bad input exits 2 and writes nothing; two processes on one
 //! database, one frozen past the grace period, leave exactly one result.
 
+mod common;
+
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -29,23 +31,7 @@ fn try_query(db: &std::path::Path, sql: &str) -> Option<String> {
 }
 
 fn query(db: &std::path::Path, sql: &str) -> String {
-    let out = kphi()
-        .args([
-            "--db",
-            db.to_str().unwrap(),
-            "query",
-            "--format",
-            "csv",
-            sql,
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    common::query_csv(db, sql)
 }
 
 #[test]

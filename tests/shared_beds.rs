@@ -1,6 +1,8 @@
 //! Shared beds: jobs that differ only in speed or depth start from one bed, prepared once, and
 //! get the same FDR bits as a job that prepares its own bed.
 
+mod common;
+
 use kphi::dem::penetration::{RunControl, RunStatus, SceneRun};
 use kphi::sweep::{parse, ExpandOptions};
 use std::process::Command;
@@ -19,24 +21,7 @@ mode = "one-at-a-time"
 "#;
 
 fn query(db: &std::path::Path, sql: &str) -> Vec<String> {
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
-        .args([
-            "--db",
-            db.to_str().unwrap(),
-            "query",
-            "--format",
-            "csv",
-            sql,
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
+    common::query_csv(db, sql)
         .lines()
         .skip(1)
         .map(|s| s.to_string())

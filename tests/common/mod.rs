@@ -49,3 +49,25 @@ pub fn floor() -> Wall {
 pub fn relative_error(measured: f64, expected: f64) -> f64 {
     (measured - expected).abs() / expected.abs()
 }
+
+/// `kphi --db DB query --format csv SQL` with the shipped binary; panics with its stderr on
+/// failure. (For the integration tests that drive the binary.)
+pub fn query_csv(db: &std::path::Path, sql: &str) -> String {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .args([
+            "--db",
+            db.to_str().unwrap(),
+            "query",
+            "--format",
+            "csv",
+            sql,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
