@@ -169,8 +169,9 @@ fn frame(
     }
 }
 
-/// `replicas` runs of `frames_per_run` frames every d/2 over the steady travel; one noise
-/// realisation per 1.8 d of travel (the unit of independence).
+/// `replicas` runs of `frames_per_run` frames every d/2 over the steady travel (each replica
+/// starting 2 d deeper than the one before); one noise realisation per 1.8 d of travel (the unit
+/// of independence).
 fn experiment(yield_kappa: f64, background: f64, replicas: u64) -> (Vec<ComovingSums>, FieldGrid) {
     experiment_in(Flow::new(), yield_kappa, background, replicas)
 }
@@ -190,9 +191,12 @@ fn experiment_in(
         let mut fields = Vec::new();
         let mut config_noise = Vec::new();
         let mut config_of_noise = usize::MAX;
+        // Replicas start their steady travel at different depths, so their co-moving grids span
+        // different rows and must be aligned before pooling.
+        let start = 0.010 + replica as f64 * 2.0 * D;
         for f in 0..frames_per_run {
-            let depth = 0.010 + f as f64 * 0.5 * D;
-            let config = ((depth - 0.010) / (1.8 * D) + 1e-9).floor() as usize;
+            let depth = start + f as f64 * 0.5 * D;
+            let config = ((depth - start) / (1.8 * D) + 1e-9).floor() as usize;
             if config != config_of_noise {
                 config_noise = (0..g.cells())
                     .map(|_| [0; 4].map(|_| gaussian(&mut rng)))

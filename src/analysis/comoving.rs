@@ -291,6 +291,66 @@ pub fn accumulate_configurations(
     Ok(groups)
 }
 
+impl ComovingSums {
+    /// The same sums on a taller grid (rows `j_min .. j_min + n_z`, which must contain this
+    /// grid's rows); the new rows are empty.
+    pub fn regrid(&self, j_min: i64, n_z: usize) -> Result<ComovingSums, String> {
+        let g = self.grid;
+        if j_min > g.j_min || j_min + (n_z as i64) < g.j_min + g.n_z as i64 {
+            return Err("the new co-moving grid must contain the old one".into());
+        }
+        let mut out = ComovingSums::new(ComovingGrid { j_min, n_z, ..g });
+        out.frames = self.frames;
+        out.configurations = self.configurations;
+        let offset = (g.j_min - j_min) as usize;
+        for j in 0..g.n_z {
+            for k in 0..g.n_r {
+                let (from, to) = (g.index(k, j), out.grid.index(k, j + offset));
+                out.stress[to] = self.stress[from];
+                out.stress_raw[to] = self.stress_raw[from];
+                out.velocity[to] = self.velocity[from];
+                out.density[to] = self.density[from];
+                out.contacts[to] = self.contacts[from];
+                out.count[to] = self.count[from];
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Puts configurations of different jobs (whose co-moving grids differ only in their row range,
+/// as the intruder's travel differs) on one grid spanning all their rows. Cell sizes and radial
+/// extent must agree.
+pub fn align(configurations: &[ComovingSums]) -> Result<Vec<ComovingSums>, String> {
+    let Some(first) = configurations.first() else {
+        return Ok(Vec::new());
+    };
+    let g0 = first.grid;
+    if configurations
+        .iter()
+        .any(|c| c.grid.dr != g0.dr || c.grid.dz != g0.dz || c.grid.n_r != g0.n_r)
+    {
+        return Err("co-moving sums with different cells cannot be pooled".into());
+    }
+    let j_min = configurations.iter().map(|c| c.grid.j_min).min().unwrap();
+    let j_max = configurations
+        .iter()
+        .map(|c| c.grid.j_min + c.grid.n_z as i64)
+        .max()
+        .unwrap();
+    let n_z = (j_max - j_min) as usize;
+    configurations
+        .iter()
+        .map(|c| {
+            if c.grid.j_min == j_min && c.grid.n_z == n_z {
+                Ok(c.clone())
+            } else {
+                c.regrid(j_min, n_z)
+            }
+        })
+        .collect()
+}
+
 /// Pools configurations into one set of sums.
 pub fn pool(configurations: &[ComovingSums]) -> Result<Option<ComovingSums>, String> {
     let Some(first) = configurations.first() else {

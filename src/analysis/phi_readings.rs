@@ -361,6 +361,8 @@ pub fn read_phi(
     scales: &FlowScales,
     settings: &ReadingSettings,
 ) -> Result<Option<PhiReadings>, String> {
+    let aligned = super::comoving::align(configurations)?;
+    let configurations = &aligned[..];
     let Some(pooled) = super::comoving::pool(configurations)? else {
         return Ok(None);
     };

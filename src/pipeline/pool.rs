@@ -96,8 +96,9 @@ pub fn field_figure_cells(
     scene: &SceneDescription,
     configurations: &[ComovingSums],
 ) -> Result<Option<(Vec<crate::plots::fields::FieldCell>, f64, f64, Option<f64>)>, String> {
-    use crate::analysis::comoving::pool;
+    use crate::analysis::comoving::{align, pool};
     use crate::analysis::phi_readings::analyse_field;
+    let configurations = &align(configurations)?[..];
     let Some(pooled) = pool(configurations)? else {
         return Ok(None);
     };
