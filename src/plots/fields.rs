@@ -142,7 +142,7 @@ where
     // Colour bar as text: the map's ends.
     chart.draw_series(std::iter::once(Text::new(
         format!("{label}: {lo:.2} (dark) … {hi:.2} (yellow)"),
-        (0.05 * r_max, z_min + 0.03 * (z_max - z_min)),
+        (0.35 * r_max, z_min + 0.03 * (z_max - z_min)),
         ("sans-serif", 12).into_font().color(&WHITE),
     )))?;
     Ok(())
