@@ -498,7 +498,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                     }
                     println!("linked from:");
                     for l in links {
-                        println!("  {l}");
+                        if l.parameter.is_empty() {
+                            println!(
+                                "  {} / {} / baseline / replica {}",
+                                l.campaign, l.study, l.replica
+                            );
+                        } else {
+                            println!(
+                                "  {} / {} / {} = {} / replica {}",
+                                l.campaign, l.study, l.parameter, l.value, l.replica
+                            );
+                        }
                     }
                     Ok(0)
                 }

@@ -162,7 +162,7 @@ impl Db {
     pub fn explain(
         &self,
         prefix: &str,
-    ) -> Result<Vec<(String, String, String, String, Vec<String>)>> {
+    ) -> Result<Vec<(String, String, String, String, Vec<JobLink>)>> {
         let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
         let mut stmt = self
             .conn
@@ -181,14 +181,14 @@ impl Db {
             .map_err(self.err())?;
         let mut out = Vec::new();
         for (key, json, model, state) in jobs {
-            let links: Vec<String> = links_stmt
+            let links: Vec<JobLink> = links_stmt
                 .query_map([&key], |r| {
-                    let (c, s, p, v, rep): (String, String, String, String, i64) =
-                        (r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?);
-                    Ok(if p.is_empty() {
-                        format!("{c} / {s} / baseline / replica {rep}")
-                    } else {
-                        format!("{c} / {s} / {p} = {v} / replica {rep}")
+                    Ok(JobLink {
+                        campaign: r.get(0)?,
+                        study: r.get(1)?,
+                        parameter: r.get(2)?,
+                        value: r.get(3)?,
+                        replica: r.get(4)?,
                     })
                 })
                 .map_err(wrap(&self.path))?

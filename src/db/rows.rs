@@ -233,6 +233,16 @@ pub struct FailedJob {
     pub attempts: i64,
 }
 
+/// Which study of which campaign asked for a job (`parameter` empty for a baseline).
+#[derive(Clone, Debug, PartialEq)]
+pub struct JobLink {
+    pub campaign: String,
+    pub study: String,
+    pub parameter: String,
+    pub value: String,
+    pub replica: i64,
+}
+
 /// A query result: column names and typed cells.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct QueryResult {
