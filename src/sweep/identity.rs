@@ -3,22 +3,37 @@
 
 use super::params::{Params, Value};
 
-/// Canonical identity of a parameter set: sorted-key JSON of the SI values plus the kernel
-/// model version, hashed with blake3 (first 16 bytes, hex).
-pub fn canonical_identity(params: &Params) -> (String, String) {
+/// What an identity names; a bed's canonical JSON carries `"kind": "bed"` first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Subject {
+    Job,
+    Bed,
+}
+
+/// The one identity function: sorted-key JSON of the SI values plus the kernel model version
+/// (and the subject's kind for beds), hashed with blake3 (first 16 bytes, hex). The JSON's field
+/// order is part of the key, so it is built in one place.
+fn identity(subject: Subject, params: &Params) -> (String, String) {
     let mut map = serde_json::Map::new();
     for (k, v) in params {
         map.insert((*k).to_string(), v.to_json());
     }
     let mut root = serde_json::Map::new();
+    if subject == Subject::Bed {
+        root.insert("kind".into(), serde_json::Value::String("bed".into()));
+    }
     root.insert(
         "model_version".into(),
         serde_json::Value::String(crate::dem::MODEL_VERSION.into()),
     );
     root.insert("params".into(), serde_json::Value::Object(map));
     let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
-    let hash = blake3::hash(json.as_bytes());
-    (hex(&hash.as_bytes()[..16]), json)
+    (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
+}
+
+/// Canonical identity of a job's parameter set (see [`identity`]).
+pub fn canonical_identity(params: &Params) -> (String, String) {
+    identity(Subject::Job, params)
 }
 
 /// Identity of a *parameter point*: the job identity without the seed, so the replicas of one
@@ -63,19 +78,7 @@ pub fn bed_params(params: &Params) -> Params {
 
 /// Identity of a prepared bed: like a job's, over [`bed_params`], marked `"kind": "bed"`.
 pub fn bed_identity(params: &Params) -> (String, String) {
-    let mut map = serde_json::Map::new();
-    for (k, v) in &bed_params(params) {
-        map.insert((*k).to_string(), v.to_json());
-    }
-    let mut root = serde_json::Map::new();
-    root.insert("kind".into(), serde_json::Value::String("bed".into()));
-    root.insert(
-        "model_version".into(),
-        serde_json::Value::String(crate::dem::MODEL_VERSION.into()),
-    );
-    root.insert("params".into(), serde_json::Value::Object(map));
-    let json = serde_json::to_string(&serde_json::Value::Object(root)).expect("json");
-    (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
+    identity(Subject::Bed, &bed_params(params))
 }
 
 pub(super) fn hex(bytes: &[u8]) -> String {
