@@ -226,8 +226,9 @@ fn snapshot(s: &sweep::Sweep) -> String {
     out
 }
 
-/// Every shipped sweep parses, and its job list matches the committed snapshot
-/// (`UPDATE_SNAPSHOTS=1 cargo test --release --test sweep_files` rewrites them after an intended change).
+/// Every shipped sweep parses, and its job list matches the committed insta snapshot in
+/// `tests/data/expansions/` (`INSTA_UPDATE=always cargo test --release --test sweep_files`, or
+/// `cargo insta review`, after an intended change such as a kernel model version bump).
 #[test]
 fn shipped_sweeps_expand_to_their_snapshots() {
     let mut seen = 0;
@@ -238,15 +239,15 @@ fn shipped_sweeps_expand_to_their_snapshots() {
         }
         let s = sweep::load(&path, ExpandOptions { force: true }).unwrap_or_else(|e| panic!("{e}"));
         let name = path.file_stem().unwrap().to_string_lossy().to_string();
-        let snapshot_path = Path::new("tests/data/expansions").join(format!("{name}.txt"));
         let actual = snapshot(&s);
-        if std::env::var("UPDATE_SNAPSHOTS").is_ok() {
-            std::fs::create_dir_all(snapshot_path.parent().unwrap()).unwrap();
-            std::fs::write(&snapshot_path, &actual).unwrap();
-        }
-        let expected = std::fs::read_to_string(&snapshot_path)
-            .unwrap_or_else(|_| panic!("missing snapshot {}", snapshot_path.display()));
-        assert_eq!(actual, expected, "expansion of {} changed", path.display());
+        insta::with_settings!({
+            snapshot_path => "data/expansions",
+            prepend_module_to_snapshot => false,
+            description => format!("expansion of {}", path.display()),
+            omit_expression => true,
+        }, {
+            insta::assert_snapshot!(name, actual);
+        });
         seen += 1;
     }
     assert!(seen >= 2);
