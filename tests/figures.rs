@@ -45,6 +45,7 @@ fn fig7_fdr_and_field_figures_render() {
         label: "baseline #0 (K_φ 30.0)".into(),
         h: (0..50).map(|i| i as f64 * 0.05).collect(),
         p: (0..50).map(|i| 30.0 * i as f64 * 0.05).collect(),
+        ..Default::default()
     }];
     fdr_panel(&dir.path().join("fdr"), "FDR, study base", &curves).unwrap();
     assert!(read(&dir.path().join("fdr.svg")).contains("FDR, study base"));

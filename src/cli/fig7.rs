@@ -59,25 +59,54 @@ pub(super) fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow
     studies.dedup();
     for study in &studies {
         let mut curves = Vec::new();
+        let mut drawn: Vec<String> = Vec::new();
         for row in points.rows.iter().filter(|r| text(&r[1]) == *study) {
             let key = text(&row[5]);
+            // Each job once, even when several links of the study name it.
+            if drawn.contains(&key) {
+                continue;
+            }
+            drawn.push(key.clone());
             let (h, p) = db.fdr_curve(&key)?;
             let parameter = text(&row[2]);
+            let fit = db.linear_fit(&key, "auto")?;
+            let offset = match (
+                fit.as_ref().and_then(|f| f.fit_hs_min),
+                fit.as_ref().and_then(|f| f.fit_h_min),
+            ) {
+                (Some(hs), Some(h)) => Some(hs - h),
+                _ => None,
+            };
+            let slopes = match offset {
+                Some(o) => db
+                    .slope_profile(&key)?
+                    .iter()
+                    .map(|s| (s.h_s - o, s.slope, s.stderr))
+                    .collect(),
+                None => Vec::new(),
+            };
+            let k_text = match (real(&row[8]), real(&row[9])) {
+                (Some(k), Some(e)) => format!("K_φ {k:.1} ± {e:.1}"),
+                (Some(k), None) => format!("K_φ {k:.1}"),
+                _ => "K_φ -".into(),
+            };
             curves.push(Curve {
                 label: format!(
-                    "{}#{} (K_φ {})",
+                    "{}#{} ({k_text})",
                     if parameter.is_empty() {
                         "baseline ".to_string()
                     } else {
                         format!("{parameter} = {} ", text(&row[3]))
                     },
                     text(&row[4]),
-                    real(&row[8])
-                        .map(|k| format!("{k:.1}"))
-                        .unwrap_or("-".into())
                 ),
                 h,
                 p,
+                fit: fit
+                    .as_ref()
+                    .and_then(|f| Some((f.k_phi?, f.p0?, f.fit_h_min?, f.fit_h_max?))),
+                regimes: fit.as_ref().map(|f| (f.h_a, f.h_b)).unwrap_or((None, None)),
+                slopes,
             });
         }
         let safe: String = study

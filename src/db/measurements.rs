@@ -206,3 +206,55 @@ impl Db {
             .map_err(self.err())
     }
 }
+
+impl Db {
+    /// The linear fit of `method` for a job (the fields a figure draws).
+    pub fn linear_fit(&self, job_key: &str, method: &str) -> Result<Option<FitRow>> {
+        self.conn
+            .query_row(
+                "SELECT k_phi, k_phi_stderr, p0, fit_h_min, fit_h_max, h_a, h_b, fit_hs_min, fit_hs_max, steady
+                 FROM fits WHERE job_key = ?1 AND method = ?2",
+                params![job_key, method],
+                |r| {
+                    Ok(FitRow {
+                        method: method.to_string(),
+                        k_phi: r.get(0)?,
+                        k_phi_stderr: r.get(1)?,
+                        p0: r.get(2)?,
+                        fit_h_min: r.get(3)?,
+                        fit_h_max: r.get(4)?,
+                        h_a: r.get(5)?,
+                        h_b: r.get(6)?,
+                        fit_hs_min: r.get(7)?,
+                        fit_hs_max: r.get(8)?,
+                        steady: r.get(9)?,
+                        ..Default::default()
+                    })
+                },
+            )
+            .optional()
+            .map_err(self.err())
+    }
+
+    /// A job's local-slope profile, in h_s order.
+    pub fn slope_profile(&self, job_key: &str) -> Result<Vec<SlopeRow>> {
+        let w = self.err();
+        let mut stmt = self
+            .conn
+            .prepare("SELECT h_s, slope, stderr, points FROM slope_profiles WHERE job_key = ?1 ORDER BY h_s")
+            .map_err(&w)?;
+        let rows = stmt
+            .query_map([job_key], |r| {
+                Ok(SlopeRow {
+                    h_s: r.get(0)?,
+                    slope: r.get(1)?,
+                    stderr: r.get(2)?,
+                    points: r.get(3)?,
+                })
+            })
+            .map_err(&w)?
+            .collect::<rusqlite::Result<Vec<_>>>()
+            .map_err(&w)?;
+        Ok(rows)
+    }
+}

@@ -19,12 +19,18 @@ pub struct PhiKPoint {
     pub k_error: f64,
 }
 
-/// One curve of an FDR panel.
-#[derive(Clone, Debug)]
+/// One curve of an FDR panel, with its steady-state fit and local-slope profile when known.
+#[derive(Clone, Debug, Default)]
 pub struct Curve {
     pub label: String,
     pub h: Vec<f64>,
     pub p: Vec<f64>,
+    /// p̃ = slope·h̃ + intercept over [h_min, h_max].
+    pub fit: Option<(f64, f64, f64, f64)>,
+    /// h̃_A, h̃_B when detected.
+    pub regimes: (Option<f64>, Option<f64>),
+    /// (h̃, slope, error) of the local-slope profile.
+    pub slopes: Vec<(f64, f64, f64)>,
 }
 
 fn register_font() {
@@ -208,6 +214,13 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
+    let with_slopes = curves.iter().any(|c| !c.slopes.is_empty());
+    let (top, bottom) = if with_slopes {
+        let (a, b) = root.split_vertically(430);
+        (a, Some(b))
+    } else {
+        (root.clone(), None)
+    };
     let h_max = curves
         .iter()
         .flat_map(|c| c.h.iter().cloned())
@@ -221,16 +234,16 @@ where
         .iter()
         .flat_map(|c| c.p.iter().cloned())
         .fold(0.0, f64::min);
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&top)
         .caption(title, ("sans-serif", 22))
         .margin(12)
-        .x_label_area_size(45)
+        .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..h_max, p_min..p_max)?;
     chart
         .configure_mesh()
-        .x_desc("h̃ = h/R")
-        .y_desc("p̃ = F/(ρ_g ψ g π R³)")
+        .x_desc("h/R (intruder displacement from its start)")
+        .y_desc("F / (ρ_g ψ g π R³)")
         .label_style(("sans-serif", 15))
         .draw()?;
     for (i, c) in curves.iter().enumerate() {
@@ -238,20 +251,73 @@ where
         chart
             .draw_series(LineSeries::new(
                 c.h.iter().cloned().zip(c.p.iter().cloned()),
-                colour.stroke_width(2),
+                colour.mix(0.6).stroke_width(1),
             ))?
             .label(c.label.clone())
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
             });
+        if let Some((slope, intercept, lo, hi)) = c.fit {
+            // The fitted line over its range, drawn dashed-looking in black over the curve.
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(lo, slope * lo + intercept), (hi, slope * hi + intercept)],
+                BLACK.stroke_width(2),
+            )))?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(lo, slope * lo + intercept), (hi, slope * hi + intercept)],
+                colour.stroke_width(1),
+            )))?;
+        }
+        for h in [c.regimes.0, c.regimes.1].into_iter().flatten() {
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(h, p_min), (h, p_max)],
+                colour.mix(0.5).stroke_width(1),
+            )))?;
+        }
     }
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .label_font(("sans-serif", 15))
+        .label_font(("sans-serif", 13))
         .draw()?;
+    if let Some(area) = bottom {
+        let s_lo = curves
+            .iter()
+            .flat_map(|c| c.slopes.iter().map(|s| s.1 - s.2))
+            .fold(0.0, f64::min);
+        let s_hi = curves
+            .iter()
+            .flat_map(|c| c.slopes.iter().map(|s| s.1 + s.2))
+            .fold(1.0, f64::max)
+            * 1.05;
+        let mut lower = ChartBuilder::on(&area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..h_max, s_lo..s_hi)?;
+        lower
+            .configure_mesh()
+            .x_desc("h/R (window centre)")
+            .y_desc("local slope (0.4 R windows) ± σ")
+            .label_style(("sans-serif", 13))
+            .draw()?;
+        for (i, c) in curves.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            lower.draw_series(c.slopes.iter().map(|&(h, s, e)| {
+                PathElement::new(
+                    vec![(h, s - e), (h, s + e)],
+                    colour.mix(0.7).stroke_width(1),
+                )
+            }))?;
+            lower.draw_series(
+                c.slopes
+                    .iter()
+                    .map(|&(h, s, _)| Circle::new((h, s), 3, colour.filled())),
+            )?;
+        }
+    }
     root.present()?;
     Ok(())
 }
