@@ -20,7 +20,7 @@
 //! least [`AXIS_EXCLUSION_D`] d from the axis (the innermost rings hold a handful of grains).
 
 use super::coarse_grain::{CellField, FieldGrid};
-use super::friction_angle::FrameGeometry;
+use super::friction_angle::{intruder_distance, FrameGeometry};
 
 /// Travel over which the force network renews itself (the unit of independence), in d.
 pub const INDEPENDENCE_TRAVEL_D: f64 = 1.8;
@@ -164,14 +164,6 @@ pub struct MeanCell {
     /// Contact points behind the cell, summed over its frames.
     pub contact_terms: f64,
     pub frames: u32,
-}
-
-/// Distance from (r, z) to the solid intruder cylinder (0 inside).
-fn intruder_distance(g: &FrameGeometry, r: f64, z: f64) -> f64 {
-    let dr = (r - g.intruder_radius).max(0.0);
-    let top = g.intruder_bottom + g.intruder_length;
-    let dz = (g.intruder_bottom - z).max(z - top).max(0.0);
-    (dr * dr + dz * dz).sqrt()
 }
 
 /// Whether a lab-frame cell centre is far enough from every boundary of its frame.

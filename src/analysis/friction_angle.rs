@@ -54,7 +54,7 @@ pub struct CellKappa {
 }
 
 /// Distance from (r, z) to the solid intruder cylinder (0 inside).
-fn intruder_distance(g: &FrameGeometry, r: f64, z: f64) -> f64 {
+pub(crate) fn intruder_distance(g: &FrameGeometry, r: f64, z: f64) -> f64 {
     let dr = (r - g.intruder_radius).max(0.0);
     let top = g.intruder_bottom + g.intruder_length;
     let dz = (g.intruder_bottom - z).max(z - top).max(0.0);

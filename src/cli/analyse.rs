@@ -49,14 +49,8 @@ pub(super) fn analyse(
         return Ok(2);
     }
     let mut db = open_db(db_path)?;
-    if let Some(c) = campaign {
-        if !db.campaign_exists(c)? {
-            eprintln!(
-                "error: --campaign {c:?}: no such campaign in {}",
-                db_path.display()
-            );
-            return Ok(2);
-        }
+    if !campaign_known(&db, campaign, db_path)? {
+        return Ok(2);
     }
     if let (Some(c), Some(text)) = (campaign, fit_window_hs) {
         db.set_campaign_setting(c, "fit_window_hs", text)?;

@@ -6,14 +6,8 @@ pub(super) fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow
     use crate::db::Cell;
     use crate::plots::{Curve, PhiKPoint};
     let db = Db::open_read_only(db_path)?;
-    if let Some(c) = campaign {
-        if !db.campaign_exists(c)? {
-            eprintln!(
-                "error: --campaign {c:?}: no such campaign in {}",
-                db_path.display()
-            );
-            return Ok(2);
-        }
+    if !campaign_known(&db, campaign, db_path)? {
+        return Ok(2);
     }
     std::fs::create_dir_all(out)?;
     let points = db.fig7_points(campaign)?;

@@ -332,6 +332,20 @@ pub fn main() -> i32 {
     }
 }
 
+/// Whether `--campaign` (if given) names a campaign; prints the error when it does not.
+fn campaign_known(db: &Db, campaign: Option<&str>, db_path: &Path) -> anyhow::Result<bool> {
+    match campaign {
+        Some(c) if !db.campaign_exists(c)? => {
+            eprintln!(
+                "error: --campaign {c:?}: no such campaign in {}",
+                db_path.display()
+            );
+            Ok(false)
+        }
+        _ => Ok(true),
+    }
+}
+
 fn open_db(path: &Path) -> anyhow::Result<Db> {
     Ok(Db::open(path)?)
 }
