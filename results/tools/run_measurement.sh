@@ -5,9 +5,10 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 DB=${DB:-results/measurement.sqlite}
 KPHI=${KPHI:-target/release/kphi}
-$KPHI --db "$DB" run sweeps/measurement-paper.toml --workers 2 --field-sensitivity
-$KPHI --db "$DB" run sweeps/measurement-insert.toml --workers 2
-$KPHI --db "$DB" run sweeps/frictionless.toml --workers 2
+# `kphi run` exits 1 when a job failed (the rest still ran); the next campaign runs anyway.
+$KPHI --db "$DB" run sweeps/measurement-paper.toml --workers 2 --field-sensitivity || echo "measurement-paper: some jobs failed"
+$KPHI --db "$DB" run sweeps/measurement-insert.toml --workers 2 || echo "measurement-insert: some jobs failed"
+$KPHI --db "$DB" run sweeps/frictionless.toml --workers 2 || echo "frictionless: some jobs failed"
 for c in measurement-paper measurement-insert frictionless; do
   $KPHI --db "$DB" analyse --campaign "$c"
 done
