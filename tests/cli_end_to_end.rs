@@ -14,20 +14,7 @@ fn kphi() -> Command {
 /// Like [`query`], but None while the database is not ready (the file may exist before its
 /// migrations have run).
 fn try_query(db: &std::path::Path, sql: &str) -> Option<String> {
-    let out = kphi()
-        .args([
-            "--db",
-            db.to_str().unwrap(),
-            "query",
-            "--format",
-            "csv",
-            sql,
-        ])
-        .output()
-        .ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8(out.stdout).unwrap())
+    common::try_query_csv(db, sql)
 }
 
 fn query(db: &std::path::Path, sql: &str) -> String {

@@ -20,6 +20,7 @@
 //! least [`AXIS_EXCLUSION_D`] d from the axis (the innermost rings hold a handful of grains).
 
 use super::coarse_grain::{CellField, FieldGrid};
+use super::field_frame::Reader;
 use super::friction_angle::{intruder_distance, FrameGeometry};
 
 /// Travel over which the force network renews itself (the unit of independence), in d.
@@ -392,31 +393,15 @@ pub fn encode_configurations(configurations: &[ComovingSums]) -> Vec<u8> {
     out
 }
 
-struct Reader<'a>(&'a [u8]);
-
-impl Reader<'_> {
-    fn take8(&mut self) -> Result<[u8; 8], String> {
-        if self.0.len() < 8 {
-            return Err("co-moving field blob truncated".into());
-        }
-        let (head, tail) = self.0.split_at(8);
-        self.0 = tail;
-        Ok(head.try_into().unwrap())
-    }
-    fn f(&mut self) -> Result<f64, String> {
-        Ok(f64::from_le_bytes(self.take8()?))
-    }
-    fn u(&mut self) -> Result<u64, String> {
-        Ok(u64::from_le_bytes(self.take8()?))
-    }
-}
-
 /// Reads [`encode_configurations`]' output.
 pub fn decode_configurations(bytes: &[u8]) -> Result<Vec<ComovingSums>, String> {
     let rest = bytes
         .strip_prefix(b"kphiCM01")
         .ok_or("not a co-moving field blob")?;
-    let mut r = Reader(rest);
+    let mut r = Reader {
+        rest,
+        what: "co-moving field blob",
+    };
     let n = r.u()? as usize;
     let mut out = Vec::with_capacity(n.min(1 << 16));
     for _ in 0..n {
@@ -456,7 +441,7 @@ pub fn decode_configurations(bytes: &[u8]) -> Result<Vec<ComovingSums>, String> 
         }
         out.push(c);
     }
-    if !r.0.is_empty() {
+    if !r.rest.is_empty() {
         return Err("trailing bytes after co-moving fields".into());
     }
     Ok(out)

@@ -23,20 +23,26 @@ impl Writer {
     }
 }
 
-struct Reader<'a>(&'a [u8]);
+/// Reads 8-byte little-endian words off a byte slice; `what` names the format in errors.
+/// Shared by the field-frame and co-moving codecs.
+pub(super) struct Reader<'a> {
+    pub(super) rest: &'a [u8],
+    pub(super) what: &'static str,
+}
+
 impl Reader<'_> {
     fn take8(&mut self) -> Result<[u8; 8], String> {
-        if self.0.len() < 8 {
-            return Err("field frame truncated".into());
+        if self.rest.len() < 8 {
+            return Err(format!("{} truncated", self.what));
         }
-        let (head, rest) = self.0.split_at(8);
-        self.0 = rest;
+        let (head, rest) = self.rest.split_at(8);
+        self.rest = rest;
         Ok(head.try_into().unwrap())
     }
-    fn f(&mut self) -> Result<f64, String> {
+    pub(super) fn f(&mut self) -> Result<f64, String> {
         Ok(f64::from_le_bytes(self.take8()?))
     }
-    fn u(&mut self) -> Result<u64, String> {
+    pub(super) fn u(&mut self) -> Result<u64, String> {
         Ok(u64::from_le_bytes(self.take8()?))
     }
 }
@@ -90,7 +96,10 @@ impl FieldFrame {
         if bytes.len() < 8 || &bytes[..8] != MAGIC {
             return Err("not a kphi field frame".into());
         }
-        let mut r = Reader(&bytes[8..]);
+        let mut r = Reader {
+            rest: &bytes[8..],
+            what: "field frame",
+        };
         let geometry = FrameGeometry {
             depth: r.f()?,
             surface_height: r.f()?,
@@ -122,7 +131,7 @@ impl FieldFrame {
                 azimuth_spacing: r.f()?,
             };
             let cells_count = grid.n_r.checked_mul(grid.n_z).ok_or("grid too large")?;
-            if cells_count * 14 * 8 > r.0.len() {
+            if cells_count * 14 * 8 > r.rest.len() {
                 return Err("field frame truncated".into());
             }
             let mut cells = Vec::with_capacity(cells_count);
@@ -144,7 +153,7 @@ impl FieldFrame {
                 cells,
             });
         }
-        if !r.0.is_empty() {
+        if !r.rest.is_empty() {
             return Err("trailing bytes after the field frame".into());
         }
         Ok(FieldFrame { geometry, fields })

@@ -50,10 +50,9 @@ pub fn relative_error(measured: f64, expected: f64) -> f64 {
     (measured - expected).abs() / expected.abs()
 }
 
-/// `kphi --db DB query --format csv SQL` with the shipped binary; panics with its stderr on
-/// failure. (For the integration tests that drive the binary.)
-pub fn query_csv(db: &std::path::Path, sql: &str) -> String {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kphi"))
+/// Runs `kphi --db DB query --format csv SQL` with the shipped binary.
+fn run_query(db: &std::path::Path, sql: &str) -> std::io::Result<std::process::Output> {
+    std::process::Command::new(env!("CARGO_BIN_EXE_kphi"))
         .args([
             "--db",
             db.to_str().unwrap(),
@@ -63,7 +62,20 @@ pub fn query_csv(db: &std::path::Path, sql: &str) -> String {
             sql,
         ])
         .output()
-        .unwrap();
+}
+
+/// The CSV answer, or None while the query fails (e.g. before the database is migrated).
+pub fn try_query_csv(db: &std::path::Path, sql: &str) -> Option<String> {
+    let out = run_query(db, sql).ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8(out.stdout).unwrap())
+}
+
+/// The CSV answer; panics with kphi's stderr on failure. (For the integration tests that drive
+/// the binary.)
+pub fn query_csv(db: &std::path::Path, sql: &str) -> String {
+    let out = run_query(db, sql).unwrap();
     assert!(
         out.status.success(),
         "{}",
