@@ -234,6 +234,7 @@ fn neighbour_list_holds_every_contact_and_matches_brute_force_after_rebuilds() {
             radius: 6e-3,
         },
         material: WallMaterial::Container,
+        velocity: [0.0; 3],
     });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut placed = 0;

@@ -122,6 +122,7 @@ fn clump_bed(threads: usize) -> Simulation {
             radius: 15.0 * R,
         },
         material: WallMaterial::Container,
+        velocity: [0.0; 3],
     });
     sim.set_threads(threads);
     let mut k = 0;

@@ -100,6 +100,7 @@ pub fn settled_bed(
             radius: 0.5 * diameter,
         },
         material: WallMaterial::Container,
+        velocity: [0.0; 3],
     });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let extent = shape.aspect_ratio() * if polydisperse { 1.2 * d } else { d };

@@ -16,6 +16,8 @@ pub enum WallMaterial {
     Container,
     /// Same friction as the intruder (grain–intruder).
     IntruderLike,
+    /// No sliding or rolling friction (the walls of an element test).
+    Frictionless,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -31,6 +33,10 @@ pub enum WallShape {
 pub struct Wall {
     pub shape: WallShape,
     pub material: WallMaterial,
+    /// Velocity of the surface \[m/s\]: it enters each contact's relative velocity, and a plane's
+    /// point moves with it every step (a cylinder's side only slides). Zero for the fixed walls
+    /// of the penetration scene.
+    pub velocity: Vec3,
 }
 
 /// Contact geometry between a grain and a boundary.
@@ -49,6 +55,7 @@ impl Wall {
                 normal: vec3::scale(normal, 1.0 / length),
             },
             material,
+            velocity: vec3::ZERO,
         }
     }
 

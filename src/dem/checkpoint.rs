@@ -11,7 +11,7 @@ use super::neighbours::NeighbourList;
 use super::params::{ContactParams, GrainMaterial, NumericsParams, RollingModel, SurfaceFriction};
 use super::particles::Particles;
 use super::simulation::{Diagnostics, IntruderMotion, Simulation};
-use super::vec3::Vec3;
+use super::vec3::{self, Vec3};
 use std::io::Write;
 use std::path::Path;
 
@@ -307,6 +307,7 @@ impl Simulation {
             w.u8(match wall.material {
                 WallMaterial::Container => 0,
                 WallMaterial::IntruderLike => 1,
+                WallMaterial::Frictionless => 2,
             });
             w.vec3s(&self.wall_history[k]);
         }
@@ -444,12 +445,18 @@ impl Simulation {
                     radius: r.f64()?,
                 },
             };
-            let material = if r.u8()? == 0 {
-                WallMaterial::Container
-            } else {
-                WallMaterial::IntruderLike
+            let material = match r.u8()? {
+                0 => WallMaterial::Container,
+                1 => WallMaterial::IntruderLike,
+                2 => WallMaterial::Frictionless,
+                _ => return Err(CheckpointError::Malformed(r.position)),
             };
-            sim.walls.push(Wall { shape, material });
+            // Checkpointed scenes have fixed walls (an element test is not checkpointed).
+            sim.walls.push(Wall {
+                shape,
+                material,
+                velocity: vec3::ZERO,
+            });
             sim.wall_history.push(r.vec3s()?);
         }
         if r.bool()? {

@@ -20,6 +20,7 @@ pub mod shapes;
 pub mod simulation;
 pub mod size_distribution;
 pub mod timestep;
+pub mod triaxial;
 pub mod vec3;
 
 pub use boundaries::{Intruder, IntruderLoad, IntruderPart, Wall, WallMaterial, WallShape};

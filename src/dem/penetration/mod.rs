@@ -297,6 +297,7 @@ impl SceneRun {
                 radius: container_radius,
             },
             material: WallMaterial::Container,
+            velocity: [0.0; 3],
         });
         let intruder_start = scene.bed_height - scene.immersion_target * scene.grain_diameter;
         if scene.protocol == Protocol::Paper {

@@ -9,6 +9,11 @@ use super::super::params::{RollingModel, SurfaceFriction};
 use super::super::vec3::{self, Vec3};
 use super::*;
 
+const FRICTIONLESS: SurfaceFriction = SurfaceFriction {
+    sliding: 0.0,
+    rolling: 0.0,
+};
+
 impl Simulation {
     /// Per grain: its pair forces in CSR then transposed order, walls, intruder, rolling torque,
     /// second half kick. Returns chunk-ordered boundary sums and diagnostics.
@@ -159,11 +164,12 @@ impl Simulation {
                             let surface = match wall.material {
                                 WallMaterial::Container => k.grain_wall,
                                 WallMaterial::IntruderLike => k.grain_intruder,
+                                WallMaterial::Frictionless => FRICTIONLESS,
                             };
                             let f = boundary(
                                 contact.normal,
                                 contact.overlap,
-                                vec3::ZERO,
+                                wall.velocity,
                                 surface,
                                 history,
                                 &mut sums.stats,

@@ -13,7 +13,7 @@
 //! Every sum over grains is in a fixed order, so states are bitwise identical for any number
 //! of threads.
 
-use super::boundaries::{Intruder, IntruderLoad, Wall};
+use super::boundaries::{Intruder, IntruderLoad, Wall, WallShape};
 use super::clumps::Clumps;
 use super::hertz_mindlin::damping_prefactors;
 use super::neighbours::NeighbourList;
@@ -345,6 +345,15 @@ impl Simulation {
         if let (Some(intruder), Some(motion)) = (&mut self.intruder, &self.intruder_motion) {
             let elapsed = (step + 1 - motion.start_step) as f64 * dt;
             intruder.bottom_centre = vec3::axpy(motion.start, elapsed, intruder.velocity);
+        }
+
+        // Moving plane walls (element tests) advance with their velocity; fixed walls are untouched.
+        for wall in self.walls.iter_mut() {
+            if let WallShape::Plane { point, .. } = &mut wall.shape {
+                if wall.velocity != vec3::ZERO {
+                    *point = vec3::axpy(*point, dt, wall.velocity);
+                }
+            }
         }
 
         // 3. Neighbour list.
