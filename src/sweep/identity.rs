@@ -31,9 +31,86 @@ fn identity(subject: Subject, params: &Params) -> (String, String) {
     (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
 }
 
+/// The keys an element test reads besides `triaxial.*`: its grains, their contact law, its
+/// time step and seed. Nothing of the container, intruder or bed preparation.
+pub const ELEMENT_KEYS: [&str; 17] = [
+    "test",
+    "grain.diameter",
+    "grain.density",
+    "grain.shear_modulus",
+    "grain.poisson_ratio",
+    "grain.restitution",
+    "grain.shape",
+    "grain.size_distribution.kind",
+    "grain.size_distribution.sd",
+    "grain.size_distribution.min",
+    "grain.size_distribution.max",
+    "grain.size_distribution.diameters",
+    "grain.size_distribution.fractions",
+    "friction.grain_grain",
+    "friction.rolling",
+    "friction.rolling_model",
+    "numerics.dt_fraction",
+];
+
+/// The keys of the *material*: what an element test and a penetration run of the same grains
+/// share (grains and grain–grain contact law). The packing fraction is measured in each, not
+/// part of the material.
+const MATERIAL_KEYS: [&str; 15] = [
+    "grain.diameter",
+    "grain.density",
+    "grain.shear_modulus",
+    "grain.poisson_ratio",
+    "grain.restitution",
+    "grain.shape",
+    "grain.size_distribution.kind",
+    "grain.size_distribution.sd",
+    "grain.size_distribution.min",
+    "grain.size_distribution.max",
+    "grain.size_distribution.diameters",
+    "grain.size_distribution.fractions",
+    "friction.grain_grain",
+    "friction.rolling",
+    "friction.rolling_model",
+];
+
+fn is_element_key(key: &str) -> bool {
+    key == "test" || key.starts_with("triaxial.")
+}
+
+/// The parameters a job's identity hashes. A penetration job leaves out `test` and every
+/// `triaxial.*` key (so adding them changed no existing key); an element test keeps only its
+/// own keys, [`ELEMENT_KEYS`], `triaxial.*` and the seed.
+fn identity_params(params: &Params) -> Params {
+    let triaxial = super::params::is_triaxial(params);
+    params
+        .iter()
+        .filter(|(k, _)| {
+            if triaxial {
+                ELEMENT_KEYS.contains(k) || k.starts_with("triaxial.") || **k == "seed"
+            } else {
+                !is_element_key(k)
+            }
+        })
+        .map(|(k, v)| (*k, v.clone()))
+        .collect()
+}
+
 /// Canonical identity of a job's parameter set (see [`identity`]).
 pub fn canonical_identity(params: &Params) -> (String, String) {
-    identity(Subject::Job, params)
+    identity(Subject::Job, &identity_params(params))
+}
+
+/// The material key: the hash of [`MATERIAL_KEYS`] (plus the model version), shared by the
+/// element tests and penetration runs of the same grains, so one element test serves every
+/// penetration point of its material.
+pub fn material_identity(params: &Params) -> (String, String) {
+    let material: Params = params
+        .iter()
+        .filter(|(k, _)| MATERIAL_KEYS.contains(k))
+        .map(|(k, v)| (*k, v.clone()))
+        .collect();
+    identity(Subject::Job, &material)
 }
 
 /// Identity of a *parameter point*: the job identity without the seed, so the replicas of one
@@ -70,7 +147,9 @@ pub fn bed_params(params: &Params) -> Params {
     params
         .iter()
         .filter(|(k, _)| {
-            !PENETRATION_ONLY_KEYS.contains(k) && (!insert || !INSERT_INTRUDER_KEYS.contains(k))
+            !PENETRATION_ONLY_KEYS.contains(k)
+                && (!insert || !INSERT_INTRUDER_KEYS.contains(k))
+                && !is_element_key(k)
         })
         .map(|(k, v)| (*k, v.clone()))
         .collect()

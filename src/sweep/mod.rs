@@ -14,6 +14,7 @@ mod validation;
 pub use identity::*;
 use reading::*;
 use validation::*;
+pub use validation::triaxial_shear_steps;
 
 use params::{Params, Value};
 use std::collections::BTreeMap;
@@ -454,8 +455,14 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                 let mut p = point.clone();
                 p.params
                     .insert("seed", Value::Integer(replica_seed(base_seed, replica)));
+                let triaxial = params::is_triaxial(&p.params);
                 let (key, canonical_json) = canonical_identity(&p.params);
-                let (bed_key, bed_json) = bed_identity(&p.params);
+                // An element test builds its own box: it has no bed.
+                let (bed_key, bed_json) = if triaxial {
+                    (String::new(), String::new())
+                } else {
+                    bed_identity(&p.params)
+                };
                 if checked.insert(key.clone(), ()).is_none() {
                     let context = if parameter.is_empty() {
                         format!(" (study \"{}\" baseline)", study.name)
@@ -467,7 +474,12 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                             value.clone().unwrap_or_default()
                         )
                     };
-                    for w in check_point(&ctx, &p, &context)? {
+                    let point_warnings = if triaxial {
+                        check_triaxial_point(&ctx, &p, &context)?
+                    } else {
+                        check_point(&ctx, &p, &context)?
+                    };
+                    for w in point_warnings {
                         match warning_points.get_mut(&w) {
                             Some(entry) => entry.0 += 1,
                             None => {

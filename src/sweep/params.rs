@@ -224,6 +224,44 @@ pub const PARAMS: &[ParamSpec] = &[
         doc: "simulated-time cap of each settling stage",
     },
     ParamSpec {
+        key: "test",
+        kind: Kind::Choice(&["penetration", "triaxial"]),
+        doc: "what the job runs: the penetration scene, or a triaxial element test of its grains",
+    },
+    ParamSpec {
+        key: "triaxial.grains",
+        kind: Kind::Integer {
+            low: 100,
+            high: 1_000_000,
+        },
+        doc: "grains in the element test's box",
+    },
+    ParamSpec {
+        key: "triaxial.confining_stress",
+        kind: number(Pressure, 0.0, 1e9, true, false),
+        doc: "confining stress σ₃ of the lateral walls",
+    },
+    ParamSpec {
+        key: "triaxial.inertial_number",
+        kind: number(Dimensionless, 0.0, 0.1, true, false),
+        doc: "inertial number I = ε̇ d / √(σ₃/ρ) of the axial compression",
+    },
+    ParamSpec {
+        key: "triaxial.final_strain",
+        kind: number(Dimensionless, 0.0, 0.5, true, false),
+        doc: "axial strain at which the test ends",
+    },
+    ParamSpec {
+        key: "triaxial.preparation_friction",
+        kind: number(Dimensionless, 0.0, 2.0, false, false),
+        doc: "grain–grain friction during the isotropic compression (sets the packing fraction)",
+    },
+    ParamSpec {
+        key: "triaxial.size_spread",
+        kind: number(Dimensionless, 0.0, 0.3, false, false),
+        doc: "diameters uniform in d(1 ± spread) (keeps monodisperse boxes from crystallising)",
+    },
+    ParamSpec {
         key: "seed",
         kind: Kind::Integer {
             low: 0,
@@ -235,6 +273,37 @@ pub const PARAMS: &[ParamSpec] = &[
 
 pub fn spec(key: &str) -> Option<&'static ParamSpec> {
     PARAMS.iter().find(|p| p.key == key)
+}
+
+/// Values of the keys that only an element test reads, taken by every job that does not set
+/// them; a penetration job's identity leaves all of them out (see `sweep::identity`).
+pub const TRIAXIAL_DEFAULTS: [(&str, f64); 6] = [
+    ("triaxial.grains", 2000.0),
+    ("triaxial.confining_stress", 5000.0),
+    ("triaxial.inertial_number", 1e-3),
+    ("triaxial.final_strain", 0.3),
+    ("triaxial.preparation_friction", 0.0),
+    ("triaxial.size_spread", 0.05),
+];
+
+/// Inserts the element-test keys at their defaults, and `test = "penetration"`.
+fn insert_test_defaults(p: &mut Params) {
+    p.insert("test", Value::Text("penetration".into()));
+    for (key, value) in TRIAXIAL_DEFAULTS {
+        p.insert(
+            key,
+            if key == "triaxial.grains" {
+                Value::Integer(value as u64)
+            } else {
+                Value::Number(value)
+            },
+        );
+    }
+}
+
+/// Whether a resolved parameter set is an element test.
+pub fn is_triaxial(p: &Params) -> bool {
+    matches!(p.get("test"), Some(Value::Text(t)) if t == "triaxial")
 }
 
 /// A resolved parameter value.
@@ -322,6 +391,7 @@ pub fn params_from_scene(s: &SceneDescription) -> Params {
         Value::Text(s.protocol.name().into()),
     );
     p.insert("seed", Value::Integer(s.seed));
+    insert_test_defaults(&mut p);
     p
 }
 
@@ -542,6 +612,14 @@ pub fn bed_params_from_json(json: &str) -> Result<Params, String> {
     params_from_json(&root.to_string())
 }
 
+/// Stand-ins for the scene keys an element test's JSON leaves out (the `reduced` preset's).
+fn scene_stand_in(key: &str) -> Option<serde_json::Value> {
+    let scene = crate::dem::scene::preset("reduced")?;
+    params_from_scene(&scene)
+        .get(key)
+        .map(|v| v.to_json())
+}
+
 /// Reads a resolved parameter set back from its canonical JSON (`{"model_version", "params"}`).
 pub fn params_from_json(json: &str) -> Result<Params, String> {
     let root: serde_json::Value =
@@ -551,6 +629,7 @@ pub fn params_from_json(json: &str) -> Result<Params, String> {
         .and_then(|p| p.as_object())
         .ok_or("parameters lack a 'params' object")?;
     let mut params = Params::new();
+    let is_triaxial_json = object.get("test").and_then(|t| t.as_str()) == Some("triaxial");
     // Keys added after a job was stored take the value that reproduces the old behaviour.
     let legacy = |key: &str| -> Option<serde_json::Value> {
         Some(match key {
@@ -561,7 +640,15 @@ pub fn params_from_json(json: &str) -> Result<Params, String> {
             "grain.size_distribution.diameters" | "grain.size_distribution.fractions" => {
                 serde_json::json!("")
             }
-            _ => return None,
+            "test" => serde_json::json!("penetration"),
+            // An element test's JSON leaves out the scene's keys; any stand-in serves, as
+            // nothing of an element test reads them.
+            _ if is_triaxial_json => return scene_stand_in(key),
+            _ => match TRIAXIAL_DEFAULTS.iter().find(|(k, _)| *k == key) {
+                Some((k, v)) if *k == "triaxial.grains" => serde_json::json!(*v as u64),
+                Some((_, v)) => serde_json::json!(v),
+                None => return None,
+            },
         })
     };
     for spec in PARAMS {

@@ -41,6 +41,60 @@ impl Point {
     }
 }
 
+/// Consistency of an element-test point: spheres of one mean size (the box draws its own
+/// spread), and a strain rate whose test ends in a bounded number of steps.
+pub(super) fn check_triaxial_point(
+    ctx: &Ctx,
+    point: &Point,
+    context: &str,
+) -> Result<Vec<String>, SweepError> {
+    let fail = |keys: &[&str], message: String| {
+        let (span, key, raw) = point.blame(keys);
+        ctx.error(span, &key, &raw, format!("{message}{context}"))
+    };
+    if point.params["grain.shape"].display() != "sphere" {
+        return Err(fail(
+            &["grain.shape", "test"],
+            "the triaxial element test builds boxes of spheres only; set grain.shape = \"sphere\"".into(),
+        ));
+    }
+    if point.params["grain.size_distribution.kind"].display() != "mono" {
+        return Err(fail(
+            &["grain.size_distribution.kind", "test"],
+            "the triaxial element test draws diameters uniformly in d(1 ± triaxial.size_spread); set grain.size_distribution.kind = \"mono\"".into(),
+        ));
+    }
+    let mut warnings = Vec::new();
+    let steps = triaxial_shear_steps(&point.params);
+    if steps > 2e7 {
+        warnings.push(format!(
+            "the element test's shear takes {:.1e} steps (I = {}, final strain {})",
+            steps,
+            point.num("triaxial.inertial_number"),
+            point.num("triaxial.final_strain")
+        ));
+    }
+    Ok(warnings)
+}
+
+/// Steps of an element test's shear: final strain / (ε̇ dt), ε̇ = I √(σ₃/ρ)/d, dt from the
+/// smallest grain's Rayleigh time.
+pub fn triaxial_shear_steps(p: &Params) -> f64 {
+    let n = |k: &str| p[k].as_f64();
+    let d = n("grain.diameter");
+    let spread = n("triaxial.size_spread");
+    let dt = n("numerics.dt_fraction")
+        * timestep::rayleigh_time(
+            0.5 * d * (1.0 - spread),
+            n("grain.density"),
+            n("grain.shear_modulus"),
+            n("grain.poisson_ratio"),
+        );
+    let rate =
+        n("triaxial.inertial_number") * (n("triaxial.confining_stress") / n("grain.density")).sqrt() / d;
+    n("triaxial.final_strain") / (rate * dt)
+}
+
 /// Physical consistency of one resolved point. Errors are fatal (and name the point);
 /// warnings are returned without the point, so the caller can count repeats.
 pub(super) fn check_point(
