@@ -360,6 +360,17 @@ fn checkpoint_dir(db: &Path) -> PathBuf {
 
 /// Cost (grains × steps) of a job and of its bed, and its memory estimate.
 pub fn estimate_job(job: &sweep::ExpandedJob) -> crate::db::JobEstimate {
+    if sweep::params::is_triaxial(&job.params) {
+        let grains = job.params["triaxial.grains"].as_f64();
+        let steps = sweep::triaxial_shear_steps(&job.params)
+            + crate::pipeline::element::ESTIMATED_PREPARATION_STEPS;
+        return crate::db::JobEstimate {
+            cost: grains * steps,
+            bed_cost: 0.0,
+            // Per grain: state, neighbour list and contact history, about 2 kB.
+            memory: (grains * 2048.0) as i64 + (16 << 20),
+        };
+    }
     let scene = sweep::params::scene_from_params(&job.params);
     let grains = scene.estimated_grains() as f64;
     crate::db::JobEstimate {

@@ -7,6 +7,7 @@
 //! database clock once per transaction through [`Db::now`] in production, a manual clock in
 //! tests): no statement here calls `now()` itself.
 
+mod elements;
 mod leases;
 mod measurements;
 mod reads;
@@ -15,6 +16,7 @@ mod rows;
 mod states;
 mod submit;
 
+pub use elements::StoredElementTest;
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
 pub use states::{Cell, JobKey, JobKind, JobState, Outcome};
@@ -56,6 +58,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
         "0008_measurement.sql",
         include_str!("../../migrations/0008_measurement.sql"),
     ),
+    (
+        "0009_element_tests.sql",
+        include_str!("../../migrations/0009_element_tests.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]
@@ -75,6 +81,12 @@ pub enum DbError {
     },
     #[error("{0}")]
     Query(String),
+    #[error("database {path}: migration {migration}: {message}")]
+    Migration {
+        path: String,
+        migration: &'static str,
+        message: String,
+    },
 }
 
 pub type Result<T> = std::result::Result<T, DbError>;
@@ -191,6 +203,29 @@ impl Db {
         }
         for (index, (_, sql)) in MIGRATIONS.iter().enumerate().skip(current as usize) {
             let path = self.path.clone();
+            // A table rebuild drops and renames a table others reference: foreign keys stay
+            // off while it runs (the pragma is a no-op inside a transaction, so it is set
+            // outside), and PRAGMA foreign_key_check must come back empty before it commits.
+            let rebuild = sql.contains("-- kphi-migration: rebuild");
+            if rebuild {
+                self.conn
+                    .pragma_update(None, "foreign_keys", "OFF")
+                    .map_err(wrap(&path))?;
+            }
+            let applied = self.apply_migration(index, sql, rebuild);
+            if rebuild {
+                self.conn
+                    .pragma_update(None, "foreign_keys", "ON")
+                    .map_err(wrap(&path))?;
+            }
+            applied?;
+        }
+        Ok(())
+    }
+
+    fn apply_migration(&mut self, index: usize, sql: &str, rebuild: bool) -> Result<()> {
+        {
+            let path = self.path.clone();
             let tx = self
                 .conn
                 .transaction_with_behavior(TransactionBehavior::Immediate)
@@ -200,9 +235,23 @@ impl Db {
                 .query_row("PRAGMA user_version", [], |r| r.get(0))
                 .map_err(wrap(&path))?;
             if now_version > index as i64 {
-                continue;
+                return Ok(());
             }
             tx.execute_batch(sql).map_err(wrap(&path))?;
+            if rebuild {
+                let dangling: i64 = tx
+                    .query_row("SELECT count(*) FROM pragma_foreign_key_check", [], |r| {
+                        r.get(0)
+                    })
+                    .map_err(wrap(&path))?;
+                if dangling != 0 {
+                    return Err(DbError::Migration {
+                        path: path.display().to_string(),
+                        migration: MIGRATIONS[index].0,
+                        message: format!("{dangling} rows violate foreign keys after the rebuild"),
+                    });
+                }
+            }
             tx.pragma_update(None, "user_version", index as i64 + 1)
                 .map_err(wrap(&path))?;
             tx.commit().map_err(wrap(&path))?;

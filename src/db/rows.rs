@@ -249,3 +249,64 @@ pub struct QueryResult {
     pub columns: Vec<String>,
     pub rows: Vec<Vec<Cell>>,
 }
+
+/// One finished triaxial element test (table `element_tests`), with its curve and stress checks.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ElementTestRecord {
+    pub material_key: String,
+    pub grains: i64,
+    pub confining_stress: f64,
+    pub inertial_number: f64,
+    pub inertial_number_measured: Option<f64>,
+    pub stiffness_number: f64,
+    pub final_strain: f64,
+    pub dt: f64,
+    pub strain_rate: f64,
+    pub compression_steps: i64,
+    pub compression_converged: bool,
+    pub relaxation_steps: i64,
+    pub relaxation_converged: bool,
+    pub shear_steps: i64,
+    pub psi_interior: Option<f64>,
+    pub psi_global: f64,
+    pub phi_peak_deg: Option<f64>,
+    pub strain_at_peak: Option<f64>,
+    pub phi_cs_deg: Option<f64>,
+    pub phi_cs_error_deg: Option<f64>,
+    pub max_dilation: Option<f64>,
+    pub final_volumetric_strain: Option<f64>,
+    pub q6_before: f64,
+    pub q6_after: f64,
+    pub q6_local_before: f64,
+    pub q6_local_after: f64,
+    /// Coarse-grained over wall stress, z, x, y (last 2 % of strain).
+    pub coarse_over_wall: [Option<f64>; 3],
+    pub max_overlap_fraction: f64,
+    pub max_stiffness_number: f64,
+    pub steps: i64,
+    pub particle_steps: f64,
+    pub wall_seconds: f64,
+    pub samples: Vec<ElementSampleRow>,
+    pub stress_checks: Vec<ElementStressCheckRow>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ElementSampleRow {
+    pub axial_strain: f64,
+    pub volumetric_strain: f64,
+    pub sigma_axial: f64,
+    pub sigma_x: f64,
+    pub sigma_y: f64,
+    pub phi_deg: f64,
+    pub packing_fraction: f64,
+    pub coordination: f64,
+    pub agitation: f64,
+}
+
+/// Wall stress and cross-section coarse-grained stress at one snapshot: z, x, y.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ElementStressCheckRow {
+    pub axial_strain: f64,
+    pub wall: [f64; 3],
+    pub coarse: [f64; 3],
+}

@@ -58,8 +58,9 @@ macro_rules! text_enum {
 }
 
 text_enum!(
-    /// What a job row is: a penetration run, or the preparation of a bed that runs share.
-    JobKind { Penetration = "penetration", Bed = "bed" }
+    /// What a job row is: a penetration run, the preparation of a bed that runs share, or a
+    /// triaxial element test of a material.
+    JobKind { Penetration = "penetration", Bed = "bed", Triaxial = "triaxial" }
 );
 
 text_enum!(

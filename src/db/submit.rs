@@ -61,25 +61,34 @@ impl Db {
                     };
                     let e = estimate(job);
                     let bed_priority = e.bed_cost + e.cost;
-                    for (key, kind, json, cost, priority, bed) in [
-                        (
-                            &job.bed_key,
-                            "bed",
-                            &job.bed_json,
-                            e.bed_cost,
-                            bed_priority,
-                            None,
-                        ),
-                        (
-                            &job.key,
-                            "penetration",
-                            &job.canonical_json,
-                            e.cost,
-                            e.cost,
-                            Some(&job.bed_key),
-                        ),
-                    ] {
-                        let penetration = kind == "penetration";
+                    let triaxial = crate::sweep::params::is_triaxial(&job.params);
+                    // An element test is one job: no bed, no bed link.
+                    let rows = if triaxial {
+                        vec![(&job.key, "triaxial", &job.canonical_json, e.cost, e.cost, None)]
+                    } else {
+                        vec![
+                            (
+                                &job.bed_key,
+                                "bed",
+                                &job.bed_json,
+                                e.bed_cost,
+                                bed_priority,
+                                None,
+                            ),
+                            (
+                                &job.key,
+                                "penetration",
+                                &job.canonical_json,
+                                e.cost,
+                                e.cost,
+                                Some(&job.bed_key),
+                            ),
+                        ]
+                    };
+                    // The scene's columns stay empty for an element test, which has no scene.
+                    let scene_number = |key: &str| if triaxial { None } else { number(job, key) };
+                    for (key, kind, json, cost, priority, bed) in rows {
+                        let penetration = kind != "bed";
                         let inserted = insert_job
                             .execute(params![
                                 key,
@@ -94,23 +103,27 @@ impl Db {
                                 number(job, "grain.poisson_ratio"),
                                 number(job, "grain.restitution"),
                                 number(job, "friction.grain_grain"),
-                                number(job, "friction.grain_intruder"),
-                                number(job, "friction.grain_wall"),
+                                scene_number("friction.grain_intruder"),
+                                scene_number("friction.grain_wall"),
                                 number(job, "friction.rolling"),
-                                number(job, "container.diameter"),
-                                number(job, "intruder.diameter"),
-                                if penetration {
+                                scene_number("container.diameter"),
+                                scene_number("intruder.diameter"),
+                                if kind == "penetration" {
                                     number(job, "intruder.speed")
                                 } else {
                                     None
                                 },
-                                if penetration {
+                                if kind == "penetration" {
                                     number(job, "penetration.target_depth")
                                 } else {
                                     None
                                 },
                                 number(job, "numerics.dt_fraction"),
-                                text(job, "preparation.protocol"),
+                                if triaxial {
+                                    None
+                                } else {
+                                    text(job, "preparation.protocol")
+                                },
                                 seed,
                                 cost,
                                 e.memory,
@@ -137,6 +150,9 @@ impl Db {
                             job.value,
                             job.replica
                         ])?;
+                    if triaxial {
+                        continue;
+                    }
                     insert_link
                         .execute(params![
                             sweep.name,

@@ -228,3 +228,174 @@ fn summarise(
         coarse_over_wall,
     })
 }
+
+/// The element test a resolved parameter set describes.
+pub fn spec_from_params(params: &crate::sweep::params::Params) -> TriaxialSpec {
+    use crate::dem::params::{ContactParams, SurfaceFriction};
+    let scene = crate::sweep::params::scene_from_params(params);
+    let n = |k: &str| params[k].as_f64();
+    let grain_grain = SurfaceFriction {
+        sliding: scene.friction_grain_grain,
+        rolling: scene.rolling_friction,
+    };
+    TriaxialSpec {
+        grains: n("triaxial.grains") as usize,
+        diameter: scene.grain_diameter,
+        size_spread: n("triaxial.size_spread"),
+        contact: ContactParams {
+            material: scene.material.clone(),
+            grain_grain,
+            // Element-test walls are frictionless; these pairings do not occur.
+            grain_intruder: grain_grain,
+            grain_wall: grain_grain,
+            rolling_model: scene.rolling_model,
+        },
+        preparation_friction: n("triaxial.preparation_friction"),
+        confining_stress: n("triaxial.confining_stress"),
+        inertial_number: n("triaxial.inertial_number"),
+        final_axial_strain: n("triaxial.final_strain"),
+        sample_strain: SAMPLE_STRAIN,
+        dt_fraction: scene.dt_fraction,
+        max_preparation_steps: MAX_PREPARATION_STEPS,
+        seed: scene.seed,
+    }
+}
+
+/// Wall stresses are averaged and stored every this much axial strain.
+pub const SAMPLE_STRAIN: f64 = 0.002;
+/// Longest isotropic phase in steps (compression and relaxation each) before it is reported
+/// unconverged; a 2 000-grain box at G = 1 MPa needs about 11 000.
+pub const MAX_PREPARATION_STEPS: u64 = 400_000;
+/// Steps of both isotropic phases assumed by cost estimates.
+pub const ESTIMATED_PREPARATION_STEPS: f64 = 15_000.0;
+
+/// The database record of a finished test.
+pub fn record_of(
+    spec: &TriaxialSpec,
+    material_key: String,
+    record: &ElementRecord,
+    wall_seconds: f64,
+) -> crate::db::ElementTestRecord {
+    use crate::db::{ElementSampleRow, ElementStressCheckRow, ElementTestRecord};
+    let o = &record.outcome;
+    let s = record.summary.as_ref();
+    let steps = o.compression.steps + o.relaxation.steps + o.shear_steps;
+    let finite = |x: f64| x.is_finite().then_some(x);
+    ElementTestRecord {
+        material_key,
+        grains: spec.grains as i64,
+        confining_stress: spec.confining_stress,
+        inertial_number: spec.inertial_number,
+        inertial_number_measured: s.map(|s| s.inertial_number_measured),
+        stiffness_number: stiffness_number(
+            spec.contact.material.youngs_modulus(),
+            spec.contact.material.poisson_ratio,
+            spec.confining_stress,
+        ),
+        final_strain: spec.final_axial_strain,
+        dt: o.dt,
+        strain_rate: o.strain_rate,
+        compression_steps: o.compression.steps as i64,
+        compression_converged: o.compression.converged,
+        relaxation_steps: o.relaxation.steps as i64,
+        relaxation_converged: o.relaxation.converged,
+        shear_steps: o.shear_steps as i64,
+        psi_interior: finite(o.packing_interior),
+        psi_global: o.packing_global,
+        phi_peak_deg: s.map(|s| s.phi_peak),
+        strain_at_peak: s.map(|s| s.strain_at_peak),
+        phi_cs_deg: s.map(|s| s.phi_critical.value),
+        phi_cs_error_deg: s.map(|s| s.phi_critical.error),
+        max_dilation: s.map(|s| s.max_dilation),
+        final_volumetric_strain: s.map(|s| s.final_volumetric_strain),
+        q6_before: record.order_before_shear.global_q6,
+        q6_after: record.order_after_shear.global_q6,
+        q6_local_before: record.order_before_shear.mean_local_q6,
+        q6_local_after: record.order_after_shear.mean_local_q6,
+        coarse_over_wall: s
+            .map(|s| s.coarse_over_wall.map(finite))
+            .unwrap_or([None; 3]),
+        max_overlap_fraction: o.max_overlap_fraction,
+        max_stiffness_number: o.max_stiffness_number,
+        steps: steps as i64,
+        particle_steps: steps as f64 * spec.grains as f64,
+        wall_seconds,
+        samples: o
+            .samples
+            .iter()
+            .zip(friction_angles(o))
+            .map(|(s, phi)| ElementSampleRow {
+                axial_strain: s.axial_strain,
+                volumetric_strain: s.volumetric_strain,
+                sigma_axial: s.axial_stress,
+                sigma_x: s.lateral_stress[0],
+                sigma_y: s.lateral_stress[1],
+                phi_deg: phi,
+                packing_fraction: s.packing_fraction,
+                coordination: s.coordination,
+                agitation: s.agitation,
+            })
+            .collect(),
+        stress_checks: record
+            .comparisons
+            .iter()
+            .map(|c| ElementStressCheckRow {
+                axial_strain: c.axial_strain,
+                wall: c.wall,
+                coarse: c.coarse,
+            })
+            .collect(),
+    }
+}
+
+/// Runs an element-test job for the scheduler: no checkpoints (a test lasts minutes and reruns
+/// from its seed to the same bits), cancellation polled at every progress report.
+pub(super) fn run_element_job(
+    ticket: &crate::sched::JobTicket,
+    context: &crate::sched::ExecContext,
+) -> crate::sched::ExecOutcome {
+    use crate::sched::{Event, ExecOutcome, JobProgress};
+    use std::sync::atomic::Ordering;
+    let params = match crate::sweep::params::params_from_json(&ticket.params_json) {
+        Ok(p) => p,
+        Err(e) => {
+            return ExecOutcome::Failed {
+                error: e,
+                deterministic: true,
+            }
+        }
+    };
+    let spec = spec_from_params(&params);
+    let (material_key, _) = crate::sweep::material_identity(&params);
+    let threads = context.threads.load(Ordering::Relaxed).max(1);
+    let started = std::time::Instant::now();
+    let events = context.events.clone();
+    let cancel = context.cancel.clone();
+    let key = ticket.job_key.clone();
+    let grains = spec.grains;
+    let mut progress = |phase: &'static str, fraction: f64| {
+        let _ = events.send(Event::Progress {
+            job_key: key.clone(),
+            progress: JobProgress {
+                phase: phase.to_string(),
+                phase_fraction: fraction.clamp(0.0, 1.0),
+                depth: 0.0,
+                target_depth: 0.0,
+                grains,
+                particle_steps_per_second: 0.0,
+            },
+        });
+        !cancel.load(Ordering::Relaxed)
+    };
+    match run_element_test(&spec, &ElementAnalysis::default(), threads, &mut progress) {
+        Ok(record) => {
+            let wall = started.elapsed().as_secs_f64();
+            ExecOutcome::ElementDone(Box::new(record_of(&spec, material_key, &record, wall)))
+        }
+        Err(TriaxialError::Stopped) => ExecOutcome::Interrupted,
+        Err(e) => ExecOutcome::Failed {
+            error: format!("numerical failure: {e}"),
+            deterministic: true,
+        },
+    }
+}

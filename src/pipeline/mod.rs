@@ -277,7 +277,11 @@ impl Executor for DemExecutor {
         let sensitivity = self.field_sensitivity;
         Box::pin(async move {
             let blocking = tokio::task::spawn_blocking(move || {
-                run_blocking(ticket, context, interval, store_grids, sensitivity)
+                if ticket.kind == crate::db::JobKind::Triaxial {
+                    element::run_element_job(&ticket, &context)
+                } else {
+                    run_blocking(ticket, context, interval, store_grids, sensitivity)
+                }
             });
             match blocking.await {
                 Ok(outcome) => outcome,

@@ -14,7 +14,9 @@
 //!
 //! This module holds no SQL and prints nothing: it calls `db` methods and emits [`Event`]s.
 
-use crate::db::{BedRecord, Claim, Db, DbError, JobKind, JobState, Outcome, ResultRecord};
+use crate::db::{
+    BedRecord, Claim, Db, DbError, ElementTestRecord, JobKind, JobState, Outcome, ResultRecord,
+};
 use std::future::Future;
 use std::path::PathBuf;
 use std::pin::Pin;
@@ -120,6 +122,7 @@ pub struct ExecContext {
 pub enum ExecOutcome {
     Done(Box<ResultRecord>),
     BedDone(Box<BedRecord>),
+    ElementDone(Box<ElementTestRecord>),
     Failed { error: String, deterministic: bool },
     Interrupted,
 }
@@ -521,6 +524,18 @@ impl Worker {
                                 String::new()
                             } else {
                                 "lease lost: result discarded".into()
+                            },
+                            ok,
+                        )
+                    }
+                    ExecOutcome::ElementDone(test) => {
+                        let ok = db.complete_element(&claim_for_db, &test, now)?;
+                        (
+                            Outcome::Done,
+                            if ok {
+                                String::new()
+                            } else {
+                                "lease lost: element test discarded".into()
                             },
                             ok,
                         )
