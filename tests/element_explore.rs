@@ -5,7 +5,9 @@ use kphi::dem::triaxial::TriaxialSpec;
 use kphi::pipeline::element::{friction_angles, run_element_test, ElementAnalysis};
 
 fn env(name: &str, default: f64) -> f64 {
-    std::env::var(name).map(|s| s.parse().unwrap()).unwrap_or(default)
+    std::env::var(name)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(default)
 }
 
 #[test]
@@ -29,10 +31,29 @@ fn explore() {
     let record = run_element_test(&spec, &ElementAnalysis::default(), 1, &mut |_, _| true).unwrap();
     let out = &record.outcome;
     println!("SPEC {spec:?}");
-    println!("PREP {:?} {:?} psi_int {:.4} psi_glob {:.4} shear_steps {} wall {:?}", out.compression, out.relaxation, out.packing_interior, out.packing_global, out.shear_steps, t.elapsed());
-    println!("Q6 before {:?} after {:?}", record.order_before_shear, record.order_after_shear);
+    println!(
+        "PREP {:?} {:?} psi_int {:.4} psi_glob {:.4} shear_steps {} wall {:?}",
+        out.compression,
+        out.relaxation,
+        out.packing_interior,
+        out.packing_global,
+        out.shear_steps,
+        t.elapsed()
+    );
+    println!(
+        "Q6 before {:?} after {:?}",
+        record.order_before_shear, record.order_after_shear
+    );
     println!("SUMMARY {:?}", record.summary);
     for (s, phi) in out.samples.iter().zip(friction_angles(out)).step_by(5) {
-        println!("{:.3} ev {:+.4} psi {:.4} Z {:.2} ag {:.1e} phi {:.2}", s.axial_strain, s.volumetric_strain, s.packing_fraction, s.coordination, s.agitation, phi);
+        println!(
+            "{:.3} ev {:+.4} psi {:.4} Z {:.2} ag {:.1e} phi {:.2}",
+            s.axial_strain,
+            s.volumetric_strain,
+            s.packing_fraction,
+            s.coordination,
+            s.agitation,
+            phi
+        );
     }
 }

@@ -22,7 +22,10 @@ fn run(friction: f64, threads: usize) -> ElementRecord {
         max_preparation_steps: 100_000,
         seed: 7,
     };
-    run_element_test(&spec, &ElementAnalysis::default(), threads, &mut |_, _| true).unwrap()
+    run_element_test(&spec, &ElementAnalysis::default(), threads, &mut |_, _| {
+        true
+    })
+    .unwrap()
 }
 
 fn check_walls_against_coarse_graining(record: &ElementRecord) {
@@ -56,10 +59,18 @@ fn frictionless_and_frictional_boxes_agree_with_their_walls() {
     eprintln!("μ = 0: {a:?}\nμ = 0.5: {b:?}");
     // Frictionless spheres: small macroscopic friction, no dilatancy to speak of.
     assert!(a.phi_critical.value > 2.0 && a.phi_critical.value < 10.0);
-    assert!(a.max_dilation < 0.001, "μ = 0 dilates by {}", a.max_dilation);
+    assert!(
+        a.max_dilation < 0.001,
+        "μ = 0 dilates by {}",
+        a.max_dilation
+    );
     // Frictional grains from a dense (μ_prep = 0) packing: much stronger, and dilatant.
     assert!(b.phi_critical.value > a.phi_critical.value + 8.0);
-    assert!(b.max_dilation > 0.002, "μ = 0.5 dilates by {}", b.max_dilation);
+    assert!(
+        b.max_dilation > 0.002,
+        "μ = 0.5 dilates by {}",
+        b.max_dilation
+    );
     assert!(b.final_volumetric_strain < 0.0);
     // The same material and seed give the same bits on one thread.
     assert_eq!(frictionless.outcome, run(0.0, 1).outcome);

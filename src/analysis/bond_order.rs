@@ -118,7 +118,11 @@ pub fn bond_order(positions: &[[f64; 3]], cutoff: f64) -> BondOrder {
         .map(|(s, n)| q6_of(s, *n))
         .collect();
     BondOrder {
-        global_q6: if bonds > 0 { q6_of(&global, bonds) } else { 0.0 },
+        global_q6: if bonds > 0 {
+            q6_of(&global, bonds)
+        } else {
+            0.0
+        },
         mean_local_q6: if bonded.is_empty() {
             0.0
         } else {
@@ -134,7 +138,12 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     fn fcc(cells: usize, a: f64) -> Vec<[f64; 3]> {
-        let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
+        let basis = [
+            [0.0, 0.0, 0.0],
+            [0.5, 0.5, 0.0],
+            [0.5, 0.0, 0.5],
+            [0.0, 0.5, 0.5],
+        ];
         let mut out = Vec::new();
         for i in 0..cells {
             for j in 0..cells {
@@ -171,11 +180,20 @@ mod tests {
     fn an_ideal_gas_has_no_global_order() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let gas: Vec<[f64; 3]> = (0..4000)
-            .map(|_| [rng.gen::<f64>() * 16.0, rng.gen::<f64>() * 16.0, rng.gen::<f64>() * 16.0])
+            .map(|_| {
+                [
+                    rng.gen::<f64>() * 16.0,
+                    rng.gen::<f64>() * 16.0,
+                    rng.gen::<f64>() * 16.0,
+                ]
+            })
             .collect();
         let order = bond_order(&gas, 1.2);
         assert!(order.bonds > 5000);
-        assert!(order.global_q6 < 5.0 / (order.bonds as f64).sqrt(), "{order:?}");
+        assert!(
+            order.global_q6 < 5.0 / (order.bonds as f64).sqrt(),
+            "{order:?}"
+        );
         assert!(bond_order(&[[0.0; 3]], 1.0).bonds == 0);
     }
 }

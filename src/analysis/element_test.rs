@@ -149,7 +149,9 @@ pub fn peak(strains: &[f64], angles: &[f64], window: usize) -> Option<(f64, f64)
 }
 
 /// Weighted least-squares line y = a + b x through (x, y ± σ); returns the intercept at x = 0
-/// with its error (from the weights) and the slope. None with fewer than two points.
+/// and the slope. The intercept's error is the weights' one, scaled by √(χ²/dof) when the points
+/// scatter more than their errors say (and there are more than two). None with fewer than two
+/// points.
 pub fn intercept(points: &[(f64, f64, f64)]) -> Option<(Estimate, f64)> {
     if points.len() < 2 {
         return None;
@@ -169,10 +171,20 @@ pub fn intercept(points: &[(f64, f64, f64)]) -> Option<(Estimate, f64)> {
     }
     let a = (sxx * sy - sx * sxy) / det;
     let b = (s * sxy - sx * sy) / det;
+    let chi2: f64 = points
+        .iter()
+        .map(|&(x, y, sigma)| ((y - a - b * x) / sigma.max(1e-6)).powi(2))
+        .sum();
+    let dof = points.len().saturating_sub(2);
+    let scale = if dof > 0 {
+        (chi2 / dof as f64).max(1.0).sqrt()
+    } else {
+        1.0
+    };
     Some((
         Estimate {
             value: a,
-            error: (sxx / det).sqrt(),
+            error: (sxx / det).sqrt() * scale,
             pieces: points.len(),
         },
         b,

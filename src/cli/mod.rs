@@ -5,6 +5,7 @@
 
 mod analyse;
 mod bench;
+mod elements;
 mod export;
 mod fig7;
 mod plot;
@@ -179,6 +180,15 @@ enum Command {
         #[arg(long)]
         campaign: Option<String>,
         #[arg(long, default_value = "fig7")]
+        out: PathBuf,
+    },
+    /// Triaxial element tests (jobs of a sweep with test = "triaxial"): a table per test, φ_cs
+    /// extrapolated to I → 0 per study, material and σ₃, element_tests.csv, element_limits.csv
+    /// and stress–strain and volumetric curves per study (element_<study>.svg/.png).
+    Elements {
+        #[arg(long)]
+        campaign: Option<String>,
+        #[arg(long, default_value = "elements")]
         out: PathBuf,
     },
     /// Figures of stored results (`kphi plot fields JOB`: the averaged co-moving field).
@@ -552,6 +562,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         }
         Command::Theory { what } => theory(what),
         Command::Fig7 { campaign, out } => fig7(&db_path, campaign.as_deref(), &out),
+        Command::Elements { campaign, out } => {
+            elements::elements(&db_path, campaign.as_deref(), &out)
+        }
         Command::Analyse {
             campaign,
             fit_range,

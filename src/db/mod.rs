@@ -284,3 +284,75 @@ impl Db {
         Ok(value)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Migration 0009 rebuilds `jobs` (a CHECK cannot be altered in SQLite): a database at
+    /// version 8 with jobs, beds, links and attempts comes through with every row, every
+    /// reference intact and the new kind allowed.
+    #[test]
+    fn the_jobs_rebuild_keeps_every_row_and_reference() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v8.sqlite");
+        {
+            let conn = Connection::open(&path).unwrap();
+            conn.pragma_update(None, "foreign_keys", "ON").unwrap();
+            for (index, (_, sql)) in MIGRATIONS.iter().take(8).enumerate() {
+                conn.execute_batch(sql).unwrap();
+                conn.pragma_update(None, "user_version", index as i64 + 1)
+                    .unwrap();
+            }
+            conn.execute_batch(
+                "INSERT INTO campaigns VALUES ('c', '', 'c.toml', '', 0);
+                 INSERT INTO jobs (job_key, kind, params_json, model_version, created_at, updated_at, priority)
+                     VALUES ('bed1', 'bed', '{}', 'm', 0, 0, 5);
+                 INSERT INTO jobs (job_key, kind, params_json, model_version, bed_key, derived_from, created_at, updated_at, priority)
+                     VALUES ('job1', 'penetration', '{}', 'm', 'bed1', NULL, 0, 0, 3);
+                 INSERT INTO jobs (job_key, kind, params_json, model_version, derived_from, created_at, updated_at)
+                     VALUES ('job2', 'penetration', '{}', 'm', 'job1', 0, 0);
+                 INSERT INTO campaign_jobs (campaign, job_key, study, parameter, value, replica)
+                     VALUES ('c', 'job1', 's', '', NULL, 0), ('c', 'bed1', '(beds)', '', NULL, 0);
+                 INSERT INTO attempts (job_key, attempt, worker, started_at, outcome, kernel_version) VALUES ('job1', 1, 'w', 0, 'done', 'm');",
+            )
+            .unwrap();
+        }
+        let db = Db::open(&path).unwrap();
+        assert_eq!(db.schema_version().unwrap(), MIGRATIONS.len() as i64);
+        let count = |sql: &str| -> i64 { db.conn.query_row(sql, [], |r| r.get(0)).unwrap() };
+        assert_eq!(count("SELECT count(*) FROM jobs"), 3);
+        assert_eq!(
+            count("SELECT CAST(priority AS INTEGER) FROM jobs WHERE job_key = 'bed1'"),
+            5
+        );
+        assert_eq!(
+            count("SELECT count(*) FROM jobs WHERE job_key = 'job2' AND derived_from = 'job1'"),
+            1
+        );
+        assert_eq!(count("SELECT count(*) FROM pragma_foreign_key_check"), 0);
+        assert_eq!(count("SELECT count(*) FROM attempts"), 1);
+        assert_eq!(count("SELECT count(*) FROM fig7_points"), 0);
+        // Foreign keys are back on after the rebuild, and the CHECK knows the new kind only.
+        assert_eq!(count("PRAGMA foreign_keys"), 1);
+        db.conn
+            .execute_batch(
+                "INSERT INTO jobs (job_key, kind, params_json, model_version, created_at, updated_at)
+                 VALUES ('t1', 'triaxial', '{}', 'm', 0, 0)",
+            )
+            .unwrap();
+        assert!(db
+            .conn
+            .execute_batch(
+                "INSERT INTO jobs (job_key, kind, params_json, model_version, created_at, updated_at)
+                 VALUES ('t2', 'other', '{}', 'm', 0, 0)",
+            )
+            .is_err());
+        assert!(db
+            .conn
+            .execute_batch("INSERT INTO campaign_jobs (campaign, job_key, study, parameter, value, replica) VALUES ('c', 'nope', 's', '', NULL, 0)")
+            .is_err());
+        let indexes = count("SELECT count(*) FROM sqlite_master WHERE type = 'index' AND tbl_name = 'jobs' AND name LIKE 'jobs_%'");
+        assert_eq!(indexes, 3);
+    }
+}

@@ -269,8 +269,8 @@ impl Triaxial {
         }
         let mean_mass = sim.particles.total_mass() / spec.grains as f64;
         let wall_mass = mean_mass * (spec.grains as f64).powf(2.0 / 3.0);
-        let strain_rate =
-            spec.inertial_number * (spec.confining_stress / material.density).sqrt() / spec.diameter;
+        let strain_rate = spec.inertial_number * (spec.confining_stress / material.density).sqrt()
+            / spec.diameter;
         Ok(Triaxial {
             sim,
             spec,
@@ -371,7 +371,11 @@ impl Triaxial {
                 if held.is_multiple_of(50) {
                     agitation = self.agitation();
                 }
-                held = if agitation < STILL_NUMBER { held + 1 } else { 0 };
+                held = if agitation < STILL_NUMBER {
+                    held + 1
+                } else {
+                    0
+                };
                 if held >= HOLD_STEPS {
                     return Ok(PreparationReport {
                         steps,
@@ -409,7 +413,9 @@ impl Triaxial {
                 volume += 4.0 / 3.0 * std::f64::consts::PI * p.radius[i].powi(3);
             }
         }
-        let inner: f64 = (0..3).map(|a| (g.length(a) - 2.0 * margin).max(0.0)).product();
+        let inner: f64 = (0..3)
+            .map(|a| (g.length(a) - 2.0 * margin).max(0.0))
+            .product();
         if inner > 0.0 {
             volume / inner
         } else {

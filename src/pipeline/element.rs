@@ -30,7 +30,7 @@ impl Default for ElementAnalysis {
         ElementAnalysis {
             snapshot_strain: 0.0025,
             width_diameters: 0.5,
-            critical_fraction: 1.0 / 3.0,
+            critical_fraction: CRITICAL_FRACTION,
             bond_cutoff_diameters: 1.2,
         }
     }
@@ -217,7 +217,10 @@ fn summarise(
         phi_peak,
         strain_at_peak,
         phi_critical,
-        max_dilation: volumetric.iter().map(|v| -v).fold(f64::NEG_INFINITY, f64::max),
+        max_dilation: volumetric
+            .iter()
+            .map(|v| -v)
+            .fold(f64::NEG_INFINITY, f64::max),
         final_volumetric_strain: *volumetric.last()?,
         inertial_number_measured,
         stiffness_number: stiffness_number(
@@ -261,6 +264,8 @@ pub fn spec_from_params(params: &crate::sweep::params::Params) -> TriaxialSpec {
     }
 }
 
+/// φ_cs is the mean over this last fraction of the strain.
+pub const CRITICAL_FRACTION: f64 = 1.0 / 3.0;
 /// Wall stresses are averaged and stored every this much axial strain.
 pub const SAMPLE_STRAIN: f64 = 0.002;
 /// Longest isotropic phase in steps (compression and relaxation each) before it is reported

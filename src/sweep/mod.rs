@@ -13,8 +13,8 @@ mod validation;
 
 pub use identity::*;
 use reading::*;
-use validation::*;
 pub use validation::triaxial_shear_steps;
+use validation::*;
 
 use params::{Params, Value};
 use std::collections::BTreeMap;

@@ -615,9 +615,7 @@ pub fn bed_params_from_json(json: &str) -> Result<Params, String> {
 /// Stand-ins for the scene keys an element test's JSON leaves out (the `reduced` preset's).
 fn scene_stand_in(key: &str) -> Option<serde_json::Value> {
     let scene = crate::dem::scene::preset("reduced")?;
-    params_from_scene(&scene)
-        .get(key)
-        .map(|v| v.to_json())
+    params_from_scene(&scene).get(key).map(|v| v.to_json())
 }
 
 /// Reads a resolved parameter set back from its canonical JSON (`{"model_version", "params"}`).

@@ -55,7 +55,8 @@ pub(super) fn check_triaxial_point(
     if point.params["grain.shape"].display() != "sphere" {
         return Err(fail(
             &["grain.shape", "test"],
-            "the triaxial element test builds boxes of spheres only; set grain.shape = \"sphere\"".into(),
+            "the triaxial element test builds boxes of spheres only; set grain.shape = \"sphere\""
+                .into(),
         ));
     }
     if point.params["grain.size_distribution.kind"].display() != "mono" {
@@ -90,8 +91,9 @@ pub fn triaxial_shear_steps(p: &Params) -> f64 {
             n("grain.shear_modulus"),
             n("grain.poisson_ratio"),
         );
-    let rate =
-        n("triaxial.inertial_number") * (n("triaxial.confining_stress") / n("grain.density")).sqrt() / d;
+    let rate = n("triaxial.inertial_number")
+        * (n("triaxial.confining_stress") / n("grain.density")).sqrt()
+        / d;
     n("triaxial.final_strain") / (rate * dt)
 }
 
