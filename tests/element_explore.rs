@@ -28,7 +28,8 @@ fn explore() {
         seed: env("SEED", 1.0) as u64,
     };
     let t = std::time::Instant::now();
-    let record = run_element_test(&spec, &ElementAnalysis::default(), 1, &mut |_, _| true).unwrap();
+    let record =
+        run_element_test(&spec, &ElementAnalysis::default(), 1, &mut |_, _, _| true).unwrap();
     let out = &record.outcome;
     println!("SPEC {spec:?}");
     println!(

@@ -22,9 +22,12 @@ fn run(friction: f64, threads: usize) -> ElementRecord {
         max_preparation_steps: 100_000,
         seed: 7,
     };
-    run_element_test(&spec, &ElementAnalysis::default(), threads, &mut |_, _| {
-        true
-    })
+    run_element_test(
+        &spec,
+        &ElementAnalysis::default(),
+        threads,
+        &mut |_, _, _| true,
+    )
     .unwrap()
 }
 

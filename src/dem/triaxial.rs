@@ -5,15 +5,18 @@
 //! Protocol (all walls are planes whose velocity enters each contact's relative velocity):
 //! 1. **Gas.** Grains on a shuffled, jittered cubic lattice at packing fraction ≈ 0.3, at rest.
 //! 2. **Isotropic compression** with the preparation friction μ_prep: each pair of opposite walls
-//!    is a mass-servo, M u̇ = (σ₃ − σ̄) A with u the inward speed of both walls and σ̄ their mean
-//!    stress (so the box cannot drift as a whole), clamped to ε̇_prep·L/2, until all six wall stresses
+//!    moves in at u = (ε̇_prep L/2)·clamp((σ₃ − σ̄)/σ₃, −1, 1), σ̄ the pair's mean stress (a
+//!    velocity servo: the same speed for both walls, so the box cannot drift as a whole, and no
+//!    wall momentum to overshoot σ₃ when the packing jams), until all six wall stresses
 //!    are within [`STRESS_TOLERANCE`] of σ₃ and the grains are still (fluctuation number below
-//!    [`STILL_NUMBER`]) for [`HOLD_STEPS`] steps. The wall mass is one face's layer of grains,
-//!    N^{2/3} m̄, so the wall–packing oscillation has the grains' own contact frequency.
+//!    [`STILL_NUMBER`]) for [`HOLD_STEPS`] steps.
 //! 3. **Friction restored**: the job's μ and μ_r; the same servo relaxes the box again.
 //! 4. **Shear**: the bottom and top walls move in at u = ε̇ L_z / 2 each (constant true strain
-//!    rate, ε̇ = I √(σ₃/ρ)/d̄, the box centre at rest), the two lateral pairs stay mass-servos at
-//!    σ₃ (clamped to 5 ε̇ L). Wall stresses are averaged over every sample interval of axial strain.
+//!    rate, ε̇ = I √(σ₃/ρ)/d̄, the box centre at rest); each lateral pair is a mass servo,
+//!    M u̇ = (σ₃ − σ̄) A (clamped to 5 ε̇ L), which follows a steadily moving wall without a
+//!    steady stress error. The wall mass is one face's layer of grains, N^{2/3} m̄, so the
+//!    wall–packing oscillation has the grains' own contact frequency. Wall stresses are averaged
+//!    over every sample interval of axial strain.
 //!
 //! Strains: axial ε_a = (L_z0 − L_z)/L_z0 and volumetric ε_v = (V_0 − V)/V_0, both compression
 //! positive (a dilatant sample has ε_v < 0), from the start of shear. Wall stresses are
@@ -159,8 +162,9 @@ pub trait TriaxialObserver {
         _wall_stresses: &[f64; 6],
     ) {
     }
-    /// Progress in [0, 1] of the current phase; returning false stops the run.
-    fn progress(&mut self, _phase: &'static str, _fraction: f64) -> bool {
+    /// Progress in [0, 1] of the current phase, with the steps run so far; returning false
+    /// stops the run.
+    fn progress(&mut self, _phase: &'static str, _fraction: f64, _steps: u64) -> bool {
         true
     }
 }
@@ -362,9 +366,16 @@ impl Triaxial {
                 .map(|s| (s / self.spec.confining_stress - 1.0).abs())
                 .fold(0.0, f64::max);
             for axis in 0..3 {
-                // Each wall of the pair closes half the box's length at the preparation rate.
+                // Each wall of the pair closes half the box's length at the preparation rate,
+                // slowing in proportion to the stress error: a velocity servo, so a jamming
+                // packing is never hit by a wall carrying momentum (the mass servo of the shear
+                // overshot σ₃ by several times at 20 kPa and broke the overlap limit).
                 let limit = 0.5 * preparation_rate * geometry.length(axis);
-                self.servo_axis(axis, &stresses, geometry.face_area(axis), limit);
+                let mean = 0.5 * (stresses[2 * axis] + stresses[2 * axis + 1]);
+                let error = (self.spec.confining_stress - mean) / self.spec.confining_stress;
+                let speed = limit * error.clamp(-1.0, 1.0);
+                self.inward_speed[2 * axis] = speed;
+                self.inward_speed[2 * axis + 1] = speed;
             }
             self.set_wall_speeds();
             if deviation < STRESS_TOLERANCE {
@@ -389,7 +400,11 @@ impl Triaxial {
                 agitation = f64::INFINITY;
             }
             if steps.is_multiple_of(500)
-                && !observer.progress(phase, steps as f64 / self.spec.max_preparation_steps as f64)
+                && !observer.progress(
+                    phase,
+                    steps as f64 / self.spec.max_preparation_steps as f64,
+                    self.sim.step_count,
+                )
             {
                 return Err(TriaxialError::Stopped);
             }
@@ -498,7 +513,11 @@ impl Triaxial {
                 sums = [0.0; 6];
                 summed = 0;
                 next_sample += self.spec.sample_strain;
-                if !observer.progress("shear", strain / self.spec.final_axial_strain) {
+                if !observer.progress(
+                    "shear",
+                    strain / self.spec.final_axial_strain,
+                    self.sim.step_count,
+                ) {
                     return Err(TriaxialError::Stopped);
                 }
             }

@@ -75,7 +75,7 @@ struct Observer<'a> {
     order_before: Option<BondOrder>,
     /// Grain centres at the latest snapshot (Q₆ after shear).
     last_positions: Vec<[f64; 3]>,
-    progress: &'a mut dyn FnMut(&'static str, f64) -> bool,
+    progress: &'a mut dyn FnMut(&'static str, f64, u64) -> bool,
 }
 
 impl TriaxialObserver for Observer<'_> {
@@ -123,8 +123,8 @@ impl TriaxialObserver for Observer<'_> {
         });
     }
 
-    fn progress(&mut self, phase: &'static str, fraction: f64) -> bool {
-        (self.progress)(phase, fraction)
+    fn progress(&mut self, phase: &'static str, fraction: f64, steps: u64) -> bool {
+        (self.progress)(phase, fraction, steps)
     }
 }
 
@@ -133,7 +133,7 @@ pub fn run_element_test(
     spec: &TriaxialSpec,
     analysis: &ElementAnalysis,
     threads: usize,
-    progress: &mut dyn FnMut(&'static str, f64) -> bool,
+    progress: &mut dyn FnMut(&'static str, f64, u64) -> bool,
 ) -> Result<ElementRecord, TriaxialError> {
     let test = Triaxial::new(spec.clone(), threads)?;
     let mut observer = Observer {
@@ -378,7 +378,8 @@ pub(super) fn run_element_job(
     let cancel = context.cancel.clone();
     let key = ticket.job_key.clone();
     let grains = spec.grains;
-    let mut progress = |phase: &'static str, fraction: f64| {
+    let mut progress = |phase: &'static str, fraction: f64, steps: u64| {
+        let seconds = started.elapsed().as_secs_f64().max(1e-9);
         let _ = events.send(Event::Progress {
             job_key: key.clone(),
             progress: JobProgress {
@@ -387,7 +388,7 @@ pub(super) fn run_element_job(
                 depth: 0.0,
                 target_depth: 0.0,
                 grains,
-                particle_steps_per_second: 0.0,
+                particle_steps_per_second: steps as f64 * grains as f64 / seconds,
             },
         });
         !cancel.load(Ordering::Relaxed)
