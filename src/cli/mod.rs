@@ -356,6 +356,35 @@ fn campaign_known(db: &Db, campaign: Option<&str>, db_path: &Path) -> anyhow::Re
     }
 }
 
+/// One job key from a prefix the user typed: 1–32 lowercase hexadecimal digits matching exactly
+/// one stored key. Anything else is a message for the user (exit 2), never a wildcard.
+fn resolve_key(db: &Db, prefix: &str) -> anyhow::Result<Result<String, String>> {
+    if prefix.is_empty()
+        || prefix.len() > 32
+        || !prefix
+            .bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+    {
+        return Ok(Err(format!(
+            "job key {prefix:?}: a key or key prefix is 1 to 32 lowercase hexadecimal digits"
+        )));
+    }
+    let matches = db.keys_with_prefix(prefix, 6)?;
+    Ok(match matches.as_slice() {
+        [] => Err(format!("no job key starts with {prefix:?}")),
+        [one] => Ok(one.clone()),
+        many => Err(format!(
+            "job key prefix {prefix:?} is ambiguous: {}{}",
+            many.iter()
+                .take(5)
+                .map(|k| &k[..12.min(k.len())])
+                .collect::<Vec<_>>()
+                .join(", "),
+            if many.len() > 5 { ", …" } else { "" }
+        )),
+    })
+}
+
 fn open_db(path: &Path) -> anyhow::Result<Db> {
     Ok(Db::open(path)?)
 }
@@ -490,8 +519,18 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                 return Ok(2);
             }
             let mut db = open_db(&db_path)?;
+            let key = match job.as_deref() {
+                None => None,
+                Some(prefix) => match resolve_key(&db, prefix)? {
+                    Ok(key) => Some(key),
+                    Err(message) => {
+                        eprintln!("error: {message}");
+                        return Ok(2);
+                    }
+                },
+            };
             let now = db.now()?;
-            let n = db.cancel(campaign.as_deref(), job.as_deref(), now)?;
+            let n = db.cancel(campaign.as_deref(), key.as_deref(), now)?;
             println!("cancelled {n} job(s); running ones stop at their next heartbeat");
             Ok(0)
         }

@@ -215,10 +215,12 @@ impl Db {
     }
 
     /// Cancels queued (and marks running) jobs of a campaign or a job-key prefix.
+    /// Cancels the queued and running jobs of a campaign, or the one job with exactly this key
+    /// (resolve a prefix first with [`Db::keys_with_prefix`]).
     pub fn cancel(
         &mut self,
         campaign: Option<&str>,
-        job_prefix: Option<&str>,
+        job_key: Option<&str>,
         now: f64,
     ) -> Result<usize> {
         self.write(|tx| {
@@ -227,8 +229,8 @@ impl Db {
                     "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, heartbeat_at = NULL, updated_at = ?3
                      WHERE state IN ('queued', 'running')
                        AND (?1 IS NULL OR job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))
-                       AND (?2 IS NULL OR job_key LIKE ?2 || '%')",
-                    params![campaign, job_prefix, now],
+                       AND (?2 IS NULL OR job_key = ?2)",
+                    params![campaign, job_key, now],
                 )?;
             Ok(n)
         })

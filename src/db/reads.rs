@@ -158,18 +158,34 @@ impl Db {
         Ok(QueryResult { columns, rows })
     }
 
+    /// Up to `limit` job keys that start with `prefix` (compared as text, no pattern
+    /// characters: `%` or `_` are just characters that no key contains).
+    pub fn keys_with_prefix(&self, prefix: &str, limit: usize) -> Result<Vec<String>> {
+        let (low, high) = key_range(prefix);
+        let mut stmt = self
+            .conn
+            .prepare("SELECT job_key FROM jobs WHERE job_key >= ?1 AND job_key < ?2 ORDER BY job_key LIMIT ?3")
+            .map_err(self.err())?;
+        let keys = stmt
+            .query_map(rusqlite::params![low, high, limit as i64], |r| r.get(0))
+            .map_err(self.err())?
+            .collect::<std::result::Result<Vec<String>, _>>()
+            .map_err(self.err())?;
+        Ok(keys)
+    }
+
     /// Jobs whose key starts with `prefix`: (key, params_json, model_version, state, links).
     pub fn explain(
         &self,
         prefix: &str,
     ) -> Result<Vec<(String, String, String, String, Vec<JobLink>)>> {
-        let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
+        let (low, high) = key_range(prefix);
         let mut stmt = self
             .conn
-            .prepare("SELECT job_key, params_json, model_version, state FROM jobs WHERE job_key LIKE ?1 ORDER BY job_key LIMIT 5")
+            .prepare("SELECT job_key, params_json, model_version, state FROM jobs WHERE job_key >= ?1 AND job_key < ?2 ORDER BY job_key LIMIT 5")
             .map_err(self.err())?;
         let jobs: Vec<(String, String, String, String)> = stmt
-            .query_map([pattern], |r| {
+            .query_map([low, high], |r| {
                 Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
             })
             .map_err(self.err())?
@@ -201,16 +217,16 @@ impl Db {
 
     /// A penetration job by key prefix: (key, params_json, path of its prepared bed).
     pub fn job_with_bed(&self, prefix: &str) -> Result<Vec<(String, String, Option<String>)>> {
-        let pattern = format!("{}%", prefix.replace(['%', '_'], ""));
+        let (low, high) = key_range(prefix);
         let mut stmt = self
             .conn
             .prepare(
                 "SELECT j.job_key, j.params_json, b.path FROM jobs j LEFT JOIN beds b ON b.bed_key = j.bed_key
-                 WHERE j.kind = 'penetration' AND j.job_key LIKE ?1 ORDER BY j.job_key LIMIT 5",
+                 WHERE j.kind = 'penetration' AND j.job_key >= ?1 AND j.job_key < ?2 ORDER BY j.job_key LIMIT 5",
             )
             .map_err(self.err())?;
         let rows = stmt
-            .query_map([pattern], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .query_map([low, high], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
             .map_err(self.err())?;
         rows.collect::<std::result::Result<_, _>>()
             .map_err(self.err())
@@ -389,4 +405,10 @@ impl Db {
             )?,
         })
     }
+}
+
+/// The key range [prefix, prefix + U+10FFFF) holding exactly the keys that start with `prefix`:
+/// a range scan of the primary key, with no pattern characters to escape.
+fn key_range(prefix: &str) -> (String, String) {
+    (prefix.to_string(), format!("{prefix}\u{10FFFF}"))
 }
