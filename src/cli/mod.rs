@@ -116,6 +116,9 @@ enum Command {
         sql: String,
         #[arg(long, value_enum, default_value = "table")]
         format: Format,
+        /// Stop the query after this many seconds.
+        #[arg(long, default_value_t = 30.0)]
+        timeout: f64,
     },
     /// Write CSV files of FDR curves and fits (`kphi export`), or the coarse-grained fields of
     /// one job as CSV and VTK (`kphi export fields JOB`, needs a run with `--field-grids`).
@@ -493,9 +496,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         }
         Command::Resume { run } => run_jobs(&db_path, &run),
         Command::Status { campaign } => status(&db_path, campaign.as_deref()),
-        Command::Query { sql, format } => {
+        Command::Query {
+            sql,
+            format,
+            timeout,
+        } => {
+            if !(timeout.is_finite() && timeout > 0.0 && timeout <= 86_400.0) {
+                eprintln!("error: --timeout {timeout}: must be in (0, 86400] seconds");
+                return Ok(2);
+            }
             let db = Db::open_read_only(&db_path)?;
-            match db.query(&sql) {
+            match db.query_with_timeout(&sql, std::time::Duration::from_secs_f64(timeout)) {
                 Ok(result) => {
                     print!("{}", table::render(&result, format));
                     Ok(0)

@@ -170,6 +170,9 @@ impl Db {
         conn.busy_timeout(std::time::Duration::from_secs(30))
             .map_err(&w)?;
         conn.pragma_update(None, "cache_size", -65536).map_err(&w)?;
+        // Belt and braces beside the read-only open: refuses VACUUM INTO and other writes
+        // SQLite would otherwise carry out through a read-only handle.
+        conn.pragma_update(None, "query_only", true).map_err(&w)?;
         Ok(Db {
             conn,
             path: path.to_path_buf(),

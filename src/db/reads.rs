@@ -137,21 +137,108 @@ impl Db {
 
     /// Runs one user statement (the connection should be read-only for `kphi query`).
     pub fn query(&self, sql: &str) -> Result<QueryResult> {
-        let mut stmt = self
-            .conn
-            .prepare(sql)
-            .map_err(|e| DbError::Query(format!("{e}")))?;
+        self.query_with_timeout(sql, std::time::Duration::from_secs(30))
+    }
+
+    /// A user's query, made safe: exactly one statement, which SQLite reports read-only
+    /// (`sqlite3_stmt_readonly`), on a connection with `PRAGMA query_only`; ATTACH, DETACH and
+    /// any PRAGMA outside a read-only list are denied by an authorizer (ATTACH counts as
+    /// read-only to SQLite, yet creates files); the query is interrupted after `timeout`.
+    pub fn query_with_timeout(
+        &self,
+        sql: &str,
+        timeout: std::time::Duration,
+    ) -> Result<QueryResult> {
+        let refuse = |e: rusqlite::Error| DbError::Query(format!("{e}"));
+        self.conn
+            .authorizer(Some(|context: rusqlite::hooks::AuthContext<'_>| {
+                use rusqlite::hooks::{AuthAction, Authorization};
+                match context.action {
+                    AuthAction::Attach { .. } | AuthAction::Detach { .. } => Authorization::Deny,
+                    AuthAction::Pragma {
+                        pragma_name,
+                        pragma_value,
+                    } => {
+                        let name = pragma_name.to_ascii_lowercase();
+                        // A value sets the pragma, except where it names what to inspect.
+                        let allowed = match pragma_value {
+                            None => {
+                                READ_ONLY_PRAGMAS.contains(&name.as_str())
+                                    || INSPECTING_PRAGMAS.contains(&name.as_str())
+                            }
+                            Some(_) => INSPECTING_PRAGMAS.contains(&name.as_str()),
+                        };
+                        if allowed {
+                            Authorization::Allow
+                        } else {
+                            Authorization::Deny
+                        }
+                    }
+                    _ => Authorization::Allow,
+                }
+            }));
+        let started = std::time::Instant::now();
+        self.conn
+            .progress_handler(10_000, Some(move || started.elapsed() > timeout));
+        let result = self.run_user_query(sql, timeout, started);
+        self.conn.authorizer(
+            None::<fn(rusqlite::hooks::AuthContext<'_>) -> rusqlite::hooks::Authorization>,
+        );
+        self.conn.progress_handler(0, None::<fn() -> bool>);
+        result.map_err(|e| match e {
+            DbError::Sqlite { source, .. } => refuse(source),
+            other => other,
+        })
+    }
+
+    fn run_user_query(
+        &self,
+        sql: &str,
+        timeout: std::time::Duration,
+        started: std::time::Instant,
+    ) -> Result<QueryResult> {
+        let refuse = |e: rusqlite::Error| {
+            if started.elapsed() > timeout {
+                DbError::Query(format!(
+                    "the query ran longer than {} s and was stopped (--timeout)",
+                    timeout.as_secs_f64()
+                ))
+            } else {
+                DbError::Query(match e {
+                    rusqlite::Error::SqliteFailure(f, Some(m))
+                        if f.code == rusqlite::ErrorCode::AuthorizationForStatementDenied =>
+                    {
+                        format!("{m}: kphi query refuses ATTACH, DETACH and PRAGMAs that set or write (it is read-only)")
+                    }
+                    other => format!("{other}"),
+                })
+            }
+        };
+        let mut batch = rusqlite::Batch::new(&self.conn, sql);
+        let mut stmt = batch
+            .next()
+            .map_err(refuse)?
+            .ok_or_else(|| DbError::Query("the query is empty".into()))?;
+        if let Some(second) = batch.next().map_err(refuse)? {
+            return Err(DbError::Query(format!(
+                "kphi query runs exactly one statement; a second one follows: {}",
+                second.expanded_sql().unwrap_or_default().trim()
+            )));
+        }
+        if !stmt.readonly() {
+            return Err(DbError::Query(format!(
+                "refused: {} would write; kphi query is read-only",
+                stmt.expanded_sql().unwrap_or_default().trim()
+            )));
+        }
         let columns: Vec<String> = stmt.column_names().iter().map(|s| s.to_string()).collect();
         let n = columns.len();
         let mut rows = Vec::new();
-        let mut cursor = stmt.query([]).map_err(|e| DbError::Query(format!("{e}")))?;
-        while let Some(row) = cursor.next().map_err(|e| DbError::Query(format!("{e}")))? {
+        let mut cursor = stmt.query([]).map_err(refuse)?;
+        while let Some(row) = cursor.next().map_err(refuse)? {
             let mut values = Vec::with_capacity(n);
             for i in 0..n {
-                values.push(
-                    row.get::<_, Cell>(i)
-                        .map_err(|e| DbError::Query(format!("{e}")))?,
-                );
+                values.push(row.get::<_, Cell>(i).map_err(refuse)?);
             }
             rows.push(values);
         }
@@ -412,3 +499,35 @@ impl Db {
 fn key_range(prefix: &str) -> (String, String) {
     (prefix.to_string(), format!("{prefix}\u{10FFFF}"))
 }
+
+/// PRAGMAs a user query may read without a value (with one they would set something).
+const READ_ONLY_PRAGMAS: [&str; 13] = [
+    "user_version",
+    "schema_version",
+    "application_id",
+    "page_count",
+    "page_size",
+    "freelist_count",
+    "journal_mode",
+    "encoding",
+    "compile_options",
+    "database_list",
+    "collation_list",
+    "pragma_list",
+    "function_list",
+];
+
+/// PRAGMAs whose value names what to inspect (a table, an index, a row limit): read-only either
+/// way.
+const INSPECTING_PRAGMAS: [&str; 10] = [
+    "table_info",
+    "table_xinfo",
+    "table_list",
+    "index_list",
+    "index_info",
+    "index_xinfo",
+    "foreign_key_list",
+    "foreign_key_check",
+    "integrity_check",
+    "quick_check",
+];

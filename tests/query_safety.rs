@@ -1,0 +1,88 @@
+//! `kphi query` cannot write: every write path is refused with exit 2 and no file appears, a
+//! second statement is an error naming it (it used to be dropped silently), and a runaway query
+//! ends at its timeout.
+
+use std::process::Command;
+
+fn query(db: &std::path::Path, dir: &std::path::Path, args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir)
+        .arg("--db")
+        .arg(db)
+        .arg("query")
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+#[test]
+fn query_refuses_every_write_and_stops_runaways() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("q.sqlite");
+    let submit = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .arg("--db")
+        .arg(&db)
+        .args(["submit", "sweeps/smoke.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(submit.status.code(), Some(0));
+    let jobs =
+        |dir: &std::path::Path| query(&db, dir, &["--format", "csv", "SELECT count(*) FROM jobs"]);
+    let (code, before) = jobs(dir.path());
+    assert_eq!(code, 0);
+    let refused = [
+        ("VACUUM INTO 'copy.db'", "copy.db"),
+        ("ATTACH DATABASE 'other.db' AS other", "other.db"),
+        ("DELETE FROM jobs", ""),
+        ("WITH t AS (SELECT 1) DELETE FROM jobs", ""),
+        ("UPDATE jobs SET state = 'done'", ""),
+        ("CREATE TABLE x (a)", ""),
+        ("PRAGMA journal_mode = delete", ""),
+        ("PRAGMA writable_schema = 1", ""),
+        ("PRAGMA user_version = 7", ""),
+        ("SELECT 1; DELETE FROM jobs", ""),
+        ("", ""),
+    ];
+    for (sql, file) in refused {
+        let (code, text) = query(&db, dir.path(), &[sql]);
+        assert_eq!(code, 2, "{sql:?} was not refused: {text}");
+        assert!(text.starts_with("error: "), "{sql:?}: {text}");
+        if !file.is_empty() {
+            assert!(!dir.path().join(file).exists(), "{sql:?} wrote {file}");
+        }
+    }
+    let (_, second) = query(&db, dir.path(), &["SELECT 1; DELETE FROM jobs"]);
+    assert!(second.contains("DELETE FROM jobs"), "{second}");
+    let (_, pragma) = query(&db, dir.path(), &["PRAGMA journal_mode = delete"]);
+    assert!(pragma.contains("read-only"), "{pragma}");
+    assert_eq!(
+        jobs(dir.path()).1,
+        before,
+        "a refused statement changed the database"
+    );
+    // Reading pragmas and plain SELECTs still work.
+    assert_eq!(query(&db, dir.path(), &["PRAGMA user_version"]).0, 0);
+    assert_eq!(query(&db, dir.path(), &["PRAGMA table_info(jobs)"]).0, 0);
+    // A runaway recursive CTE ends at the timeout.
+    let started = std::time::Instant::now();
+    let (code, text) = query(
+        &db,
+        dir.path(),
+        &[
+            "--timeout",
+            "1",
+            "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n) SELECT max(i) FROM n",
+        ],
+    );
+    assert_eq!(code, 2, "{text}");
+    assert!(text.contains("--timeout"), "{text}");
+    assert!(started.elapsed().as_secs_f64() < 20.0);
+    assert_eq!(
+        query(&db, dir.path(), &["--timeout", "inf", "SELECT 1"]).0,
+        2
+    );
+}
