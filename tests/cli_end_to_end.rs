@@ -179,6 +179,9 @@ fn bad_run_flags_exit_2_and_write_nothing() {
     for flags in [
         &["--workers", "0"][..],
         &["--grace", "0"][..],
+        &["--grace", "inf"][..],
+        &["--grace", "NaN"][..],
+        &["--workers", "100000"][..],
         &["--max-memory", "lots"][..],
     ] {
         let mut args = vec!["--db", db.to_str().unwrap(), "run", "sweeps/smoke.toml"];

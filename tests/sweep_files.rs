@@ -284,3 +284,18 @@ fn exact_decimal_parsing() {
         assert_eq!(from_unit, literal, "{mm} mm");
     }
 }
+
+/// −0 and 0 are one canonical number: one job key (they were two).
+#[test]
+fn signed_zero_gives_one_job_key() {
+    let with = |value: &str| {
+        expand(&format!(
+            "name = \"z\"\n[base]\npreset = \"smoke\"\nfriction.grain_grain = {value}\n"
+        ))
+        .jobs[0]
+            .key
+            .clone()
+    };
+    assert_eq!(with("-0.0"), with("0"));
+    assert_eq!(with("\"-0\""), with("0"));
+}

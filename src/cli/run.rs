@@ -2,17 +2,33 @@
 
 use super::*;
 
+/// `--workers` above this multiple of the cores is refused.
+pub const MAX_WORKERS_PER_CORE: usize = 16;
+/// Longest accepted `--grace` (a day): a lease is never held for ever by a vanished runner.
+pub const MAX_GRACE_SECONDS: f64 = 86_400.0;
+
 /// Checks the run flags before anything is opened or written: bad arguments write nothing.
 pub(super) fn check_run_args(args: &RunArgs) -> Result<(), UsageError> {
-    if args.workers == Some(0) {
-        return Err(UsageError("--workers must be at least 1".into()));
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    match args.workers {
+        Some(0) => return Err(UsageError("--workers must be at least 1".into())),
+        // More workers than this only wait on the database (each job runs on its own pool).
+        Some(w) if w > MAX_WORKERS_PER_CORE * cores => {
+            return Err(UsageError(format!(
+                "--workers {w}: at most {MAX_WORKERS_PER_CORE} per core ({} on this machine)",
+                MAX_WORKERS_PER_CORE * cores
+            )))
+        }
+        _ => {}
     }
     if let Some(m) = &args.max_memory {
         parse_bytes(m)?;
     }
-    if !(args.grace > 0.0) {
+    if !(args.grace > 0.0 && args.grace <= MAX_GRACE_SECONDS) {
         return Err(UsageError(format!(
-            "--grace {}: must be positive (seconds)",
+            "--grace {}: must be in (0, {MAX_GRACE_SECONDS}] seconds",
             args.grace
         )));
     }

@@ -222,6 +222,7 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                 "expected [[study]] tables",
             )
         })?;
+        let mut studies_seen: Vec<String> = Vec::new();
         for (index, table) in array.iter().enumerate() {
             let span = table.span().map(|r| r.start).unwrap_or(0);
             reject_unknown_keys(&ctx, table, STUDY_KEYS, "study.", "study")?;
@@ -239,6 +240,17 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     .to_string(),
                 None => format!("study{}", index + 1),
             };
+            if let Some(item) = table.get("name") {
+                if studies_seen.contains(&study_name) {
+                    return Err(ctx.error(
+                        item_span(item),
+                        "study.name",
+                        &raw_text(item),
+                        format!("a second study named {study_name:?}: study names must differ (results are grouped by them)"),
+                    ));
+                }
+            }
+            studies_seen.push(study_name.clone());
             let (mode_text, mode_span) = match table.get("mode") {
                 Some(item) => (
                     item.as_str()

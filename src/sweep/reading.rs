@@ -169,7 +169,8 @@ pub(super) fn convert(
                     format!("{} must be in {}", spec.doc, range_text(&spec.kind)),
                 ));
             }
-            Value::Number(x)
+            // −0 and 0 are the same physics: one canonical number, one job key.
+            Value::Number(if x == 0.0 { 0.0 } else { x })
         }
         (Kind::Integer { low, high }, Item::Value(v)) => {
             let n: Option<u64> = match v {
@@ -191,7 +192,25 @@ pub(super) fn convert(
         }
         (Kind::List { dimension }, Item::Value(toml_edit::Value::String(s))) => {
             let mut values = Vec::new();
-            for part in s.value().split(',').filter(|p| !p.trim().is_empty()) {
+            let parts: Vec<&str> = s.value().split(',').collect();
+            // An empty string is the empty list; an empty item inside a list is a typo.
+            let parts = if s.value().trim().is_empty() {
+                Vec::new()
+            } else {
+                parts
+            };
+            for (position, part) in parts.into_iter().enumerate() {
+                if part.trim().is_empty() {
+                    return Err(ctx.error(
+                        offset,
+                        key,
+                        &raw,
+                        format!(
+                            "list item {} is empty (two commas, or a trailing one?)",
+                            position + 1
+                        ),
+                    ));
+                }
                 let x = units::parse_quantity(part.trim(), *dimension).map_err(|e| {
                     ctx.error(
                         offset,
