@@ -47,6 +47,10 @@ pub const HOLD_STEPS: u64 = 400;
 pub const PREPARATION_INERTIAL_NUMBER: f64 = 1e-2;
 /// The lateral walls may move at most this multiple of ε̇·L during shear.
 const LATERAL_SPEED_FACTOR: f64 = 5.0;
+/// Overlap limit of an element test, as for clump scenes. At G = 1 MPa a dense frictional box
+/// under triaxial load carries σ₁ ≈ 3σ₃ and its force chains legitimately pass the penetration
+/// scene's 0.3 r (Hertz is stretched there; the stored `max_overlap_fraction` says how far).
+pub const MAX_OVERLAP_FRACTION: f64 = 0.5;
 /// Initial packing fraction of the gas.
 const GAS_PACKING: f64 = 0.3;
 
@@ -234,7 +238,7 @@ impl Triaxial {
             dt,
             skin: 0.2 * spec.diameter,
             gravity: [0.0; 3],
-            max_overlap_fraction: super::params::DEFAULT_MAX_OVERLAP_FRACTION,
+            max_overlap_fraction: MAX_OVERLAP_FRACTION,
             max_speed: 10.0,
             spatial_sort_min_grains: super::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
         };
