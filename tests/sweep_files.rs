@@ -299,3 +299,70 @@ fn signed_zero_gives_one_job_key() {
     assert_eq!(with("-0.0"), with("0"));
     assert_eq!(with("\"-0\""), with("0"));
 }
+
+fn grid_of(keys: &[(&str, usize)]) -> String {
+    let mut text = String::from(
+        "name = \"big\"\n[base]\npreset = \"quick\"\n[[study]]\nname = \"g\"\n[study.vary]\n",
+    );
+    for (key, n) in keys {
+        let values: Vec<String> = (0..*n)
+            .map(|i| format!("{}", 0.1 + i as f64 * 1e-6))
+            .collect();
+        text.push_str(&format!("\"{key}\" = [{}]\n", values.join(", ")));
+    }
+    text
+}
+
+/// Expansions are counted (with checked arithmetic) before anything is built: a grid of
+/// 100 × 100 × 1000 is refused without --force and above the hard cap of 10⁶ with it, and one
+/// whose count overflows u64 is refused instead of exhausting memory (it used to abort).
+#[test]
+fn huge_expansions_are_refused_before_they_are_built() {
+    let keys = [
+        ("friction.grain_grain", 100),
+        ("friction.grain_intruder", 100),
+        ("friction.grain_wall", 1000),
+    ];
+    let text = grid_of(&keys);
+    for force in [false, true] {
+        let e = parse("big.toml", &text, ExpandOptions { force }).unwrap_err();
+        assert!(e.to_string().contains("10000000 jobs"), "{e}");
+    }
+    let e = parse("big.toml", &text, ExpandOptions { force: true }).unwrap_err();
+    assert!(e.to_string().contains("even with --force"), "{e}");
+    let overflow = grid_of(&[
+        ("friction.grain_grain", 10_000),
+        ("friction.grain_intruder", 10_000),
+        ("friction.grain_wall", 10_000),
+        ("friction.rolling", 10_000),
+        ("friction.rolling_wall", 10_000),
+    ]);
+    let e = parse("o.toml", &overflow, ExpandOptions { force: true }).unwrap_err();
+    assert!(
+        e.to_string().contains("more jobs than can be counted"),
+        "{e}"
+    );
+    let long = grid_of(&[("friction.grain_grain", 10_001)]);
+    let e = parse("l.toml", &long, ExpandOptions { force: true }).unwrap_err();
+    assert!(e.to_string().contains("at most 10000 values"), "{e}");
+}
+
+/// A sweep file is read with a size limit (so `/dev/zero` ends at once) and must be UTF-8; the
+/// error names the first bad byte.
+#[test]
+fn oversized_and_non_utf8_files_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.toml");
+    std::fs::write(&big, vec![b'#'; (1 << 20) + 10]).unwrap();
+    let e = sweep::load(&big, ExpandOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("larger than 1024 KiB"), "{e}");
+    if Path::new("/dev/zero").exists() {
+        let e = sweep::load(Path::new("/dev/zero"), ExpandOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("larger than"), "{e}");
+    }
+    let bad = dir.path().join("latin1.toml");
+    std::fs::write(&bad, b"name = \"x\"\n# caf\xe9\n").unwrap();
+    let e = sweep::load(&bad, ExpandOptions::default()).unwrap_err();
+    assert_eq!((e.line, e.column), (2, 6), "{e}");
+    assert!(e.to_string().contains("0xe9"), "{e}");
+}

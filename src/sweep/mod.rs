@@ -23,6 +23,13 @@ use toml_edit::{ImDocument, Item};
 
 /// Without `--force`, a sweep may expand to at most this many jobs.
 pub const DEFAULT_MAX_JOBS: usize = 10_000;
+/// The most jobs one submission may expand to, even with `--force` (the scheduler benchmark
+/// submits 10⁵).
+pub const HARD_MAX_JOBS: usize = 1_000_000;
+/// The longest list of values a varied key may have.
+pub const MAX_VALUES_PER_KEY: usize = 10_000;
+/// The largest sweep file read (a sweep is a few kilobytes; this stops `/dev/zero` and friends).
+pub const MAX_SWEEP_BYTES: u64 = 1 << 20;
 pub const DEFAULT_PRESET: &str = "quick";
 
 /// How a study combines its varied keys.
@@ -122,14 +129,44 @@ pub struct ExpandOptions {
 }
 
 pub fn load(path: &std::path::Path, options: ExpandOptions) -> Result<Sweep, SweepError> {
+    use std::io::Read;
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| SweepError {
+    let fail = |message: String| SweepError {
         file: file.clone(),
         line: 0,
         column: 0,
         key: "file".into(),
         value: String::new(),
-        message: format!("cannot read: {e}"),
+        message,
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_SWEEP_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| fail(format!("cannot read: {e}")))?;
+    if bytes.len() as u64 > MAX_SWEEP_BYTES {
+        return Err(fail(format!(
+            "the file is larger than {} KiB; a sweep file is a few kilobytes",
+            MAX_SWEEP_BYTES / 1024
+        )));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let before = &e.as_bytes()[..at];
+        let line = before.iter().filter(|b| **b == b'\n').count() + 1;
+        let column = at
+            - before
+                .iter()
+                .rposition(|b| *b == b'\n')
+                .map_or(0, |p| p + 1)
+            + 1;
+        SweepError {
+            file: file.clone(),
+            line,
+            column,
+            key: "file".into(),
+            value: format!("byte 0x{:02x}", e.as_bytes()[at]),
+            message: format!("not UTF-8: the first bad byte is at offset {at}"),
+        }
     })?;
     parse(&file, &text, options)
 }
@@ -360,6 +397,14 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
             if array.is_empty() {
                 return Err(ctx.error(*offset, key, "[]", "the list of values is empty"));
             }
+            if array.len() > MAX_VALUES_PER_KEY {
+                return Err(ctx.error(
+                    *offset,
+                    key,
+                    &format!("[{} values]", array.len()),
+                    format!("a varied key takes at most {MAX_VALUES_PER_KEY} values"),
+                ));
+            }
             let mut values = Vec::new();
             for v in array.iter() {
                 let value_item = Item::Value(v.clone());
@@ -367,6 +412,41 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                 values.push(convert(&ctx, key, &value_item, span)?);
             }
             axes.push((values[0].key, values));
+        }
+        // Count before building anything: a grid of three long lists would otherwise be
+        // expanded (gigabytes) before it is refused.
+        let study_points = match study.mode {
+            Mode::OneAtATime => Some(1 + axes.iter().map(|(_, v)| v.len()).sum::<usize>()),
+            Mode::Zip => Some(axes.first().map(|(_, v)| v.len()).unwrap_or(1)),
+            Mode::Grid => axes
+                .iter()
+                .try_fold(1usize, |n, (_, v)| n.checked_mul(v.len())),
+        };
+        let expected = study_points
+            .and_then(|p| p.checked_mul(study.replicas as usize))
+            .and_then(|n| n.checked_add(jobs.len()));
+        let described = match expected {
+            Some(n) => format!("{n} jobs"),
+            None => "more jobs than can be counted".to_string(),
+        };
+        match expected {
+            Some(n) if n <= max_jobs || (options.force && n <= HARD_MAX_JOBS) => {}
+            Some(n) if n <= HARD_MAX_JOBS => {
+                return Err(ctx.error(
+                    study.mode_span.max(study.span),
+                    &format!("study {}", study.name),
+                    &described,
+                    format!("the sweep expands to more than max_jobs = {max_jobs} jobs; pass --force (or raise max_jobs) if this is intended"),
+                ))
+            }
+            _ => {
+                return Err(ctx.error(
+                    study.mode_span.max(study.span),
+                    &format!("study {}", study.name),
+                    &described,
+                    format!("the sweep expands to more than {HARD_MAX_JOBS} jobs, the most kphi submits at once even with --force"),
+                ))
+            }
         }
         // Points as lists of settings.
         let mut points: Vec<(String, Option<String>, Vec<Setting>)> = Vec::new();
@@ -421,9 +501,6 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                         }
                     }
                     combos = next;
-                    if combos.len() > max_jobs.max(DEFAULT_MAX_JOBS) * 1000 {
-                        break;
-                    }
                 }
                 for settings in combos {
                     let value = (!settings.is_empty()).then(|| {
@@ -444,15 +521,6 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                     ));
                 }
             }
-        }
-        let expected = points.len() * study.replicas as usize + jobs.len();
-        if expected > max_jobs && !options.force {
-            return Err(ctx.error(
-                study.mode_span.max(study.span),
-                &format!("study {}", study.name),
-                &format!("{expected} jobs"),
-                format!("the sweep expands to more than max_jobs = {max_jobs} jobs; pass --force (or raise max_jobs) if this is intended"),
-            ));
         }
         for (parameter, value, settings) in points {
             let mut point = baseline.clone();
