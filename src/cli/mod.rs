@@ -392,12 +392,20 @@ fn open_db(path: &Path) -> anyhow::Result<Db> {
     Ok(Db::open(path)?)
 }
 
+/// The checkpoint folder beside the database, named after its whole file name
+/// (`x.sqlite-checkpoints`, so `x.db` and `x.sqlite` in one folder do not share it), absolute.
 fn checkpoint_dir(db: &Path) -> PathBuf {
-    let stem = db
-        .file_stem()
+    let name = db
+        .file_name()
         .map(|s| s.to_string_lossy().to_string())
         .unwrap_or_else(|| "kphi".into());
-    db.with_file_name(format!("{stem}-checkpoints"))
+    let parent = match db.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::canonicalize(&parent)
+        .unwrap_or(parent)
+        .join(format!("{name}-checkpoints"))
 }
 
 /// Cost (grains × steps) of a job and of its bed, and its memory estimate.

@@ -187,6 +187,7 @@ impl Db {
         step: i64,
         now: f64,
     ) -> Result<bool> {
+        let path = self.relative_file(path);
         self.write(|tx| {
             let n = tx
                 .execute(

@@ -262,6 +262,55 @@ impl Db {
         Ok(())
     }
 
+    /// The directory holding the database file, absolute: stored bed and checkpoint paths are
+    /// relative to it, so a campaign resumes from any working directory.
+    pub fn directory(&self) -> PathBuf {
+        let parent = match self.path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::canonicalize(&parent).unwrap_or(parent)
+    }
+
+    /// How a file path is stored: relative to [`Db::directory`] when it lies inside it, else
+    /// absolute.
+    pub(crate) fn relative_file(&self, path: &str) -> String {
+        let path = Path::new(path);
+        let absolute = if path.is_absolute() {
+            path.to_path_buf()
+        } else {
+            std::env::current_dir()
+                .map(|d| d.join(path))
+                .unwrap_or_else(|_| path.to_path_buf())
+        };
+        let absolute = match (absolute.parent(), absolute.file_name()) {
+            (Some(dir), Some(name)) => std::fs::canonicalize(dir)
+                .map(|d| d.join(name))
+                .unwrap_or(absolute.clone()),
+            _ => absolute,
+        };
+        match absolute.strip_prefix(self.directory()) {
+            Ok(inside) => inside.display().to_string(),
+            Err(_) => absolute.display().to_string(),
+        }
+    }
+
+    /// A stored file path made usable from here: relative paths are relative to the database's
+    /// directory; rows written before that rule held paths relative to the runner's working
+    /// directory, which are used when only they exist.
+    pub(crate) fn resolve_file(&self, stored: &str) -> String {
+        let path = Path::new(stored);
+        if path.is_absolute() {
+            return stored.to_string();
+        }
+        let beside = self.directory().join(path);
+        if beside.exists() || !path.exists() {
+            beside.display().to_string()
+        } else {
+            stored.to_string()
+        }
+    }
+
     /// The database's clock, unix seconds.
     pub fn now(&self) -> Result<f64> {
         self.conn

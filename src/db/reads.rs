@@ -6,26 +6,31 @@ use super::{wrap, Db, DbError, Result};
 use rusqlite::{params, OptionalExtension};
 
 impl Db {
-    /// The stored bed file of a bed key.
+    /// The stored bed file of a bed key, resolved against the database's directory.
     pub fn bed_path(&self, bed_key: &str) -> Result<Option<String>> {
-        self.conn
+        let stored: Option<String> = self
+            .conn
             .query_row("SELECT path FROM beds WHERE bed_key = ?1", [bed_key], |r| {
                 r.get(0)
             })
             .optional()
-            .map_err(self.err())
+            .map_err(self.err())?;
+        Ok(stored.map(|p| self.resolve_file(&p)))
     }
 
-    /// The latest checkpoint of a job: (path, model version).
+    /// The latest checkpoint of a job: (path resolved against the database's directory, model
+    /// version).
     pub fn checkpoint_of(&self, job_key: &str) -> Result<Option<(String, String)>> {
-        self.conn
+        let stored: Option<(String, String)> = self
+            .conn
             .query_row(
                 "SELECT path, model_version FROM checkpoints WHERE job_key = ?1",
                 [job_key],
                 |r| Ok((r.get(0)?, r.get(1)?)),
             )
             .optional()
-            .map_err(self.err())
+            .map_err(self.err())?;
+        Ok(stored.map(|(p, v)| (self.resolve_file(&p), v)))
     }
 
     /// Counts of jobs by state, per campaign (or for one campaign): the campaign's links in key
@@ -312,11 +317,15 @@ impl Db {
                  WHERE j.kind = 'penetration' AND j.job_key >= ?1 AND j.job_key < ?2 ORDER BY j.job_key LIMIT 5",
             )
             .map_err(self.err())?;
-        let rows = stmt
+        let rows: Vec<(String, String, Option<String>)> = stmt
             .query_map([low, high], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(self.err())?
+            .collect::<std::result::Result<_, _>>()
             .map_err(self.err())?;
-        rows.collect::<std::result::Result<_, _>>()
-            .map_err(self.err())
+        Ok(rows
+            .into_iter()
+            .map(|(key, json, bed)| (key, json, bed.map(|p| self.resolve_file(&p))))
+            .collect())
     }
 
     /// Finished penetration jobs (of a campaign) with their FDR (h̃, p̃) and stored ψ.

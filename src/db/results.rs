@@ -150,6 +150,7 @@ impl Db {
 
     /// Stores a prepared bed, fenced like [`Db::complete`].
     pub fn complete_bed(&mut self, claim: &Claim, bed: &BedRecord, now: f64) -> Result<bool> {
+        let stored_path = self.relative_file(&bed.path);
         self.write(|tx| {
             let fenced = tx
                 .execute(
@@ -166,7 +167,7 @@ impl Db {
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18)",
                 params![
                     claim.job_key,
-                    bed.path,
+                    stored_path,
                     bed.grains,
                     bed.surface_height_m,
                     bed.intruder_start_m,
