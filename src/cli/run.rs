@@ -123,5 +123,21 @@ pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
     if summary.interrupted > 0 {
         return Ok(130);
     }
-    Ok(if summary.failed > 0 { 1 } else { 0 })
+    // Jobs that failed by being reaped, or in earlier runs, fail the campaign too.
+    let failed =
+        open_db(db_path)?.count_in_state(crate::db::JobState::Failed, args.campaign.as_deref())?;
+    if failed > 0 {
+        eprintln!(
+            "{failed} failed job(s) in {} (`kphi status` lists them; `kphi retry --failed` requeues them)",
+            args.campaign
+                .as_deref()
+                .map(|c| format!("campaign {c}"))
+                .unwrap_or_else(|| "the database".into())
+        );
+    }
+    Ok(if summary.failed > 0 || failed > 0 {
+        1
+    } else {
+        0
+    })
 }

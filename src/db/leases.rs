@@ -2,9 +2,12 @@
 //! interruption, cancellation and retries.
 
 use super::rows::*;
-use super::states::{JobKey, JobKind};
+use super::states::{JobKey, JobKind, Liveness};
 use super::{Db, Result};
 use rusqlite::{params, OptionalExtension};
+
+/// A job whose process died this many times in a row without a newer checkpoint fails.
+pub const DEATHS_WITHOUT_PROGRESS: i64 = 3;
 
 impl Db {
     /// Returns running jobs whose heartbeat is older than `grace` seconds to the queue (or to
@@ -16,34 +19,85 @@ impl Db {
         grace: f64,
         max_counted_failures: i64,
     ) -> Result<Vec<String>> {
+        self.reap(now, grace, max_counted_failures, &|_| Liveness::Unknown)
+    }
+
+    /// Puts back running jobs whose runner is gone. A lease whose process `liveness` reports
+    /// dead is reaped at once and its attempt recorded `lost` without counting against the job,
+    /// unless the job died [`DEATHS_WITHOUT_PROGRESS`] times with no newer checkpoint, when it
+    /// fails. A lease whose owner may be alive but has not heart-beaten within `grace` is
+    /// reaped as before, counted (a live process that stopped working is evidence).
+    /// `external:` leases are left to their own mechanism.
+    pub fn reap(
+        &mut self,
+        now: f64,
+        grace: f64,
+        max_counted_failures: i64,
+        liveness: &dyn Fn(&str) -> Liveness,
+    ) -> Result<Vec<String>> {
         self.write(|tx| {
-            let stale: Vec<(String, i64)> = {
-                let mut stmt = tx
-                    .prepare(
-                        "SELECT job_key, attempts FROM jobs WHERE state = 'running' AND heartbeat_at < ?1
-                         AND (lease_owner IS NULL OR lease_owner NOT LIKE 'external:%') ORDER BY job_key",
-                    )?;
-                let rows = stmt
-                    .query_map([now - grace], |r| Ok((r.get(0)?, r.get(1)?)))?;
+            #[allow(clippy::type_complexity)]
+            let running: Vec<(String, i64, Option<String>, f64, i64, Option<i64>, Option<i64>)> = {
+                let mut stmt = tx.prepare(
+                    "SELECT j.job_key, j.attempts, j.lease_owner, COALESCE(j.heartbeat_at, 0), j.deaths_without_progress,
+                            j.death_checkpoint_step, c.step
+                     FROM jobs j LEFT JOIN checkpoints c ON c.job_key = j.job_key
+                     WHERE j.state = 'running' AND (j.lease_owner IS NULL OR j.lease_owner NOT LIKE 'external:%')
+                     ORDER BY j.job_key",
+                )?;
+                let rows = stmt.query_map([], |r| {
+                    Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?))
+                })?;
                 rows.collect::<std::result::Result<_, _>>()?
             };
-            for (key, attempt) in &stale {
-                tx.execute(
-                    "UPDATE jobs SET counted_failures = counted_failures + 1,
-                        state = CASE WHEN counted_failures + 1 >= ?3 THEN 'failed' ELSE 'queued' END,
-                        last_error = CASE WHEN counted_failures + 1 >= ?3 THEN 'lease lost too often (worker stopped heart-beating)' ELSE last_error END,
-                        lease_owner = NULL, heartbeat_at = NULL, updated_at = ?2
-                     WHERE job_key = ?1 AND state = 'running'",
-                    params![key, now, max_counted_failures],
-                )?;
-                tx.execute(
-                    "UPDATE attempts SET outcome = 'lost', ended_at = ?3, error = 'no heartbeat within the grace period'
-                     WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
-                    params![key, attempt, now],
-                )?;
-                fail_dependants(tx, key, now)?;
+            let mut reaped = Vec::new();
+            for (key, attempt, owner, heartbeat, deaths, death_step, step) in running {
+                let dead = owner.as_deref().map(liveness) == Some(Liveness::Dead);
+                if dead {
+                    let progressed = step.is_some() && step > death_step;
+                    let deaths = if progressed { 0 } else { deaths + 1 };
+                    let give_up = deaths >= DEATHS_WITHOUT_PROGRESS;
+                    tx.execute(
+                        "UPDATE jobs SET deaths_without_progress = ?3, death_checkpoint_step = ?4,
+                            state = CASE WHEN ?5 THEN 'failed' ELSE 'queued' END,
+                            last_error = CASE WHEN ?5 THEN ?6 ELSE last_error END,
+                            lease_owner = NULL, heartbeat_at = NULL, updated_at = ?2
+                         WHERE job_key = ?1 AND state = 'running'",
+                        params![
+                            key,
+                            now,
+                            deaths,
+                            step,
+                            give_up,
+                            format!("process died {deaths} times running this job without progress")
+                        ],
+                    )?;
+                    tx.execute(
+                        "UPDATE attempts SET outcome = 'lost', ended_at = ?3, error = 'its process died (not counted against the job)'
+                         WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
+                        params![key, attempt, now],
+                    )?;
+                } else if heartbeat < now - grace {
+                    tx.execute(
+                        "UPDATE jobs SET counted_failures = counted_failures + 1,
+                            state = CASE WHEN counted_failures + 1 >= ?3 THEN 'failed' ELSE 'queued' END,
+                            last_error = CASE WHEN counted_failures + 1 >= ?3 THEN 'lease lost too often (worker stopped heart-beating)' ELSE last_error END,
+                            lease_owner = NULL, heartbeat_at = NULL, updated_at = ?2
+                         WHERE job_key = ?1 AND state = 'running'",
+                        params![key, now, max_counted_failures],
+                    )?;
+                    tx.execute(
+                        "UPDATE attempts SET outcome = 'lost', ended_at = ?3, error = 'no heartbeat within the grace period'
+                         WHERE job_key = ?1 AND attempt = ?2 AND outcome = 'running'",
+                        params![key, attempt, now],
+                    )?;
+                } else {
+                    continue;
+                }
+                fail_dependants(tx, &key, now)?;
+                reaped.push(key);
             }
-            Ok(stale.into_iter().map(|(k, _)| k).collect())
+            Ok(reaped)
         })
     }
 

@@ -19,7 +19,7 @@ mod submit;
 pub use elements::StoredElementTest;
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
-pub use states::{Cell, JobKey, JobKind, JobState, Outcome};
+pub use states::{Cell, JobKey, JobKind, JobState, Liveness, Outcome};
 
 use rusqlite::{Connection, OpenFlags, TransactionBehavior};
 use std::path::{Path, PathBuf};
@@ -61,6 +61,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     (
         "0009_element_tests.sql",
         include_str!("../../migrations/0009_element_tests.sql"),
+    ),
+    (
+        "0010_process_deaths.sql",
+        include_str!("../../migrations/0010_process_deaths.sql"),
     ),
 ];
 

@@ -193,3 +193,12 @@ impl FromSql for Cell {
         })
     }
 }
+
+/// What the scheduler knows of the process behind a lease owner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Liveness {
+    /// The process runs (or may: another host, an unreadable owner): only its heartbeat counts.
+    Unknown,
+    /// The process is gone (this host, same boot, no such pid or another process under it).
+    Dead,
+}

@@ -15,7 +15,8 @@
 //! This module holds no SQL and prints nothing: it calls `db` methods and emits [`Event`]s.
 
 use crate::db::{
-    BedRecord, Claim, Db, DbError, ElementTestRecord, JobKind, JobState, Outcome, ResultRecord,
+    BedRecord, Claim, Db, DbError, ElementTestRecord, JobKind, JobState, Liveness, Outcome,
+    ResultRecord,
 };
 use std::future::Future;
 use std::path::PathBuf;
@@ -180,8 +181,60 @@ impl SchedulerOptions {
             poll_interval: Duration::from_millis(500),
             checkpoint_dir,
             bed_dir,
-            worker_name: format!("{}:{}", hostname(), std::process::id()),
+            worker_name: process_identity(),
         }
+    }
+}
+
+/// This process as a lease owner: `host:pid:start:boot` — the host name, the pid, the process
+/// start time in clock ticks after boot (so a recycled pid is told apart) and the boot id (so
+/// leases from before a reboot are known dead).
+pub fn process_identity() -> String {
+    let pid = std::process::id();
+    format!(
+        "{}:{}:{}:{}",
+        hostname(),
+        pid,
+        process_start_ticks(pid).unwrap_or(0),
+        boot_id()
+    )
+}
+
+fn boot_id() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/random/boot_id")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// Field 22 of /proc/PID/stat (after the parenthesised command name, which may hold spaces).
+fn process_start_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let after_name = &stat[stat.rfind(')')? + 2..];
+    after_name.split_whitespace().nth(19)?.parse().ok()
+}
+
+/// Whether the process behind a lease owner is certainly gone: it ran on this host, and either
+/// the host has rebooted since, or no process with that pid and start time exists. Anything
+/// else (another host, an owner written by an older kphi) is `Unknown`: only its heartbeat
+/// decides.
+pub fn owner_liveness(owner: &str) -> Liveness {
+    let owner = owner.split('/').next().unwrap_or(owner);
+    let parts: Vec<&str> = owner.rsplitn(4, ':').collect();
+    let [boot, start, pid, host] = parts.as_slice() else {
+        return Liveness::Unknown;
+    };
+    let (Ok(pid), Ok(start)) = (pid.parse::<u32>(), start.parse::<u64>()) else {
+        return Liveness::Unknown;
+    };
+    if *host != hostname() || boot.is_empty() || start == 0 {
+        return Liveness::Unknown;
+    }
+    if *boot != boot_id() {
+        return Liveness::Dead;
+    }
+    match process_start_ticks(pid) {
+        Some(now) if now == start => Liveness::Unknown,
+        _ => Liveness::Dead,
     }
 }
 
@@ -354,7 +407,7 @@ impl Worker {
             let free_memory = self.options.max_memory - *self.memory_in_use.lock().unwrap();
             let (reaped, claim, queued) = with_db(&self.db, move |db| -> Result<_, DbError> {
                 let now = clock.now(db)?;
-                let reaped = db.reap_stale(now, grace, max_failures)?;
+                let reaped = db.reap(now, grace, max_failures, &owner_liveness)?;
                 let claim = db.claim(&name, now, campaign.as_deref(), free_memory)?;
                 let queued = db.count_in_state(JobState::Queued, campaign.as_deref())?;
                 Ok((reaped, claim, queued))
