@@ -114,8 +114,17 @@ pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
     })?;
     runtime.shutdown_timeout(std::time::Duration::from_secs(2));
     println!(
-        "finished: {} done, {} failed, {} interrupted, {} lost, {} stale reaped",
-        summary.done, summary.failed, summary.interrupted, summary.lost, summary.reaped
+        "finished: {} done, {} failed, {} interrupted, {} lost, {} stale reaped{}",
+        summary.done,
+        summary.failed,
+        summary.interrupted,
+        summary.lost,
+        summary.reaped,
+        if summary.requeued > 0 {
+            format!(", {} requeued behind a damaged bed", summary.requeued)
+        } else {
+            String::new()
+        }
     );
     if summary.unclaimable > 0 {
         eprintln!("warning: {} queued job(s) could not be started (memory budget, or held by another process)", summary.unclaimable);

@@ -323,12 +323,26 @@ fn run_blocking(
     let started = std::time::Instant::now();
     let mut note = None;
     let mut resumed_step = None;
-    let fresh = |note: &mut Option<String>| -> Result<SceneRun, String> {
+    // Err((message, damaged)): a bed file that fails its checksum or cannot be parsed is
+    // damaged, not the job — the scheduler moves it aside and prepares it again (bitwise the
+    // same bed).
+    let fresh = |note: &mut Option<String>| -> Result<SceneRun, (String, bool)> {
+        use crate::dem::checkpoint::CheckpointError;
+        use crate::dem::penetration::RunFailure;
         match (&ticket.bed_path, is_bed) {
             (Some(bed), false) => {
-                let mut run = SceneRun::load(bed)
-                    .map_err(|e| format!("cannot load the prepared bed: {e}"))?;
-                run.adopt_scene(scene.clone())?;
+                let mut run = SceneRun::load(bed).map_err(|e| {
+                    let damaged = matches!(
+                        e,
+                        RunFailure::Checkpoint(
+                            CheckpointError::Checksum { .. }
+                                | CheckpointError::BadMagic { .. }
+                                | CheckpointError::Malformed(_)
+                        )
+                    );
+                    (format!("cannot load the prepared bed: {e}"), damaged)
+                })?;
+                run.adopt_scene(scene.clone()).map_err(|e| (e, false))?;
                 *note = note
                     .take()
                     .or(Some(format!("started from bed {}", bed.display())));
@@ -356,9 +370,15 @@ fn run_blocking(
     };
     let mut run = match started_run {
         Ok(r) => r,
-        Err(e) => {
+        Err((error, true)) => {
+            return ExecOutcome::BedDamaged {
+                bed_path: ticket.bed_path.clone().unwrap_or_default(),
+                error,
+            }
+        }
+        Err((error, false)) => {
             return ExecOutcome::Failed {
-                error: e,
+                error,
                 deterministic: false,
             }
         }

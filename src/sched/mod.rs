@@ -124,7 +124,16 @@ pub enum ExecOutcome {
     Done(Box<ResultRecord>),
     BedDone(Box<BedRecord>),
     ElementDone(Box<ElementTestRecord>),
-    Failed { error: String, deterministic: bool },
+    /// The job's prepared bed is damaged (checksum, format): it is moved aside and prepared
+    /// again; the job waits for it, its attempt uncounted.
+    BedDamaged {
+        bed_path: PathBuf,
+        error: String,
+    },
+    Failed {
+        error: String,
+        deterministic: bool,
+    },
     Interrupted,
 }
 
@@ -261,6 +270,8 @@ pub struct RunSummary {
     pub interrupted: usize,
     pub lost: usize,
     pub reaped: usize,
+    /// Jobs put back to wait for a bed prepared again (the old one was damaged).
+    pub requeued: usize,
     /// Queued jobs no worker could take (e.g. over the memory budget).
     pub unclaimable: i64,
 }
@@ -559,6 +570,7 @@ impl Worker {
         let clock = self.clock.clone();
         let options = self.options.clone();
         let claim_for_db = claim.clone();
+        let requeued = matches!(outcome, ExecOutcome::BedDamaged { .. });
         let (label, detail, committed) = with_db(
             &self.db,
             move |db| -> Result<(Outcome, String, bool), DbError> {
@@ -578,6 +590,22 @@ impl Worker {
                             } else {
                                 "lease lost: result discarded".into()
                             },
+                            ok,
+                        )
+                    }
+                    ExecOutcome::BedDamaged { bed_path, error } => {
+                        let aside = bed_path.with_extension("bed.damaged");
+                        let _ = std::fs::rename(&bed_path, &aside);
+                        if let Some(bed_key) = &claim_for_db.bed_key {
+                            db.requeue_bed(bed_key, now)?;
+                        }
+                        let ok = db.interrupt(&claim_for_db, 0.0, now)?;
+                        (
+                            Outcome::Interrupted,
+                            format!(
+                                "its bed is damaged ({error}); moved to {} and queued for preparation again",
+                                aside.display()
+                            ),
                             ok,
                         )
                     }
@@ -631,6 +659,7 @@ impl Worker {
             let mut s = self.summary.lock().unwrap();
             match (label, committed) {
                 (_, false) => s.lost += 1,
+                _ if requeued => s.requeued += 1,
                 (Outcome::Done, true) => s.done += 1,
                 (Outcome::Failed, true) => s.failed += 1,
                 _ => s.interrupted += 1,
