@@ -86,3 +86,23 @@ fn query_refuses_every_write_and_stops_runaways() {
         2
     );
 }
+
+/// An error is said once: a directory given as the database used to print
+/// "unable to open database file: adir: unable to open database file: adir".
+#[test]
+fn a_database_error_is_said_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .arg("--db")
+        .arg(dir.path())
+        .args(["submit", "sweeps/smoke.toml"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr.matches("unable to open database file").count(),
+        1,
+        "{stderr}"
+    );
+}

@@ -70,10 +70,12 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
 
 #[derive(Debug, thiserror::Error)]
 pub enum DbError {
-    #[error("database {path}: {source}")]
+    // Not marked as the error's source: the message already carries it, and a chain would
+    // print it twice ("unable to open database file: x: unable to open database file: x").
+    #[error("database {path}: {cause}")]
     Sqlite {
         path: String,
-        source: rusqlite::Error,
+        cause: rusqlite::Error,
     },
     #[error(
         "database {path} has schema version {found}, newer than this kphi ({known}); upgrade kphi"
@@ -101,9 +103,9 @@ pub struct Db {
 }
 
 fn wrap(path: &Path) -> impl Fn(rusqlite::Error) -> DbError + '_ {
-    move |source| DbError::Sqlite {
+    move |cause| DbError::Sqlite {
         path: path.display().to_string(),
-        source,
+        cause,
     }
 }
 

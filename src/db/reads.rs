@@ -191,7 +191,7 @@ impl Db {
         );
         self.conn.progress_handler(0, None::<fn() -> bool>);
         result.map_err(|e| match e {
-            DbError::Sqlite { source, .. } => refuse(source),
+            DbError::Sqlite { cause, .. } => refuse(cause),
             other => other,
         })
     }

@@ -154,7 +154,8 @@ impl SceneDescription {
     }
     /// A rough total step count (pouring + settling + penetration), for cost estimates.
     pub fn estimated_steps(&self) -> u64 {
-        self.preparation_steps() + self.penetration_steps()
+        self.preparation_steps()
+            .saturating_add(self.penetration_steps())
     }
     /// Rough peak memory of the job \[bytes\].
     pub fn estimated_memory(&self) -> u64 {

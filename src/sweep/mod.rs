@@ -555,9 +555,9 @@ pub fn parse(file: &str, text: &str, options: ExpandOptions) -> Result<Sweep, Sw
                         )
                     };
                     let point_warnings = if triaxial {
-                        check_triaxial_point(&ctx, &p, &context)?
+                        check_triaxial_point(&ctx, &p, &context, options.force)?
                     } else {
-                        check_point(&ctx, &p, &context)?
+                        check_point(&ctx, &p, &context, options.force)?
                     };
                     for w in point_warnings {
                         match warning_points.get_mut(&w) {

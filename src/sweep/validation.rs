@@ -47,6 +47,7 @@ pub(super) fn check_triaxial_point(
     ctx: &Ctx,
     point: &Point,
     context: &str,
+    force: bool,
 ) -> Result<Vec<String>, SweepError> {
     let fail = |keys: &[&str], message: String| {
         let (span, key, raw) = point.blame(keys);
@@ -67,6 +68,13 @@ pub(super) fn check_triaxial_point(
     }
     let mut warnings = Vec::new();
     let steps = triaxial_shear_steps(&point.params);
+    let cost = steps * point.num("triaxial.grains");
+    if !force && !(cost <= COST_CEILING) {
+        return Err(fail(
+            &["triaxial.inertial_number", "numerics.dt_fraction", "test"],
+            cost_message(cost),
+        ));
+    }
     if steps > 2e7 {
         warnings.push(format!(
             "the element test's shear takes {:.1e} steps (I = {}, final strain {})",
@@ -99,10 +107,23 @@ pub fn triaxial_shear_steps(p: &Params) -> f64 {
 
 /// Physical consistency of one resolved point. Errors are fatal (and name the point);
 /// warnings are returned without the point, so the caller can count repeats.
+/// Jobs estimated above this many particle-steps (about four months on two cores at 10⁷ a
+/// second) are refused unless `--force`: values inside every range can still make a job that
+/// never finishes (a time step of 10⁻³⁰⁰ T_R, a speed of 10⁻³⁰⁰ m/s).
+pub const COST_CEILING: f64 = 1e14;
+
+fn cost_message(cost: f64) -> String {
+    format!(
+        "the job is estimated at {cost:.1e} particle-steps ({:.1e} days at 10⁷ a second), above the ceiling of {COST_CEILING:.0e}; a value is far off, or pass --force",
+        cost / 1e7 / 86_400.0
+    )
+}
+
 pub(super) fn check_point(
     ctx: &Ctx,
     point: &Point,
     context: &str,
+    force: bool,
 ) -> Result<Vec<String>, SweepError> {
     let mut warnings = Vec::new();
     let d = point.num("grain.diameter");
@@ -228,6 +249,18 @@ pub(super) fn check_point(
         warnings.push(format!(
             "a {impact:.2} m/s impact lasts only {:.1} steps (10 advised)",
             t_hertz / dt
+        ));
+    }
+    let cost = scene.estimated_grains() as f64
+        * (scene.preparation_steps() as f64 + scene.penetration_steps() as f64);
+    if !force && !(cost <= COST_CEILING) {
+        return Err(fail(
+            &[
+                "numerics.dt_fraction",
+                "intruder.speed",
+                "penetration.target_depth",
+            ],
+            cost_message(cost),
         ));
     }
     if scene.intruder_speed > scene.critical_speed() {
