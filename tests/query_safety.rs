@@ -106,3 +106,54 @@ fn a_database_error_is_said_once() {
         "{stderr}"
     );
 }
+
+/// A million-row answer streams: CSV in bounded memory (it used to be held whole, 360–600 MB),
+/// the table format shows its first --limit rows and says how many more there were.
+#[cfg(unix)]
+#[test]
+fn a_million_rows_stream_in_bounded_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("m.sqlite");
+    assert!(Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .arg("--db")
+        .arg(&db)
+        .args(["submit", "sweeps/smoke.toml"])
+        .output()
+        .unwrap()
+        .status
+        .success());
+    let million = "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n WHERE i < 1000000) SELECT i, 'a row of some length to hold' AS text FROM n";
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .arg("--db")
+        .arg(&db)
+        .args(["query", "--format", "csv", million])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(
+        out.stdout.iter().filter(|b| **b == b'\n').count(),
+        1_000_001
+    );
+    // The largest resident set of any child this test process has waited for.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    assert_eq!(
+        unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) },
+        0
+    );
+    let peak_mb = usage.ru_maxrss as f64 / 1024.0;
+    assert!(
+        peak_mb < 150.0,
+        "peak RSS of a streaming query: {peak_mb:.0} MB"
+    );
+    let table = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .arg("--db")
+        .arg(&db)
+        .args(["query", "--limit", "5", million])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(
+        text.contains("(5 rows)") && text.contains("999995 more rows not shown"),
+        "{text}"
+    );
+}

@@ -119,6 +119,9 @@ enum Command {
         /// Stop the query after this many seconds.
         #[arg(long, default_value_t = 30.0)]
         timeout: f64,
+        /// Rows shown by the table format (CSV and JSON stream every row).
+        #[arg(long, default_value_t = 1000)]
+        limit: usize,
     },
     /// Write CSV files of FDR curves and fits (`kphi export`), or the coarse-grained fields of
     /// one job as CSV and VTK (`kphi export fields JOB`, needs a run with `--field-grids`).
@@ -508,17 +511,27 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             sql,
             format,
             timeout,
+            limit,
         } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 86_400.0) {
                 eprintln!("error: --timeout {timeout}: must be in (0, 86400] seconds");
                 return Ok(2);
             }
             let db = Db::open_read_only(&db_path)?;
-            match db.query_with_timeout(&sql, std::time::Duration::from_secs_f64(timeout)) {
-                Ok(result) => {
-                    print!("{}", table::render(&result, format));
-                    Ok(0)
-                }
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            let answer = table::stream_query(
+                &db,
+                &sql,
+                std::time::Duration::from_secs_f64(timeout),
+                format,
+                limit,
+                &mut out,
+            )?;
+            use std::io::Write;
+            let _ = out.flush();
+            match answer {
+                Ok(()) => Ok(0),
                 Err(e) => {
                     eprintln!("error: {e}");
                     Ok(2)

@@ -145,6 +145,20 @@ impl Db {
         self.query_with_timeout(sql, std::time::Duration::from_secs(30))
     }
 
+    /// A user's query, safe as [`Db::query_with_timeout`], handing each row to `on_row` as it
+    /// comes (nothing is held: a million-row answer streams in bounded memory); `on_row`
+    /// returning false stops early. `on_columns` sees the column names first. Returns the rows
+    /// handed over.
+    pub fn query_streaming(
+        &self,
+        sql: &str,
+        timeout: std::time::Duration,
+        on_columns: &mut dyn FnMut(&[String]),
+        on_row: &mut dyn FnMut(Vec<Cell>) -> bool,
+    ) -> Result<u64> {
+        self.guarded(sql, timeout, on_columns, on_row)
+    }
+
     /// A user's query, made safe: exactly one statement, which SQLite reports read-only
     /// (`sqlite3_stmt_readonly`), on a connection with `PRAGMA query_only`; ATTACH, DETACH and
     /// any PRAGMA outside a read-only list are denied by an authorizer (ATTACH counts as
@@ -154,6 +168,22 @@ impl Db {
         sql: &str,
         timeout: std::time::Duration,
     ) -> Result<QueryResult> {
+        let mut columns = Vec::new();
+        let mut rows = Vec::new();
+        self.guarded(sql, timeout, &mut |c| columns = c.to_vec(), &mut |row| {
+            rows.push(row);
+            true
+        })?;
+        Ok(QueryResult { columns, rows })
+    }
+
+    fn guarded(
+        &self,
+        sql: &str,
+        timeout: std::time::Duration,
+        on_columns: &mut dyn FnMut(&[String]),
+        on_row: &mut dyn FnMut(Vec<Cell>) -> bool,
+    ) -> Result<u64> {
         let refuse = |e: rusqlite::Error| DbError::Query(format!("{e}"));
         self.conn
             .authorizer(Some(|context: rusqlite::hooks::AuthContext<'_>| {
@@ -185,7 +215,7 @@ impl Db {
         let started = std::time::Instant::now();
         self.conn
             .progress_handler(10_000, Some(move || started.elapsed() > timeout));
-        let result = self.run_user_query(sql, timeout, started);
+        let result = self.run_user_query(sql, timeout, started, on_columns, on_row);
         self.conn.authorizer(
             None::<fn(rusqlite::hooks::AuthContext<'_>) -> rusqlite::hooks::Authorization>,
         );
@@ -201,7 +231,9 @@ impl Db {
         sql: &str,
         timeout: std::time::Duration,
         started: std::time::Instant,
-    ) -> Result<QueryResult> {
+        on_columns: &mut dyn FnMut(&[String]),
+        on_row: &mut dyn FnMut(Vec<Cell>) -> bool,
+    ) -> Result<u64> {
         let refuse = |e: rusqlite::Error| {
             if started.elapsed() > timeout {
                 DbError::Query(format!(
@@ -238,16 +270,20 @@ impl Db {
         }
         let columns: Vec<String> = stmt.column_names().iter().map(|s| s.to_string()).collect();
         let n = columns.len();
-        let mut rows = Vec::new();
+        on_columns(&columns);
+        let mut handed = 0u64;
         let mut cursor = stmt.query([]).map_err(refuse)?;
         while let Some(row) = cursor.next().map_err(refuse)? {
             let mut values = Vec::with_capacity(n);
             for i in 0..n {
                 values.push(row.get::<_, Cell>(i).map_err(refuse)?);
             }
-            rows.push(values);
+            handed += 1;
+            if !on_row(values) {
+                break;
+            }
         }
-        Ok(QueryResult { columns, rows })
+        Ok(handed)
     }
 
     /// Up to `limit` job keys that start with `prefix` (compared as text, no pattern
