@@ -78,6 +78,21 @@ fn deaths_without_progress_fail_a_job_and_progress_resets_them() {
         .query("SELECT count(*) FROM attempts WHERE outcome = 'lost'")
         .unwrap();
     assert_eq!(lost.rows[0][0].to_text(), "8");
+    // A lease of an unknown owner whose heartbeat is old shows as stale in `status`.
+    let (stale_path, mut stale) = one_job_db(&dir.path().join("s").tap_mkdir());
+    stale
+        .claim("otherhost:1/w0", 1.0, None, i64::MAX)
+        .unwrap()
+        .unwrap();
+    drop(stale);
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .arg("--db")
+        .arg(&stale_path)
+        .arg("status")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(text.contains("stale (no heartbeat"), "{text}");
     // A live (or unknown) owner with a fresh heartbeat is left alone.
     let (_p, mut other) = one_job_db(&dir.path().join("x").tap_mkdir());
     other.claim("alive", 1.0, None, i64::MAX).unwrap().unwrap();
@@ -159,6 +174,10 @@ fn a_killed_runner_is_resumed_at_once_and_failed_jobs_fail_the_run() {
     }
     runner.kill().unwrap();
     runner.wait().unwrap();
+    // `status` says the job's process is gone before anything reaps it.
+    let status = kphi().arg("status").output().unwrap();
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(text.contains("its process is gone"), "{text}");
     // The next resume does not wait out its (huge) grace period.
     let resumed = std::time::Instant::now();
     let out = kphi().args(["resume", "--grace", "3600"]).output().unwrap();

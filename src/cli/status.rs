@@ -2,6 +2,9 @@
 
 use super::*;
 
+/// A running job whose heartbeat is older than this (the default `--grace`) is shown as stale.
+const STALE_AFTER_SECONDS: f64 = 60.0;
+
 pub(super) fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i32> {
     if !db_path.exists() {
         eprintln!("error: database {} does not exist", db_path.display());
@@ -45,6 +48,32 @@ pub(super) fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i
             "{}: {} jobs, of which {} are prepared beds shared by the others",
             s.campaign, total, s.beds
         );
+    }
+    let running = db.running_jobs(campaign)?;
+    if !running.is_empty() {
+        println!("\nrunning jobs:");
+        for r in running.iter().take(50) {
+            let state = if r.owner.starts_with("external:") {
+                String::new()
+            } else if crate::sched::owner_liveness(&r.owner) == crate::db::Liveness::Dead {
+                "  — its process is gone: `kphi resume` puts it back at once".into()
+            } else if r.seconds_since_heartbeat > STALE_AFTER_SECONDS {
+                format!(
+                    "  — stale (no heartbeat for more than {STALE_AFTER_SECONDS:.0} s, the default grace): `kphi resume` puts it back"
+                )
+            } else {
+                String::new()
+            };
+            println!(
+                "  {} ({}, {}) on {}, heartbeat {} ago{}",
+                &r.job_key[..12.min(r.job_key.len())],
+                r.campaign,
+                r.kind,
+                r.owner.split(':').take(2).collect::<Vec<_>>().join(":"),
+                progress::format_seconds(r.seconds_since_heartbeat.max(0.0)),
+                state
+            );
+        }
     }
     let failed = db.failed_jobs(campaign)?;
     if !failed.is_empty() {

@@ -94,6 +94,34 @@ impl Db {
         Ok(out)
     }
 
+    /// Running jobs (of a campaign) with their lease: (key, campaign, kind, owner, seconds
+    /// since the last heartbeat by the database clock).
+    pub fn running_jobs(&self, campaign: Option<&str>) -> Result<Vec<RunningJob>> {
+        let now = self.now()?;
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT DISTINCT j.job_key, c.campaign, j.kind, COALESCE(j.lease_owner, ''), COALESCE(j.heartbeat_at, 0)
+                 FROM jobs j INDEXED BY jobs_by_state JOIN campaign_jobs c ON c.job_key = j.job_key
+                 WHERE j.state = 'running' AND (?1 IS NULL OR c.campaign = ?1) ORDER BY c.campaign, j.job_key",
+            )
+            .map_err(self.err())?;
+        let rows = stmt
+            .query_map([campaign], |r| {
+                let heartbeat: f64 = r.get(4)?;
+                Ok(RunningJob {
+                    job_key: r.get(0)?,
+                    campaign: r.get(1)?,
+                    kind: r.get(2)?,
+                    owner: r.get(3)?,
+                    seconds_since_heartbeat: now - heartbeat,
+                })
+            })
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
+    }
+
     pub fn failed_jobs(&self, campaign: Option<&str>) -> Result<Vec<FailedJob>> {
         let mut stmt = self
             .conn

@@ -207,6 +207,15 @@ pub struct ResultRecord {
     pub comoving: Vec<(String, Vec<u8>)>,
 }
 
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunningJob {
+    pub job_key: String,
+    pub campaign: String,
+    pub kind: JobKind,
+    pub owner: String,
+    pub seconds_since_heartbeat: f64,
+}
+
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CampaignStatus {
     pub campaign: String,
