@@ -322,6 +322,9 @@ fn run_blocking(
     let scene = scene_from_params(&params);
     let started = std::time::Instant::now();
     let mut note = None;
+    // A checkpoint that could not be used is news for the person at the terminal, not only for
+    // `attempts.error`.
+    let mut checkpoint_problem: Option<String> = None;
     let mut resumed_step = None;
     // Err((message, damaged)): a bed file that fails its checksum or cannot be parsed is
     // damaged, not the job — the scheduler moves it aside and prepares it again (bitwise the
@@ -359,10 +362,12 @@ fn run_blocking(
             }
             Ok(_) => {
                 note = Some("checkpoint parameters differ from the job's; restarted".to_string());
+                checkpoint_problem = note.clone();
                 fresh(&mut note)
             }
             Err(e) => {
                 note = Some(format!("{e}; restarted"));
+                checkpoint_problem = note.clone();
                 fresh(&mut note)
             }
         },
@@ -392,6 +397,12 @@ fn run_blocking(
             resumed_step,
             note.as_deref(),
         );
+    }
+    if let Some(problem) = checkpoint_problem {
+        let _ = context.events.send(Event::Log(format!(
+            "{}: {problem}",
+            &ticket.job_key[..12.min(ticket.job_key.len())]
+        )));
     }
     let events = context.events.clone();
     let key = ticket.job_key.clone();
