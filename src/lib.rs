@@ -12,6 +12,7 @@ pub mod analysis;
 pub mod cli;
 pub mod db;
 pub mod dem;
+pub mod failpoints;
 pub mod pipeline;
 pub mod plots;
 pub mod sched;

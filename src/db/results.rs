@@ -144,6 +144,7 @@ impl Db {
             )?;
 
             tx.execute("DELETE FROM checkpoints WHERE job_key = ?1", [key])?;
+            crate::failpoints::hit("result-before-commit");
             Ok(true)
         })
     }
@@ -194,6 +195,7 @@ impl Db {
                 "DELETE FROM checkpoints WHERE job_key = ?1",
                 [&claim.job_key],
             )?;
+            crate::failpoints::hit("bed-before-commit");
             Ok(true)
         })
     }

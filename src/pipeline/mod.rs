@@ -430,6 +430,7 @@ fn run_blocking(
     let attempt = ticket.attempt;
     let path_text = ticket.checkpoint_path.display().to_string();
     let mut register = move |phase: &str, step: u64| {
+        crate::failpoints::hit("checkpoint-before-row");
         let mut db = db.lock().unwrap_or_else(|p| p.into_inner());
         if let Ok(now) = clock.now(&db) {
             let _ = db.record_checkpoint(&key, attempt, &path_text, phase, step as i64, now);
@@ -456,6 +457,12 @@ fn run_blocking(
     };
     match outcome {
         Ok(RunStatus::Finished(result)) => {
+            if crate::failpoints::hit("analysis") {
+                return ExecOutcome::Failed {
+                    error: "failpoint analysis (KPHI_FAILPOINTS)".into(),
+                    deterministic: true,
+                };
+            }
             let mut record = record_from_result(&scene, &result, wall, store_grids);
             record.particle_steps -= particle_steps_before as i64;
             remove_checkpoints();

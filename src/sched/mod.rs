@@ -580,6 +580,7 @@ impl Worker {
                         // Read before completing: completion forgets the checkpoint row.
                         let stale = db.checkpoint_of(&claim_for_db.job_key)?;
                         let ok = db.complete(&claim_for_db, &record, now)?;
+                        crate::failpoints::hit("result-after-commit");
                         if let (true, Some((path, _))) = (ok, stale) {
                             let _ = std::fs::remove_file(path);
                         }
