@@ -291,6 +291,10 @@ struct RunArgs {
     /// the width is measured (several times the cost of the default frames; never in a job key).
     #[arg(long)]
     field_sensitivity: bool,
+    /// Wall seconds between a running job's checkpoints (default 180; for crash tests). Results
+    /// never depend on it.
+    #[arg(long, hide = true, default_value_t = crate::pipeline::CHECKPOINT_INTERVAL.as_secs_f64())]
+    checkpoint_interval: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

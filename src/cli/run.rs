@@ -26,6 +26,12 @@ pub(super) fn check_run_args(args: &RunArgs) -> Result<(), UsageError> {
     if let Some(m) = &args.max_memory {
         parse_bytes(m)?;
     }
+    if !(args.checkpoint_interval > 0.0 && args.checkpoint_interval <= MAX_GRACE_SECONDS) {
+        return Err(UsageError(format!(
+            "--checkpoint-interval {}: must be in (0, {MAX_GRACE_SECONDS}] seconds",
+            args.checkpoint_interval
+        )));
+    }
     if !(args.grace > 0.0 && args.grace <= MAX_GRACE_SECONDS) {
         return Err(UsageError(format!(
             "--grace {}: must be in (0, {MAX_GRACE_SECONDS}] seconds",
@@ -72,7 +78,7 @@ pub(super) fn run_jobs(db_path: &Path, args: &RunArgs) -> anyhow::Result<i32> {
         Arc::new(DemExecutor {
             store_field_grids: args.field_grids,
             field_sensitivity: args.field_sensitivity,
-            ..DemExecutor::default()
+            checkpoint_interval: std::time::Duration::from_secs_f64(args.checkpoint_interval),
         }),
         Arc::new(DatabaseClock),
         options,
