@@ -1,4 +1,4 @@
-//! SIGKILLs at seeded random times over every phase of the smoke campaign (bed preparation,
+//! SIGKILLs at seeded random times over every phase of a smoke-scale campaign (bed preparation,
 //! penetration, analysis), a `resume` after each, then a final `resume`: every job `done` with no
 //! manual retry, one result per job, and FDRs, fits and bed metadata bitwise those of an
 //! uninterrupted run. The seed is printed for replay (`KPHI_KILL_SEED`).
@@ -6,6 +6,17 @@
 mod common;
 use rand::{Rng, SeedableRng};
 use std::process::{Command, Stdio};
+
+/// Three seeds of the smoke job (six jobs with their beds), so the campaign outlasts a dozen
+/// kills on any machine.
+const SWEEP: &str = "name = \"kills\"
+[base]
+preset = \"smoke\"
+seed = 1
+[[study]]
+name = \"r\"
+replicas = 3
+";
 
 const FINGERPRINT: &str = "SELECT j.kind, j.state, f.k_phi, f.k_phi_stderr, f.p0, (SELECT count(*) FROM fdr_samples s WHERE s.job_key = j.job_key), (SELECT sum(force_n) FROM fdr_samples s WHERE s.job_key = j.job_key), (SELECT count(*) FROM results r WHERE r.job_key = j.job_key), (SELECT psi_core FROM beds b WHERE b.bed_key = j.job_key) FROM jobs j LEFT JOIN fits f ON f.job_key = j.job_key AND f.method = 'auto' ORDER BY j.job_key";
 
@@ -30,7 +41,7 @@ fn random_kills_then_resume_give_the_uninterrupted_results() {
     eprintln!("random kills with KPHI_KILL_SEED={seed}");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let reference = tempfile::tempdir().unwrap();
-    std::fs::copy("sweeps/smoke.toml", reference.path().join("smoke.toml")).unwrap();
+    std::fs::write(reference.path().join("smoke.toml"), SWEEP).unwrap();
     assert!(kphi(reference.path(), &["run", "smoke.toml"])
         .status()
         .unwrap()
@@ -38,12 +49,19 @@ fn random_kills_then_resume_give_the_uninterrupted_results() {
     let expected = common::query_csv(&reference.path().join("k.sqlite"), FINGERPRINT);
 
     let dir = tempfile::tempdir().unwrap();
-    std::fs::copy("sweeps/smoke.toml", dir.path().join("smoke.toml")).unwrap();
+    std::fs::write(dir.path().join("smoke.toml"), SWEEP).unwrap();
     let mut kills = 0;
     let mut first = true;
     while kills < 14 {
         let args: &[&str] = if first {
-            &["run", "smoke.toml", "--checkpoint-interval", "0.2"]
+            &[
+                "run",
+                "smoke.toml",
+                "--checkpoint-interval",
+                "0.2",
+                "--workers",
+                "1",
+            ]
         } else {
             &[
                 "resume",
