@@ -15,7 +15,8 @@ fn every_bad_sweep_fails_with_its_stated_error() {
     let mut count = 0;
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
+        // Lossy: the corpus holds a file that is not UTF-8 on purpose.
+        let text = String::from_utf8_lossy(&std::fs::read(&path).unwrap()).to_string();
         let expected = text
             .lines()
             .next()
@@ -41,7 +42,7 @@ fn every_bad_sweep_fails_with_its_stated_error() {
         );
         count += 1;
     }
-    assert!(count >= 25, "the corpus has {count} cases");
+    assert!(count >= 80, "the corpus has {count} cases");
 }
 
 #[test]
