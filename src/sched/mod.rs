@@ -7,16 +7,19 @@
 //! - a claim increments the job's attempt number; heartbeats, completion, failure and
 //!   interruption are all fenced by it, so a worker whose lease was reaped discards its result;
 //! - attempt outcomes are `done`, `failed`, `interrupted` and `lost`; only `failed` (non
-//!   deterministic) and `lost` count towards the retry limit; a deterministic numerical failure
-//!   fails the job at once;
+//!   deterministic) and the `lost` of a live but silent runner count towards the retry limit
+//!   (a runner whose process died costs its job nothing, unless it dies three times without a
+//!   newer checkpoint); a deterministic numerical failure fails the job at once;
 //! - cancellation sets each running job's flag; executors checkpoint and return `Interrupted`,
 //!   and the job goes back to `queued`.
 //!
 //! This module holds no SQL and prints nothing: it calls `db` methods and emits [`Event`]s.
 
+mod lease_owner;
+pub use lease_owner::{owner_liveness, process_identity};
+
 use crate::db::{
-    BedRecord, Claim, Db, DbError, ElementTestRecord, JobKind, JobState, Liveness, Outcome,
-    ResultRecord,
+    BedRecord, Claim, Db, DbError, ElementTestRecord, JobKind, JobState, Outcome, ResultRecord,
 };
 use std::future::Future;
 use std::path::PathBuf;
@@ -193,64 +196,6 @@ impl SchedulerOptions {
             worker_name: process_identity(),
         }
     }
-}
-
-/// This process as a lease owner: `host:pid:start:boot` — the host name, the pid, the process
-/// start time in clock ticks after boot (so a recycled pid is told apart) and the boot id (so
-/// leases from before a reboot are known dead).
-pub fn process_identity() -> String {
-    let pid = std::process::id();
-    format!(
-        "{}:{}:{}:{}",
-        hostname(),
-        pid,
-        process_start_ticks(pid).unwrap_or(0),
-        boot_id()
-    )
-}
-
-fn boot_id() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/random/boot_id")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_default()
-}
-
-/// Field 22 of /proc/PID/stat (after the parenthesised command name, which may hold spaces).
-fn process_start_ticks(pid: u32) -> Option<u64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after_name = &stat[stat.rfind(')')? + 2..];
-    after_name.split_whitespace().nth(19)?.parse().ok()
-}
-
-/// Whether the process behind a lease owner is certainly gone: it ran on this host, and either
-/// the host has rebooted since, or no process with that pid and start time exists. Anything
-/// else (another host, an owner written by an older kphi) is `Unknown`: only its heartbeat
-/// decides.
-pub fn owner_liveness(owner: &str) -> Liveness {
-    let owner = owner.split('/').next().unwrap_or(owner);
-    let parts: Vec<&str> = owner.rsplitn(4, ':').collect();
-    let [boot, start, pid, host] = parts.as_slice() else {
-        return Liveness::Unknown;
-    };
-    let (Ok(pid), Ok(start)) = (pid.parse::<u32>(), start.parse::<u64>()) else {
-        return Liveness::Unknown;
-    };
-    if *host != hostname() || boot.is_empty() || start == 0 {
-        return Liveness::Unknown;
-    }
-    if *boot != boot_id() {
-        return Liveness::Dead;
-    }
-    match process_start_ticks(pid) {
-        Some(now) if now == start => Liveness::Unknown,
-        _ => Liveness::Dead,
-    }
-}
-
-fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|_| "local".into())
 }
 
 /// 80 % of physical memory (from /proc/meminfo), or 4 GiB if unknown.
