@@ -228,16 +228,7 @@ pub(super) fn elements(db_path: &Path, campaign: Option<&str>, out: &Path) -> an
         });
     }
     for (study, curves) in &studies {
-        let safe: String = study
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || c == '-' {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .collect();
+        let safe = file_stem_of(study);
         crate::plots::element::element_curves(
             &out.join(format!("element_{safe}")),
             &format!("triaxial element tests, study {study}"),

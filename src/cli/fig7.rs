@@ -103,16 +103,7 @@ pub(super) fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow
                 slopes,
             });
         }
-        let safe: String = study
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || c == '-' {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .collect();
+        let safe = file_stem_of(study);
         crate::plots::fdr_panel(
             &out.join(format!("fdr_{safe}")),
             &format!("FDR, study {study}"),

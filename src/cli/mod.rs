@@ -395,6 +395,20 @@ fn resolve_key(db: &Db, prefix: &str) -> anyhow::Result<Result<String, String>> 
     })
 }
 
+/// A study name made safe for a file name: letters, digits and `-` kept, the rest `_`.
+fn file_stem_of(study: &str) -> String {
+    study
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
 fn open_db(path: &Path) -> anyhow::Result<Db> {
     Ok(Db::open(path)?)
 }

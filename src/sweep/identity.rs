@@ -31,28 +31,6 @@ fn identity(subject: Subject, params: &Params) -> (String, String) {
     (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
 }
 
-/// The keys an element test reads besides `triaxial.*`: its grains, their contact law, its
-/// time step and seed. Nothing of the container, intruder or bed preparation.
-pub const ELEMENT_KEYS: [&str; 17] = [
-    "test",
-    "grain.diameter",
-    "grain.density",
-    "grain.shear_modulus",
-    "grain.poisson_ratio",
-    "grain.restitution",
-    "grain.shape",
-    "grain.size_distribution.kind",
-    "grain.size_distribution.sd",
-    "grain.size_distribution.min",
-    "grain.size_distribution.max",
-    "grain.size_distribution.diameters",
-    "grain.size_distribution.fractions",
-    "friction.grain_grain",
-    "friction.rolling",
-    "friction.rolling_model",
-    "numerics.dt_fraction",
-];
-
 /// The keys of the *material*: what an element test and a penetration run of the same grains
 /// share (grains and grain–grain contact law). The packing fraction is measured in each, not
 /// part of the material.
@@ -74,20 +52,24 @@ const MATERIAL_KEYS: [&str; 15] = [
     "friction.rolling_model",
 ];
 
+/// What an element test reads besides its material and `test`/`triaxial.*`.
+const ELEMENT_NUMERICS: [&str; 2] = ["numerics.dt_fraction", "seed"];
+
 fn is_element_key(key: &str) -> bool {
     key == "test" || key.starts_with("triaxial.")
 }
 
 /// The parameters a job's identity hashes. A penetration job leaves out `test` and every
 /// `triaxial.*` key (so adding them changed no existing key); an element test keeps only its
-/// own keys, [`ELEMENT_KEYS`], `triaxial.*` and the seed.
+/// material ([`MATERIAL_KEYS`]), `test`, `triaxial.*`, the time step and the seed — nothing
+/// of the container, intruder or bed preparation.
 fn identity_params(params: &Params) -> Params {
     let triaxial = super::params::is_triaxial(params);
     params
         .iter()
         .filter(|(k, _)| {
             if triaxial {
-                ELEMENT_KEYS.contains(k) || k.starts_with("triaxial.") || **k == "seed"
+                is_element_key(k) || MATERIAL_KEYS.contains(k) || ELEMENT_NUMERICS.contains(k)
             } else {
                 !is_element_key(k)
             }
