@@ -6,9 +6,10 @@
 //!
 //! Points: `result-before-commit` (inside the result transaction, before commit),
 //! `result-after-commit` (committed, before the worker acknowledges), `checkpoint-before-row`
-//! (the checkpoint file is on disk, its database row not yet), `bed-before-commit` (inside the
-//! prepared bed's transaction), `analysis` (a finished run, before its analysis; supports
-//! `error`). The kernel's own write-then-rename of a checkpoint is not instrumented (`src/dem`
+//! (the checkpoint file is on disk, its database row not yet), `bed-before-publish` (a bed's
+//! preparation ended and was checkpointed, the bed file not yet in place), `bed-before-commit`
+//! (inside the prepared bed's transaction), `analysis` (a finished run, before its analysis;
+//! supports `error`). The kernel's own write-then-rename of a checkpoint is not instrumented (`src/dem`
 //! imports nothing of the crate).
 
 use std::sync::OnceLock;

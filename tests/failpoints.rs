@@ -38,6 +38,7 @@ fn one_kill_at_each_point_then_resume_gives_the_uninterrupted_results() {
     let expected = common::query_csv(&reference.path().join("k.sqlite"), FINGERPRINT);
     assert_eq!(expected.lines().count(), 3, "{expected}");
     for point in [
+        "bed-before-publish",
         "bed-before-commit",
         "checkpoint-before-row",
         "result-before-commit",

@@ -469,6 +469,7 @@ fn run_blocking(
             ExecOutcome::Done(Box::new(record))
         }
         Ok(RunStatus::BedReady(bed)) => {
+            crate::failpoints::hit("bed-before-publish");
             // The checkpoint written at the end of preparation is the bed.
             if let Some(parent) = ticket.bed_output.parent() {
                 let _ = std::fs::create_dir_all(parent);

@@ -440,6 +440,21 @@ impl SceneRun {
         let mut window_particle_steps = 0u64;
         let mut phase_clock = Instant::now();
         let mut steps_this_call = 0u64;
+        // A bed run resumed from a checkpoint taken at the end of preparation (its runner died
+        // before the bed was published) is already a bed: publish it, never run on into the
+        // penetration (found by the random-kill test).
+        if control.stop_at_preparation_end && matches!(self.phase, Phase::Penetrate | Phase::Lower)
+        {
+            if let Some((path, _)) = control.checkpoint {
+                self.save(path)?;
+                self.notify_checkpoint(control);
+            }
+            let bed = self
+                .bed
+                .clone()
+                .ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
+            return Ok(RunStatus::BedReady(Box::new(bed)));
+        }
         while self.phase != Phase::Done {
             if control.cancel.load(Ordering::Relaxed)
                 || control
