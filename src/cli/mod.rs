@@ -6,6 +6,8 @@
 mod analyse;
 mod bench;
 mod elements;
+mod names;
+use names::{file_stem_of, resolve_key};
 mod export;
 mod fig7;
 mod plot;
@@ -364,49 +366,6 @@ fn campaign_known(db: &Db, campaign: Option<&str>, db_path: &Path) -> anyhow::Re
         }
         _ => Ok(true),
     }
-}
-
-/// One job key from a prefix the user typed: 1–32 lowercase hexadecimal digits matching exactly
-/// one stored key. Anything else is a message for the user (exit 2), never a wildcard.
-fn resolve_key(db: &Db, prefix: &str) -> anyhow::Result<Result<String, String>> {
-    if prefix.is_empty()
-        || prefix.len() > 32
-        || !prefix
-            .bytes()
-            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
-    {
-        return Ok(Err(format!(
-            "job key {prefix:?}: a key or key prefix is 1 to 32 lowercase hexadecimal digits"
-        )));
-    }
-    let matches = db.keys_with_prefix(prefix, 6)?;
-    Ok(match matches.as_slice() {
-        [] => Err(format!("no job key starts with {prefix:?}")),
-        [one] => Ok(one.clone()),
-        many => Err(format!(
-            "job key prefix {prefix:?} is ambiguous: {}{}",
-            many.iter()
-                .take(5)
-                .map(|k| &k[..12.min(k.len())])
-                .collect::<Vec<_>>()
-                .join(", "),
-            if many.len() > 5 { ", …" } else { "" }
-        )),
-    })
-}
-
-/// A study name made safe for a file name: letters, digits and `-` kept, the rest `_`.
-fn file_stem_of(study: &str) -> String {
-    study
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
 }
 
 fn open_db(path: &Path) -> anyhow::Result<Db> {
