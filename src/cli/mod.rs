@@ -11,6 +11,7 @@ use names::{file_stem_of, resolve_key};
 mod export;
 mod fig7;
 mod plot;
+mod predict;
 mod progress;
 mod run;
 mod snapshot;
@@ -388,27 +389,7 @@ fn checkpoint_dir(db: &Path) -> PathBuf {
         .join(format!("{name}-checkpoints"))
 }
 
-/// Cost (grains × steps) of a job and of its bed, and its memory estimate.
-pub fn estimate_job(job: &sweep::ExpandedJob) -> crate::db::JobEstimate {
-    if sweep::params::is_triaxial(&job.params) {
-        let grains = job.params["triaxial.grains"].as_f64();
-        let steps = sweep::triaxial_shear_steps(&job.params)
-            + crate::pipeline::element::ESTIMATED_PREPARATION_STEPS;
-        return crate::db::JobEstimate {
-            cost: grains * steps,
-            bed_cost: 0.0,
-            // Per grain: state, neighbour list and contact history, about 2 kB.
-            memory: (grains * 2048.0) as i64 + (16 << 20),
-        };
-    }
-    let scene = sweep::params::scene_from_params(&job.params);
-    let grains = scene.estimated_grains() as f64;
-    crate::db::JobEstimate {
-        cost: grains * scene.penetration_steps() as f64,
-        bed_cost: grains * scene.preparation_steps() as f64,
-        memory: scene.estimated_memory() as i64,
-    }
-}
+pub use crate::pipeline::cost::estimate_job;
 
 fn load_sweep(file: &Path, force: bool) -> Result<sweep::Sweep, UsageError> {
     sweep::load(file, ExpandOptions { force }).map_err(|e| UsageError(e.to_string()))
@@ -434,6 +415,7 @@ fn submit(
             sweep.jobs.len(),
             sweep.unique_job_count()
         );
+        predict::print_sweep_prediction(db_path, &sweep);
         return Ok(Ok(sweep));
     }
     let mut db = open_db(db_path)?;

@@ -25,9 +25,16 @@ pub(super) fn status(db_path: &Path, campaign: Option<&str>) -> anyhow::Result<i
         "{:<24} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>12}",
         "campaign", "queued", "running", "done", "failed", "cancelled", "spent", "remaining"
     );
+    // The cost model's prediction for the queued and running jobs (a running job counted in
+    // full); the campaign's own throughput where a job's parameters cannot be read.
+    let (model, _) = predict::cost_model(db_path);
     for s in &rows {
-        let remaining = match s.throughput {
-            Some(rate) if rate > 0.0 => progress::format_seconds(s.remaining_cost / rate),
+        let remaining = match (
+            predict::remaining_seconds(&db, &model, &s.campaign),
+            s.throughput,
+        ) {
+            (Some(seconds), _) => progress::format_seconds(seconds),
+            (None, Some(rate)) if rate > 0.0 => progress::format_seconds(s.remaining_cost / rate),
             _ => "unknown".into(),
         };
         println!(

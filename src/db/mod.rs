@@ -7,6 +7,7 @@
 //! database clock once per transaction through [`Db::now`] in production, a manual clock in
 //! tests): no statement here calls `now()` itself.
 
+mod costs;
 mod elements;
 mod leases;
 mod measurements;
@@ -16,6 +17,7 @@ mod rows;
 mod states;
 mod submit;
 
+pub use costs::{AttemptCost, CostItem, CostObservation};
 pub use elements::StoredElementTest;
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
@@ -65,6 +67,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     (
         "0010_process_deaths.sql",
         include_str!("../../migrations/0010_process_deaths.sql"),
+    ),
+    (
+        "0011_cost_records.sql",
+        include_str!("../../migrations/0011_cost_records.sql"),
     ),
 ];
 

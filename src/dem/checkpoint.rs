@@ -119,6 +119,10 @@ impl<'a> StateReader<'a> {
             format: FORMAT_VERSION,
         }
     }
+    /// Bytes read so far (where a malformed field starts).
+    pub fn position(&self) -> usize {
+        self.position
+    }
     fn take(&mut self, n: usize) -> R<&'a [u8]> {
         if self.position + n > self.data.len() {
             return Err(CheckpointError::Malformed(self.position));

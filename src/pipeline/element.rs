@@ -393,9 +393,32 @@ pub(super) fn run_element_job(
         });
         !cancel.load(Ordering::Relaxed)
     };
-    match run_element_test(&spec, &ElementAnalysis::default(), threads, &mut progress) {
+    let outcome = run_element_test(&spec, &ElementAnalysis::default(), threads, &mut progress);
+    // The element test owns its pool; only its wall time and the steps are recorded.
+    let wall = started.elapsed().as_secs_f64();
+    let steps = outcome.as_ref().ok().map(|r| {
+        let o = &r.outcome;
+        (o.compression.steps + o.relaxation.steps + o.shear_steps) as i64
+    });
+    let cost = super::cost::attempt_cost(
+        vec![crate::db::CostItem {
+            name: super::cost::TRIAXIAL.into(),
+            steps,
+            particle_steps: steps.map(|s| s * grains as i64),
+            wall_seconds: wall,
+            cpu_seconds: None,
+        }],
+        &crate::dem::simulation::SectionSeconds::default(),
+        wall,
+        threads,
+        None,
+    );
+    {
+        let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
+        let _ = db.record_attempt_cost(&ticket.job_key, ticket.attempt, &cost);
+    }
+    match outcome {
         Ok(record) => {
-            let wall = started.elapsed().as_secs_f64();
             ExecOutcome::ElementDone(Box::new(record_of(&spec, material_key, &record, wall)))
         }
         Err(TriaxialError::Stopped) => ExecOutcome::Interrupted,

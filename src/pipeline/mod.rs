@@ -2,6 +2,7 @@
 //! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
+pub mod cost;
 pub mod element;
 mod fields;
 pub mod measurement;
@@ -389,6 +390,9 @@ fn run_blocking(
         }
     };
     let particle_steps_before = run.particle_steps();
+    let timings_before = run.timings().to_vec();
+    let frames_before = run.field_frames.len();
+    let load_seconds = started.elapsed().as_secs_f64();
     {
         let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
         let _ = db.note_attempt(
@@ -449,6 +453,32 @@ fn run_blocking(
     }
     let outcome = run.run(&mut control);
     let wall = started.elapsed().as_secs_f64();
+    let mut phases = cost::attempt_phases(
+        &timings_before,
+        run.timings(),
+        run.field_frames.len().saturating_sub(frames_before),
+        run.sim.particles.len(),
+        sensitivity,
+    );
+    phases.insert(
+        0,
+        crate::db::CostItem {
+            name: cost::LOAD.into(),
+            wall_seconds: load_seconds,
+            ..Default::default()
+        },
+    );
+    let record_cost = |phases: Vec<crate::db::CostItem>, wall: f64| {
+        let cost = cost::attempt_cost(
+            phases,
+            &run.sim.section_seconds(),
+            wall,
+            context.threads.load(Ordering::Relaxed),
+            Some(run.sim.tracked_bytes()),
+        );
+        let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
+        let _ = db.record_attempt_cost(&ticket.job_key, ticket.attempt, &cost);
+    };
     let remove_checkpoints = || {
         let _ = std::fs::remove_file(&ticket.checkpoint_path);
         if let Some(old) = &ticket.resume_from {
@@ -463,8 +493,20 @@ fn run_blocking(
                     deterministic: true,
                 };
             }
+            let analysis_clock = std::time::Instant::now();
+            let analysis_cpu = crate::dem::simulation::thread_cpu_seconds();
             let mut record = record_from_result(&scene, &result, wall, store_grids);
             record.particle_steps -= particle_steps_before as i64;
+            let analysis = analysis_clock.elapsed().as_secs_f64();
+            record.wall_seconds = wall + analysis;
+            phases.push(crate::db::CostItem {
+                name: cost::ANALYSIS.into(),
+                steps: Some(result.field_frames.len() as i64),
+                particle_steps: Some((result.field_frames.len() * run.sim.particles.len()) as i64),
+                wall_seconds: analysis,
+                cpu_seconds: Some(crate::dem::simulation::thread_cpu_seconds() - analysis_cpu),
+            });
+            record_cost(phases, wall + analysis);
             remove_checkpoints();
             ExecOutcome::Done(Box::new(record))
         }
@@ -483,6 +525,7 @@ fn run_blocking(
             if let Some(old) = &ticket.resume_from {
                 let _ = std::fs::remove_file(old);
             }
+            record_cost(phases, wall);
             let m = &bed.measurement;
             ExecOutcome::BedDone(Box::new(BedRecord {
                 path: ticket.bed_output.display().to_string(),
@@ -505,6 +548,7 @@ fn run_blocking(
             }))
         }
         Ok(RunStatus::Interrupted) => {
+            record_cost(phases, wall);
             if context.cancel.load(Ordering::Relaxed) {
                 ExecOutcome::Interrupted
             } else {
@@ -514,9 +558,12 @@ fn run_blocking(
                 }
             }
         }
-        Err(failure) => ExecOutcome::Failed {
-            error: failure.to_string(),
-            deterministic: failure.is_deterministic(),
-        },
+        Err(failure) => {
+            record_cost(phases, wall);
+            ExecOutcome::Failed {
+                error: failure.to_string(),
+                deterministic: failure.is_deterministic(),
+            }
+        }
     }
 }

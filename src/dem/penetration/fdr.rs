@@ -4,15 +4,20 @@ use super::*;
 
 impl SceneRun {
     pub(super) fn record_step(&mut self) {
-        self.particle_steps += self.sim.particles.len() as u64;
+        let grains = self.sim.particles.len() as u64;
+        self.particle_steps += grains;
         let phase = self.phase;
         match self.timings.last_mut() {
-            Some((p, t)) if *p == phase => t.steps += 1,
+            Some((p, t)) if *p == phase => {
+                t.steps += 1;
+                t.particle_steps += grains;
+            }
             _ => self.timings.push((
                 phase,
                 PhaseTiming {
                     steps: 1,
-                    wall_seconds: 0.0,
+                    particle_steps: grains,
+                    ..PhaseTiming::default()
                 },
             )),
         }

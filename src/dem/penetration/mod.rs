@@ -12,7 +12,7 @@ use super::measure::BedMeasurement;
 use super::params::{ContactParams, NumericsParams, SurfaceFriction};
 use super::scene::{Protocol, SceneDescription, GRAVITY};
 use super::shapes::GrainShape;
-use super::simulation::{KernelAbort, Simulation};
+use super::simulation::{thread_cpu_seconds, KernelAbort, Simulation};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -103,6 +103,23 @@ pub struct FdrSample {
 pub struct PhaseTiming {
     pub steps: u64,
     pub wall_seconds: f64,
+    /// Grains × steps of the phase.
+    pub particle_steps: u64,
+    /// CPU time of the run's threads (its pool and the thread driving it) \[s\].
+    pub cpu_seconds: f64,
+    /// Wall time of the field frames taken in the phase (inside `wall_seconds`) \[s\].
+    pub field_frame_seconds: f64,
+}
+
+impl PhaseTiming {
+    /// Adds `other`'s counts and times to this one.
+    pub fn add(&mut self, other: &PhaseTiming) {
+        self.steps += other.steps;
+        self.wall_seconds += other.wall_seconds;
+        self.particle_steps += other.particle_steps;
+        self.cpu_seconds += other.cpu_seconds;
+        self.field_frame_seconds += other.field_frame_seconds;
+    }
 }
 
 /// What the preparation produced.
@@ -239,6 +256,8 @@ pub struct SceneRun {
     pub bed: Option<BedSummary>,
     pub warnings: Vec<String>,
     timings: Vec<(Phase, PhaseTiming)>,
+    /// CPU clock of the run's threads when last read (not checkpointed: each process restarts it).
+    cpu_mark: Option<f64>,
     particle_steps: u64,
     pub packing: PackingSearch,
     /// Frames returned by the [`FieldSampler`], in depth order.
@@ -344,6 +363,7 @@ impl SceneRun {
             bed: None,
             warnings: Vec::new(),
             timings: Vec::new(),
+            cpu_mark: None,
             particle_steps: 0,
             packing,
             field_frames: Vec::new(),
@@ -359,17 +379,46 @@ impl SceneRun {
         self.grains_target
     }
 
+    /// Per-phase steps, particle-steps, wall and CPU time so far (across restarts).
+    pub fn timings(&self) -> &[(Phase, PhaseTiming)] {
+        &self.timings
+    }
+
+    /// CPU seconds of the run's threads since the last call (0 on the first).
+    fn cpu_since_mark(&mut self) -> f64 {
+        let now = self.sim.pool_cpu_seconds().unwrap_or(0.0) + thread_cpu_seconds();
+        let spent = self.cpu_mark.map_or(0.0, |mark| (now - mark).max(0.0));
+        self.cpu_mark = Some(now);
+        spent
+    }
+
     fn add_wall_time(&mut self, seconds: f64) {
         let phase = self.phase;
+        let cpu = self.cpu_since_mark();
         match self.timings.last_mut() {
-            Some((p, t)) if *p == phase => t.wall_seconds += seconds,
+            Some((p, t)) if *p == phase => {
+                t.wall_seconds += seconds;
+                t.cpu_seconds += cpu;
+            }
             _ => self.timings.push((
                 phase,
                 PhaseTiming {
-                    steps: 0,
                     wall_seconds: seconds,
+                    cpu_seconds: cpu,
+                    ..PhaseTiming::default()
                 },
             )),
+        }
+    }
+
+    fn add_field_frame_time(&mut self, seconds: f64) {
+        if let Some((_, t)) = self
+            .timings
+            .iter_mut()
+            .rev()
+            .find(|(p, _)| *p == Phase::Penetrate)
+        {
+            t.field_frame_seconds += seconds;
         }
     }
 
@@ -439,6 +488,7 @@ impl SceneRun {
         let mut window_start = Instant::now();
         let mut window_particle_steps = 0u64;
         let mut phase_clock = Instant::now();
+        self.cpu_since_mark();
         let mut steps_this_call = 0u64;
         // A bed run resumed from a checkpoint taken at the end of preparation (its runner died
         // before the bed was published) is already a bed: publish it, never run on into the
@@ -492,8 +542,10 @@ impl SceneRun {
             self.record_step();
             if let (Some(depth), Some(sampler)) = (sample_depth, control.field_sampler.as_mut()) {
                 self.sim.record_boundary_contacts = false;
+                let frame_clock = Instant::now();
                 let frame = (sampler.sample)(&self.sim, depth);
                 self.field_frames.push(frame);
+                self.add_field_frame_time(frame_clock.elapsed().as_secs_f64());
             }
             let phase_before = self.phase;
             self.after_step();
@@ -559,13 +611,18 @@ impl SceneRun {
         control: &mut RunControl,
     ) -> Result<(), RunFailure> {
         let seconds = clock.elapsed().as_secs_f64();
+        let cpu = self.cpu_since_mark();
         match self.timings.iter_mut().rev().find(|(p, _)| *p == ended) {
-            Some((_, t)) => t.wall_seconds += seconds,
+            Some((_, t)) => {
+                t.wall_seconds += seconds;
+                t.cpu_seconds += cpu;
+            }
             None => self.timings.push((
                 ended,
                 PhaseTiming {
-                    steps: 0,
                     wall_seconds: seconds,
+                    cpu_seconds: cpu,
+                    ..PhaseTiming::default()
                 },
             )),
         }

@@ -93,6 +93,13 @@ impl SceneRun {
         for frame in &self.field_frames {
             w.u8s(frame);
         }
+        // Optional trailing section (absent before cost records): the rest of each phase timing.
+        w.u64(self.timings.len() as u64);
+        for (_, t) in &self.timings {
+            w.u64(t.particle_steps);
+            w.f64(t.cpu_seconds);
+            w.f64(t.field_frame_seconds);
+        }
         checkpoint::write_file(path, "scene-run", super::super::MODEL_VERSION, &w.bytes)?;
         Ok(())
     }
@@ -133,6 +140,7 @@ impl SceneRun {
             bed: None,
             warnings: Vec::new(),
             timings: Vec::new(),
+            cpu_mark: None,
             particle_steps: 0,
             packing: PackingSearch::default(),
             field_frames: Vec::new(),
@@ -183,6 +191,7 @@ impl SceneRun {
                 PhaseTiming {
                     steps: r.u64()?,
                     wall_seconds: r.f64()?,
+                    ..PhaseTiming::default()
                 },
             ));
         }
@@ -199,6 +208,19 @@ impl SceneRun {
             let n = r.u64()? as usize;
             for _ in 0..n {
                 run.field_frames.push(r.u8s()?);
+            }
+        }
+        if !r.at_end() {
+            let position = r.position();
+            let n = r.u64()? as usize;
+            if n != run.timings.len() {
+                // As many cost records as phase timings, or the file is not one we wrote.
+                return Err(RunFailure::Checkpoint(CheckpointError::Malformed(position)));
+            }
+            for (_, t) in run.timings.iter_mut() {
+                t.particle_steps = r.u64()?;
+                t.cpu_seconds = r.f64()?;
+                t.field_frame_seconds = r.f64()?;
             }
         }
         Ok(run)

@@ -20,7 +20,10 @@ use super::neighbours::NeighbourList;
 use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction};
 use super::particles::Particles;
 use super::vec3::{self, Vec3};
+pub use cost::{thread_cpu_seconds, SectionSeconds};
+use std::time::Instant;
 
+mod cost;
 mod gather;
 mod grain_set;
 mod integrator;
@@ -145,6 +148,8 @@ pub struct Simulation {
     boundary_contacts: Vec<BoundaryContactRecord>,
     /// Rigid clumps, if the scene has any (see `clumps.rs`).
     pub clumps: Option<Clumps>,
+    section_seconds: SectionSeconds,
+    retired_pool_cpu_seconds: f64,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -219,6 +224,8 @@ impl Simulation {
             record_boundary_contacts: false,
             boundary_contacts: Vec::new(),
             clumps: None,
+            section_seconds: SectionSeconds::default(),
+            retired_pool_cpu_seconds: 0.0,
         }
     }
 
@@ -228,6 +235,7 @@ impl Simulation {
         if threads == self.threads {
             return;
         }
+        self.retire_pool();
         self.threads = threads;
         self.pool = if threads == 0 {
             None
@@ -319,6 +327,7 @@ impl Simulation {
         let dt = k.dt;
         let step = self.step_count;
         let n = self.particles.len();
+        let t0 = Instant::now();
 
         // 1. Half kick + drift.
         let (mut max_displacement2, worst_speed2, worst_speed_index, non_finite) =
@@ -340,6 +349,9 @@ impl Simulation {
                 speed: worst_speed2.sqrt(),
             });
         }
+
+        let t1 = Instant::now();
+        self.section_seconds.drift += (t1 - t0).as_secs_f64();
 
         // 2. The intruder follows its prescribed path.
         if let (Some(intruder), Some(motion)) = (&mut self.intruder, &self.intruder_motion) {
@@ -378,6 +390,9 @@ impl Simulation {
                 .clone_from(&self.particles.position);
         }
 
+        let t2 = Instant::now();
+        self.section_seconds.neighbours += (t2 - t1).as_secs_f64();
+
         // 4. Pair pass.
         let n_pairs = self.neighbours.len();
         self.pair_output.resize(n_pairs, PairOutput::default());
@@ -406,6 +421,9 @@ impl Simulation {
             }
         };
 
+        let t3 = Instant::now();
+        self.section_seconds.pairs += (t3 - t2).as_secs_f64();
+
         // 5. Gather, boundaries, rolling, second half kick.
         let sums = match (diagnose, self.clumps.is_some()) {
             (true, false) => self.gather::<true, false>(&k),
@@ -416,6 +434,9 @@ impl Simulation {
         if self.clumps.is_some() {
             self.kick_bodies(&k);
         }
+
+        let t4 = Instant::now();
+        self.section_seconds.gather += (t4 - t3).as_secs_f64();
 
         // 6. Totals.
         self.wall_totals = sums.walls;
@@ -462,6 +483,7 @@ impl Simulation {
             }
             self.last_energy_check = kinetic;
         }
+        self.section_seconds.checks += t4.elapsed().as_secs_f64();
         Ok(())
     }
 }

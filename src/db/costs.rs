@@ -1,0 +1,133 @@
+//! Cost records of attempts (wall and CPU time, memory, per phase and per kernel section), and
+//! the observations the cost model is fitted to.
+
+use super::{Db, Result};
+use rusqlite::params;
+
+/// One phase or kernel section of an attempt.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CostItem {
+    pub name: String,
+    pub steps: Option<i64>,
+    pub particle_steps: Option<i64>,
+    pub wall_seconds: f64,
+    pub cpu_seconds: Option<f64>,
+}
+
+/// What one attempt cost, whatever its outcome.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AttemptCost {
+    pub threads: i64,
+    pub wall_seconds: f64,
+    pub cpu_seconds: Option<f64>,
+    /// Bytes held by the kernel's own arrays at the end of the attempt.
+    pub tracked_memory: Option<i64>,
+    /// Peak resident set of the whole process so far (jobs share it) \[bytes\].
+    pub peak_rss: Option<i64>,
+    pub phases: Vec<CostItem>,
+    pub sections: Vec<CostItem>,
+}
+
+/// A phase of a finished attempt that started from scratch (not from a checkpoint), with the
+/// parameters of its job: what the cost model learns from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CostObservation {
+    pub kind: String,
+    pub params_json: String,
+    pub threads: Option<i64>,
+    pub phase: String,
+    pub wall_seconds: f64,
+}
+
+impl Db {
+    /// Stores an attempt's cost. Not fenced by the lease: a stale attempt's cost was still spent.
+    pub fn record_attempt_cost(
+        &mut self,
+        job_key: &str,
+        attempt: i64,
+        cost: &AttemptCost,
+    ) -> Result<()> {
+        self.write(|tx| {
+            tx.execute(
+                "UPDATE attempts SET cpu_seconds = ?3, threads = ?4, tracked_memory = ?5, peak_rss = ?6,
+                    wall_seconds = COALESCE(wall_seconds, ?7)
+                 WHERE job_key = ?1 AND attempt = ?2",
+                params![
+                    job_key,
+                    attempt,
+                    cost.cpu_seconds,
+                    cost.threads,
+                    cost.tracked_memory,
+                    cost.peak_rss,
+                    cost.wall_seconds
+                ],
+            )?;
+            let mut insert = tx.prepare(
+                "INSERT OR REPLACE INTO attempt_costs (job_key, attempt, scope, name, steps, particle_steps, wall_seconds, cpu_seconds)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            )?;
+            for (scope, items) in [("phase", &cost.phases), ("section", &cost.sections)] {
+                for item in items {
+                    insert.execute(params![
+                        job_key,
+                        attempt,
+                        scope,
+                        item.name,
+                        item.steps,
+                        item.particle_steps,
+                        item.wall_seconds,
+                        item.cpu_seconds
+                    ])?;
+                }
+            }
+            Ok(())
+        })
+    }
+
+    /// Phase costs of the most recent `limit` finished attempts that ran from scratch.
+    pub fn cost_observations(&self, limit: i64) -> Result<Vec<CostObservation>> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.kind, j.params_json, a.threads, c.name, c.wall_seconds
+                 FROM (SELECT job_key, attempt, threads FROM attempts
+                       WHERE outcome = 'done' AND resumed_from_step IS NULL AND threads IS NOT NULL
+                       ORDER BY ended_at DESC LIMIT ?1) a
+                 JOIN jobs j ON j.job_key = a.job_key
+                 JOIN attempt_costs c ON c.job_key = a.job_key AND c.attempt = a.attempt AND c.scope = 'phase'
+                 ORDER BY a.job_key, c.name",
+            )
+            .map_err(self.err())?;
+        let rows = stmt
+            .query_map([limit], |r| {
+                Ok(CostObservation {
+                    kind: r.get(0)?,
+                    params_json: r.get(1)?,
+                    threads: r.get(2)?,
+                    phase: r.get(3)?,
+                    wall_seconds: r.get(4)?,
+                })
+            })
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
+    }
+
+    /// Kind and parameters of the queued and running jobs (of one campaign, or all).
+    pub fn pending_jobs(&self, campaign: Option<&str>) -> Result<Vec<(String, String, String)>> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.kind, j.params_json FROM jobs j
+                 WHERE j.state IN ('queued', 'running')
+                   AND (?1 IS NULL OR EXISTS (SELECT 1 FROM campaign_jobs c WHERE c.campaign = ?1 AND c.job_key = j.job_key))
+                 ORDER BY j.job_key",
+            )
+            .map_err(self.err())?;
+        let rows = stmt
+            .query_map([campaign], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
+    }
+}
