@@ -580,11 +580,14 @@ impl SceneRun {
                 critical * 100.0
             ));
         }
-        if self.sim.diagnostics.max_stiffness_number > super::timestep::STIFFNESS_WARNING {
+        let warning = super::timestep::stiffness_warning(self.scene.material.restitution);
+        if self.sim.diagnostics.max_stiffness_number > warning {
             self.warnings.push(format!(
-                "largest dt·√(k/m*) over contacts reached {:.2} (warning above {}; Verlet limit 2)",
+                "largest dt·√(k/m*) over contacts reached {:.2} (warning above {warning:.2}, {} of the damped Verlet bound {:.2} at e = {}): the time step may be too coarse for the loaded contacts",
                 self.sim.diagnostics.max_stiffness_number,
-                super::timestep::STIFFNESS_WARNING
+                super::timestep::STIFFNESS_WARNING_FRACTION,
+                super::timestep::verlet_bound(self.scene.material.restitution),
+                self.scene.material.restitution
             ));
         }
         let bed = self

@@ -1,0 +1,90 @@
+//! The time-step warning separates the step the paper uses from one known to be bad: on the
+//! same prepared bed (Table 2 materials, G = 1 MPa, e = 0.8), a penetration at 0.2 T_R does not
+//! warn and one at 0.4 T_R does (dt·ω is linear in dt: 0.72–0.75 against 1.3–1.8 on the loaded
+//! grain–intruder contacts). The warning is a fraction of the damped Verlet bound, so heavier
+//! damping (lower e) warns earlier.
+
+use kphi::dem::penetration::{Phase, RunControl, RunStatus, SceneRun};
+use kphi::dem::scene::preset;
+use kphi::dem::timestep::{stiffness_warning, verlet_bound};
+use std::sync::atomic::{AtomicBool, AtomicUsize};
+
+fn run_to_end(
+    run: &mut SceneRun,
+    stop_at_bed: bool,
+) -> Option<Box<kphi::dem::penetration::JobResult>> {
+    let cancel = AtomicBool::new(false);
+    let threads = AtomicUsize::new(2);
+    let mut progress = |_: &kphi::dem::penetration::Progress| {};
+    let mut control = RunControl {
+        stop_at_preparation_end: stop_at_bed,
+        ..RunControl::new(&cancel, &threads, &mut progress)
+    };
+    match run.run(&mut control).expect("run") {
+        RunStatus::Finished(r) => Some(r),
+        RunStatus::BedReady(_) => None,
+        RunStatus::Interrupted => panic!("interrupted"),
+    }
+}
+
+#[test]
+fn the_bound_follows_the_damping() {
+    // ζ = √(5/6)|β|: 0.065 at e = 0.8 (bound 1.87), 0.63 at e = 0.05 (bound 1.10), 0 at e = 1.
+    assert!(
+        (verlet_bound(0.8) - 1.874).abs() < 2e-3,
+        "{}",
+        verlet_bound(0.8)
+    );
+    assert!(
+        (verlet_bound(0.05) - 1.104).abs() < 2e-3,
+        "{}",
+        verlet_bound(0.05)
+    );
+    assert_eq!(verlet_bound(1.0), 2.0);
+    assert!(stiffness_warning(0.8) > 0.75 && stiffness_warning(0.8) < 1.3);
+}
+
+#[test]
+fn a_coarse_step_warns_and_the_papers_does_not() {
+    let scene = preset("smoke").unwrap();
+    let mut bed = SceneRun::new(scene.clone());
+    assert!(run_to_end(&mut bed, true).is_none());
+    assert_eq!(bed.phase, Phase::Penetrate);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bed.ckpt");
+    bed.save(&path).unwrap();
+
+    let penetrate = |fraction: f64| {
+        let mut run = SceneRun::load(&path).unwrap();
+        let mut s = scene.clone();
+        s.dt_fraction = fraction;
+        s.target_depth = 0.006;
+        run.adopt_scene(s.clone()).unwrap();
+        run.sim.numerics.dt = s.dt();
+        run_to_end(&mut run, false).expect("finished")
+    };
+    let fine = penetrate(0.2);
+    let coarse = penetrate(0.4);
+    let warned =
+        |r: &kphi::dem::penetration::JobResult| r.warnings.iter().any(|w| w.contains("dt·√(k/m*)"));
+    let limit = stiffness_warning(scene.material.restitution);
+    assert!(
+        fine.max_stiffness_number < limit && !warned(&fine),
+        "0.2 T_R: max dt·ω {} (warning above {limit}), {:?}",
+        fine.max_stiffness_number,
+        fine.warnings
+    );
+    assert!(
+        coarse.max_stiffness_number > limit && warned(&coarse),
+        "0.4 T_R: max dt·ω {} (warning above {limit}), {:?}",
+        coarse.max_stiffness_number,
+        coarse.warnings
+    );
+    // dt·ω is linear in dt, so the coarse run reads about twice the fine one.
+    let ratio = coarse.max_stiffness_number / fine.max_stiffness_number;
+    eprintln!(
+        "max dt·ω: {:.3} at 0.2 T_R, {:.3} at 0.4 T_R (warning above {limit:.3})",
+        fine.max_stiffness_number, coarse.max_stiffness_number
+    );
+    assert!(ratio > 1.6 && ratio < 2.6, "ratio {ratio}");
+}
