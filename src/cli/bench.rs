@@ -84,7 +84,7 @@ pub fn settled_bed(
         dt: BENCH_DT,
         skin: 0.15 * d,
         gravity: [0.0, 0.0, -9.81],
-        max_overlap_fraction: 0.3,
+        max_overlap_fraction: crate::dem::params::DEFAULT_MAX_OVERLAP_FRACTION,
         max_speed: 50.0,
         spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
     };

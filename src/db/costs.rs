@@ -26,6 +26,18 @@ pub struct AttemptCost {
     pub peak_rss: Option<i64>,
     pub phases: Vec<CostItem>,
     pub sections: Vec<CostItem>,
+    pub overlaps: Vec<OverlapRow>,
+}
+
+/// The sampled overlap distribution of one contact class in one attempt (δ/r).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct OverlapRow {
+    pub class: String,
+    pub samples: i64,
+    pub median: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub stretched: f64,
 }
 
 /// A phase of a finished attempt that started from scratch (not from a checkpoint), with the
@@ -79,6 +91,22 @@ impl Db {
                         item.cpu_seconds
                     ])?;
                 }
+            }
+            let mut overlaps = tx.prepare(
+                "INSERT OR REPLACE INTO attempt_overlaps (job_key, attempt, class, samples, median, p99, p999, stretched)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            )?;
+            for o in &cost.overlaps {
+                overlaps.execute(params![
+                    job_key,
+                    attempt,
+                    o.class,
+                    o.samples,
+                    o.median,
+                    o.p99,
+                    o.p999,
+                    o.stretched
+                ])?;
             }
             Ok(())
         })

@@ -17,7 +17,7 @@ mod rows;
 mod states;
 mod submit;
 
-pub use costs::{AttemptCost, CostItem, CostObservation};
+pub use costs::{AttemptCost, CostItem, CostObservation, OverlapRow};
 pub use elements::StoredElementTest;
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
@@ -71,6 +71,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     (
         "0011_cost_records.sql",
         include_str!("../../migrations/0011_cost_records.sql"),
+    ),
+    (
+        "0012_overlap_stats.sql",
+        include_str!("../../migrations/0012_overlap_stats.sql"),
     ),
 ];
 

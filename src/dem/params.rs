@@ -87,7 +87,8 @@ pub struct NumericsParams {
     pub skin: f64,
     /// Gravity vector \[m/s²\].
     pub gravity: [f64; 3],
-    /// A contact overlap above this fraction of the smaller radius ends the run (documented 0.3).
+    /// A contact overlap above this fraction of the smaller radius ends the run
+    /// ([`DEFAULT_MAX_OVERLAP_FRACTION`]).
     pub max_overlap_fraction: f64,
     /// A grain faster than this ends the run \[m/s\].
     pub max_speed: f64,
@@ -99,4 +100,19 @@ pub struct NumericsParams {
 /// Default of [`NumericsParams::spatial_sort_min_grains`].
 pub const DEFAULT_SPATIAL_SORT_MIN_GRAINS: usize = 4096;
 
-pub const DEFAULT_MAX_OVERLAP_FRACTION: f64 = 0.3;
+/// The hard overlap limit, δ/r = 0.5, for every grain shape. Not an integration limit: dt·ω grows
+/// only as (δ/r)^{1/4}, so a contact at 0.5 r is integrated as stably as one at 0.05 r
+/// (1.8× the dt·ω, still below the damped Verlet bound; `tests/stiffness_warning.rs`). It is
+/// where the contact model has lost its meaning: the Hertz contact radius a = √(R* δ) reaches
+/// half the grain radius, and a grain–wall contact's centre is half a radius from the wall. The
+/// old 0.3 r stopped legitimate jobs of the paper's soft G = 1 MPa grains (a dense `reduced` bed
+/// at 18.7 mm, one quick sphere bed in three); loaded contacts reach 0.2–0.3 r there, clump
+/// contacts 0.4–0.5 r.
+pub const DEFAULT_MAX_OVERLAP_FRACTION: f64 = 0.5;
+
+/// Above this largest overlap a run is warned that Hertz theory is stretched, with the share of
+/// contacts beyond [`HERTZ_STRETCHED_FRACTION`] from the sampled distribution.
+pub const OVERLAP_WARNING_FRACTION: f64 = 0.3;
+
+/// δ/r above which the Hertz contact (a = √(R* δ) > 0.22 r) is counted as stretched.
+pub const HERTZ_STRETCHED_FRACTION: f64 = 0.1;

@@ -10,9 +10,11 @@
 //! (a resumed attempt did only part of its job). Thread counts and concurrency are not
 //! modelled: the rates are those the recorded attempts ran at.
 
-use crate::db::{AttemptCost, CostItem, CostObservation, JobEstimate};
+use crate::db::{AttemptCost, CostItem, CostObservation, JobEstimate, OverlapRow};
+use crate::dem::params::HERTZ_STRETCHED_FRACTION;
 use crate::dem::penetration::{Phase, PhaseTiming};
 use crate::dem::simulation::SectionSeconds;
+use crate::dem::simulation::{OverlapHistogram, CONTACT_CLASSES};
 use crate::sweep;
 use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params, Params};
 use std::collections::BTreeMap;
@@ -285,6 +287,7 @@ pub fn attempt_cost(
     wall_seconds: f64,
     threads: usize,
     tracked_memory: Option<usize>,
+    overlaps: Option<&OverlapHistogram>,
 ) -> AttemptCost {
     let booked: f64 = phases.iter().map(|p| p.wall_seconds).sum();
     if wall_seconds - booked > 0.05 {
@@ -303,7 +306,24 @@ pub fn attempt_cost(
         peak_rss: peak_rss_bytes(),
         phases,
         sections: section_items(sections),
+        overlaps: overlaps.map(overlap_rows).unwrap_or_default(),
     }
+}
+
+fn overlap_rows(histogram: &OverlapHistogram) -> Vec<OverlapRow> {
+    CONTACT_CLASSES
+        .iter()
+        .zip(histogram.classes(HERTZ_STRETCHED_FRACTION))
+        .filter(|(_, s)| s.samples > 0)
+        .map(|(class, s)| OverlapRow {
+            class: class.to_string(),
+            samples: s.samples as i64,
+            median: s.median,
+            p99: s.p99,
+            p999: s.p999,
+            stretched: s.above_warning,
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -336,7 +356,7 @@ mod tests {
         assert_eq!(items[1].name, FIELD_FRAMES);
         assert!((items[1].wall_seconds - 2.0).abs() < 1e-12);
         assert_eq!(items[1].particle_steps, Some(400));
-        let cost = attempt_cost(items, &SectionSeconds::default(), 9.0, 1, None);
+        let cost = attempt_cost(items, &SectionSeconds::default(), 9.0, 1, None, None);
         let other = cost.phases.iter().find(|p| p.name == "other").unwrap();
         assert!((other.wall_seconds - 1.0).abs() < 1e-12);
         assert_eq!(cost.cpu_seconds, Some(8.0));

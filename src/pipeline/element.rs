@@ -412,6 +412,7 @@ pub(super) fn run_element_job(
         wall,
         threads,
         None,
+        None,
     );
     {
         let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());

@@ -475,6 +475,7 @@ fn run_blocking(
             wall,
             context.threads.load(Ordering::Relaxed),
             Some(run.sim.tracked_bytes()),
+            Some(run.sim.overlap_histogram()),
         );
         let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
         let _ = db.record_attempt_cost(&ticket.job_key, ticket.attempt, &cost);

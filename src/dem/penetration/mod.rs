@@ -11,7 +11,6 @@ use super::checkpoint::CheckpointError;
 use super::measure::BedMeasurement;
 use super::params::{ContactParams, NumericsParams, SurfaceFriction};
 use super::scene::{Protocol, SceneDescription, GRAVITY};
-use super::shapes::GrainShape;
 use super::simulation::{thread_cpu_seconds, KernelAbort, Simulation};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -28,8 +27,6 @@ mod state_file;
 const INSERT_SPACING: f64 = 1.15;
 const INSERT_JITTER: f64 = 0.05;
 const LAYERS_PER_BATCH: usize = 3;
-/// Overlap guard of clump scenes (spheres: `DEFAULT_MAX_OVERLAP_FRACTION`).
-pub const CLUMP_MAX_OVERLAP_FRACTION: f64 = 0.5;
 /// Immersion band (in d) outside which the grain count is adjusted before the final check.
 const IMMERSION_ADJUST_BAND: (f64, f64) = (2.0, 3.0);
 const MAX_ADJUSTMENTS: u32 = 3;
@@ -292,14 +289,9 @@ impl SceneRun {
             dt: scene.dt(),
             skin: scene.skin_fraction * scene.grain_diameter,
             gravity: [0.0, 0.0, -GRAVITY],
-            // Clumps carry two to three times a sphere's load per contact at the same bed
-            // stress (fewer, heavier grains; jammed ones cannot roll away): at the paper's soft
-            // G = 1 MPa their loaded contacts pass 0.3 r, so their guard is 0.5 r.
-            max_overlap_fraction: if scene.grain_shape == GrainShape::Sphere {
-                super::params::DEFAULT_MAX_OVERLAP_FRACTION
-            } else {
-                CLUMP_MAX_OVERLAP_FRACTION
-            },
+            // One limit for every shape: clumps carry two to three times a sphere's load per
+            // contact at the same bed stress and reach 0.4–0.5 r at G = 1 MPa.
+            max_overlap_fraction: super::params::DEFAULT_MAX_OVERLAP_FRACTION,
             max_speed: 20.0 + 10.0 * scene.intruder_speed,
             spatial_sort_min_grains: super::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
         };
@@ -578,6 +570,24 @@ impl SceneRun {
                 "intruder speed {:.2} cm/s exceeds the quasi-static limit v_c = √(2gd)/10 = {:.2} cm/s",
                 speed * 100.0,
                 critical * 100.0
+            ));
+        }
+        let largest = self.sim.diagnostics.max_overlap_fraction;
+        if largest > super::params::OVERLAP_WARNING_FRACTION {
+            let stretched = super::params::HERTZ_STRETCHED_FRACTION;
+            let [pairs, walls, intruder] = self.sim.overlap_histogram().classes(stretched);
+            self.warnings.push(format!(
+                "largest overlap {largest:.3} r (warning above {}, limit {}): Hertz theory is stretched; \
+                 contacts beyond {stretched} r: {:.2} % grain–grain, {:.2} % grain–wall, {:.2} % grain–intruder \
+                 (99.9th percentiles {:.3}, {:.3}, {:.3} r)",
+                super::params::OVERLAP_WARNING_FRACTION,
+                super::params::DEFAULT_MAX_OVERLAP_FRACTION,
+                100.0 * pairs.above_warning,
+                100.0 * walls.above_warning,
+                100.0 * intruder.above_warning,
+                pairs.p999,
+                walls.p999,
+                intruder.p999,
             ));
         }
         let warning = super::timestep::stiffness_warning(self.scene.material.restitution);

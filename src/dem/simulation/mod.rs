@@ -21,6 +21,7 @@ use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction
 use super::particles::Particles;
 use super::vec3::{self, Vec3};
 pub use cost::{thread_cpu_seconds, SectionSeconds};
+pub use overlaps::{OverlapHistogram, OverlapSummary, CONTACT_CLASSES};
 use std::time::Instant;
 
 mod cost;
@@ -28,6 +29,7 @@ mod gather;
 mod grain_set;
 mod integrator;
 mod observables;
+mod overlaps;
 mod pair_contacts;
 mod rolling;
 
@@ -150,6 +152,7 @@ pub struct Simulation {
     pub clumps: Option<Clumps>,
     section_seconds: SectionSeconds,
     retired_pool_cpu_seconds: f64,
+    overlap_histogram: OverlapHistogram,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -226,6 +229,7 @@ impl Simulation {
             clumps: None,
             section_seconds: SectionSeconds::default(),
             retired_pool_cpu_seconds: 0.0,
+            overlap_histogram: OverlapHistogram::default(),
         }
     }
 
@@ -437,6 +441,9 @@ impl Simulation {
 
         let t4 = Instant::now();
         self.section_seconds.gather += (t4 - t3).as_secs_f64();
+        if diagnose {
+            self.sample_overlaps();
+        }
 
         // 6. Totals.
         self.wall_totals = sums.walls;
