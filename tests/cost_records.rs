@@ -118,8 +118,30 @@ fn attempts_record_their_cost_and_the_dry_run_predicts_from_it() {
             "sections {kernel} s of {stepping} s stepping"
         );
     }
-    // The dry run now predicts from the records: the same sweep is predicted at its own cost.
-    let after = kphi(dir.path(), &["submit", "--dry-run", "smoke.toml"]);
+    // Done jobs cost nothing more: the same sweep is predicted at 0 s.
+    let again = kphi(dir.path(), &["submit", "--dry-run", "smoke.toml"]);
+    assert!(
+        again.contains("2 jobs already done") || again.contains("1 jobs already done"),
+        "{again}"
+    );
+    assert!(again.contains("total: 0s for 0 jobs and 0 beds"), "{again}");
+    // The dry run now predicts from the records: with the jobs queued again (in a copy), the
+    // same sweep is predicted at its own cost.
+    let copy = dir.path().join("copy.sqlite");
+    {
+        let conn = rusqlite::Connection::open(&db).unwrap();
+        conn.execute("VACUUM INTO ?1", [copy.to_str().unwrap()])
+            .unwrap();
+        let copy = rusqlite::Connection::open(&copy).unwrap();
+        copy.execute("UPDATE jobs SET state = 'queued'", [])
+            .unwrap();
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir.path())
+        .args(["--db", "copy.sqlite", "submit", "--dry-run", "smoke.toml"])
+        .output()
+        .unwrap();
+    let after = String::from_utf8_lossy(&out.stdout).to_string();
     assert!(!after.contains("default rates"), "{after}");
     let total_line = after.lines().find(|l| l.starts_with("total:")).unwrap();
     let spent: f64 = attempts.iter().map(|a| a[2].parse::<f64>().unwrap()).sum();

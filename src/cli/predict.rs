@@ -34,6 +34,17 @@ fn kind_of(job: &sweep::ExpandedJob) -> &'static str {
 /// total, in jobs run one after another on this machine's recorded rates.
 pub(super) fn print_sweep_prediction(db_path: &Path, sweep: &sweep::Sweep) {
     let (model, records) = cost_model(db_path);
+    // Jobs and beds already done in the database cost nothing more.
+    let done = if db_path.exists() {
+        let mut keys: Vec<&str> = sweep.jobs.iter().map(|j| j.key.as_str()).collect();
+        keys.extend(sweep.jobs.iter().map(|j| j.bed_key.as_str()));
+        Db::open_read_only(db_path)
+            .and_then(|db| db.done_among(&keys))
+            .unwrap_or_default()
+    } else {
+        Default::default()
+    };
+    let mut already = 0usize;
     let mut seen_jobs = std::collections::HashSet::new();
     let mut seen_beds = std::collections::HashSet::new();
     let mut total = 0.0;
@@ -61,8 +72,15 @@ pub(super) fn print_sweep_prediction(db_path: &Path, sweep: &sweep::Sweep) {
         if !seen_jobs.insert(job.key.clone()) {
             continue;
         }
+        if done.contains(&job.key) {
+            already += 1;
+            continue;
+        }
         let kind = kind_of(job);
-        if kind == "penetration" && seen_beds.insert(job.bed_key.clone()) {
+        if kind == "penetration"
+            && !done.contains(&job.bed_key)
+            && seen_beds.insert(job.bed_key.clone())
+        {
             add(
                 format!("bed {}", &job.bed_key[..12.min(job.bed_key.len())]),
                 model.predict("bed", &job.bed_json),
@@ -89,10 +107,16 @@ pub(super) fn print_sweep_prediction(db_path: &Path, sweep: &sweep::Sweep) {
     if lines.len() > LISTED_JOBS {
         println!("  … and {} more", lines.len() - LISTED_JOBS);
     }
+    if already > 0 {
+        println!(
+            "  ({already} jobs already done in {} are not counted)",
+            db_path.display()
+        );
+    }
     println!(
         "total: {} for {} jobs and {} beds{}",
         progress::format_seconds(total),
-        seen_jobs.len(),
+        seen_jobs.len() - already,
         seen_beds.len(),
         if defaults {
             " (some phases at default rates: nothing like them recorded in this database yet)"

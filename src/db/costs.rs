@@ -158,4 +158,19 @@ impl Db {
         rows.collect::<std::result::Result<_, _>>()
             .map_err(self.err())
     }
+
+    /// Those of `keys` that are done (their result is stored).
+    pub fn done_among(&self, keys: &[&str]) -> Result<std::collections::HashSet<String>> {
+        let mut stmt = self
+            .conn
+            .prepare("SELECT 1 FROM jobs WHERE job_key = ?1 AND state = 'done'")
+            .map_err(self.err())?;
+        let mut done = std::collections::HashSet::new();
+        for key in keys {
+            if stmt.exists([key]).map_err(self.err())? {
+                done.insert(key.to_string());
+            }
+        }
+        Ok(done)
+    }
 }
