@@ -5,6 +5,7 @@
 
 mod analyse;
 mod bench;
+mod db_check;
 mod elements;
 mod names;
 use names::{file_stem_of, resolve_key};
@@ -85,6 +86,13 @@ enum Format {
 }
 
 #[derive(Subcommand)]
+enum DbCommand {
+    /// SQLite's integrity and foreign-key checks, and every bed and checkpoint file the
+    /// database points to (present, checksum, kernel model); exit 1 on any finding.
+    Check,
+}
+
+#[derive(Subcommand)]
 enum Command {
     /// Validate a sweep file and add its campaign and jobs to the database.
     Submit {
@@ -157,6 +165,11 @@ enum Command {
     },
     /// Show what went into a job key.
     Explain { job: String },
+    /// Maintenance of the database file.
+    Db {
+        #[command(subcommand)]
+        command: DbCommand,
+    },
     /// Re-run a job (bitwise, from its prepared bed) and write VTK snapshots of the grains and
     /// the intruder at chosen depths, for ParaView.
     Snapshot {
@@ -540,6 +553,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             println!("requeued {n} job(s)");
             Ok(0)
         }
+        Command::Db {
+            command: DbCommand::Check,
+        } => db_check::check(&db_path),
         Command::Explain { job } => {
             let db = Db::open_read_only(&db_path)?;
             let found = db.explain(&job)?;

@@ -9,6 +9,7 @@
 
 mod costs;
 mod elements;
+mod integrity;
 mod leases;
 mod measurements;
 mod reads;
@@ -19,6 +20,7 @@ mod submit;
 
 pub use costs::{AttemptCost, CostItem, CostObservation, OverlapRow};
 pub use elements::StoredElementTest;
+pub use integrity::StoredFile;
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
 pub use states::{Cell, JobKey, JobKind, JobState, Liveness, Outcome};

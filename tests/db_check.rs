@@ -1,0 +1,60 @@
+//! `kphi db check` finds what is wrong with a database and the files it points to: clean after a
+//! campaign; a damaged bed (one flipped byte) and a missing one are named, with what the next
+//! run does about them, and the command exits 1.
+
+mod common;
+use std::process::Command;
+
+fn check(dir: &std::path::Path) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir)
+        .args(["--db", "k.sqlite", "db", "check"])
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+    )
+}
+
+#[test]
+fn damaged_and_missing_beds_are_found() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy("sweeps/smoke.toml", dir.path().join("smoke.toml")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir.path())
+        .args(["--db", "k.sqlite", "run", "smoke.toml", "--workers", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (code, text) = check(dir.path());
+    assert_eq!(code, 0, "{text}");
+    assert!(
+        text.contains("1 bed and checkpoint files verified, 0 finding(s)"),
+        "{text}"
+    );
+
+    let db = dir.path().join("k.sqlite");
+    let stored = common::query_csv(&db, "SELECT path FROM beds");
+    let bed = dir.path().join(stored.lines().nth(1).unwrap());
+    let mut bytes = std::fs::read(&bed).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x40;
+    std::fs::write(&bed, &bytes).unwrap();
+    let (code, text) = check(dir.path());
+    assert_eq!(code, 1, "{text}");
+    assert!(
+        text.contains("checksum mismatch") && text.contains("prepares this bed again"),
+        "{text}"
+    );
+
+    std::fs::remove_file(&bed).unwrap();
+    let (code, text) = check(dir.path());
+    assert_eq!(code, 1, "{text}");
+    assert!(text.contains("cannot be read"), "{text}");
+}
