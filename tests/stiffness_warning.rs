@@ -88,3 +88,29 @@ fn a_coarse_step_warns_and_the_papers_does_not() {
     );
     assert!(ratio > 1.6 && ratio < 2.6, "ratio {ratio}");
 }
+
+#[test]
+fn a_numerical_failure_says_where_and_what_to_change() {
+    let mut run = SceneRun::new(preset("smoke").unwrap());
+    // A limit far below what pouring reaches, so the guard trips within the first batches.
+    run.sim.numerics.max_overlap_fraction = 0.01;
+    let cancel = AtomicBool::new(false);
+    let threads = AtomicUsize::new(1);
+    let mut progress = |_: &kphi::dem::penetration::Progress| {};
+    let mut control = RunControl::new(&cancel, &threads, &mut progress);
+    let failure = match run.run(&mut control) {
+        Err(f) => f,
+        Ok(_) => panic!("the run should have stopped at the overlap guard"),
+    };
+    assert!(failure.is_deterministic());
+    let text = failure.to_string();
+    for needed in [
+        "overlap",
+        "in phase",
+        "dt·√(k/m*)",
+        "99.9th-percentile overlaps",
+        "raise grain.shear_modulus",
+    ] {
+        assert!(text.contains(needed), "{needed} missing from: {text}");
+    }
+}

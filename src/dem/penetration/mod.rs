@@ -151,8 +151,12 @@ pub struct JobResult {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunFailure {
-    #[error("numerical failure: {0}")]
-    Kernel(KernelAbort),
+    #[error("numerical failure: {abort} — {context}")]
+    Kernel {
+        abort: KernelAbort,
+        /// Where the run was and what to change (phase, depth, largest dt·ω, a remedy).
+        context: String,
+    },
     #[error("preparation failed: {0}")]
     Preparation(String),
     #[error(transparent)]
@@ -530,7 +534,12 @@ impl SceneRun {
             }
             let sample_depth = self.field_depth_due(control);
             self.sim.record_boundary_contacts = sample_depth.is_some();
-            self.sim.step().map_err(RunFailure::Kernel)?;
+            if let Err(abort) = self.sim.step() {
+                return Err(RunFailure::Kernel {
+                    context: self.failure_context(&abort),
+                    abort,
+                });
+            }
             self.record_step();
             if let (Some(depth), Some(sampler)) = (sample_depth, control.field_sampler.as_mut()) {
                 self.sim.record_boundary_contacts = false;
@@ -647,6 +656,45 @@ impl SceneRun {
             }
         }
         Ok(())
+    }
+
+    /// What a user needs to act on a numerical failure: where it happened, how hard the
+    /// integration was pushed, and which knob addresses it. Never retried as is: the physics is
+    /// deterministic, so the same inputs fail the same way.
+    fn failure_context(&self, abort: &KernelAbort) -> String {
+        let where_ = match self.phase {
+            Phase::Penetrate | Phase::Done => format!(
+                "in penetration at {:.2} mm of {:.1} mm",
+                1e3 * self.depth(),
+                1e3 * self.scene.target_depth
+            ),
+            phase => format!(
+                "in phase {} with {} grains",
+                phase.name(),
+                self.sim.particles.len()
+            ),
+        };
+        let stiffness = self.sim.diagnostics.max_stiffness_number;
+        let bound = super::timestep::verlet_bound(self.scene.material.restitution);
+        let [pairs, walls, intruder] = self
+            .sim
+            .overlap_histogram()
+            .classes(super::params::HERTZ_STRETCHED_FRACTION);
+        let remedy = match abort {
+            KernelAbort::Overlap { .. } => {
+                "the grains are too soft for the load here: raise grain.shear_modulus, or lower intruder.speed or the packing fraction"
+            }
+            KernelAbort::NonFinite { .. } | KernelAbort::EnergyJump { .. } => {
+                "the integration lost stability: lower numerics.dt_fraction (dt·ω must stay well below the damped Verlet bound)"
+            }
+            KernelAbort::Speed { .. } => {
+                "a grain was launched: lower numerics.dt_fraction or intruder.speed"
+            }
+        };
+        format!(
+            "{where_}; largest dt·√(k/m*) {stiffness:.2} (damped Verlet bound {bound:.2}); 99.9th-percentile overlaps {:.3} r grain–grain, {:.3} r grain–wall, {:.3} r grain–intruder; {remedy}",
+            pairs.p999, walls.p999, intruder.p999
+        )
     }
 
     fn notify_checkpoint(&self, control: &mut RunControl) {
