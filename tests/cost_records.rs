@@ -106,7 +106,7 @@ fn attempts_record_their_cost_and_the_dry_run_predicts_from_it() {
             &db,
             &format!("SELECT name, wall_seconds FROM attempt_costs WHERE job_key = '{key}' AND scope = 'section'"),
         );
-        assert_eq!(sections.len(), 5, "{sections:?}");
+        assert_eq!(sections.len(), 6, "{sections:?}");
         let kernel: f64 = sections.iter().map(|s| s[1].parse::<f64>().unwrap()).sum();
         let stepping: f64 = phases
             .iter()

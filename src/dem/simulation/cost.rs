@@ -15,21 +15,36 @@ pub struct SectionSeconds {
     pub pairs: f64,
     /// The per-grain gather: pair sums, walls, intruder, rolling torque, second half kick.
     pub gather: f64,
-    /// Totals, guards and the periodic energy check.
+    /// Totals, guards, the overlap sample and the periodic energy check.
     pub checks: f64,
+    /// Handing each step to the simulation's pool thread and back.
+    pub dispatch: f64,
 }
 
 impl SectionSeconds {
-    pub const NAMES: [&'static str; 5] = ["drift", "neighbours", "pairs", "gather", "checks"];
+    pub const NAMES: [&'static str; 6] = [
+        "drift",
+        "neighbours",
+        "pairs",
+        "gather",
+        "checks",
+        "dispatch",
+    ];
 
-    pub fn values(&self) -> [f64; 5] {
+    pub fn values(&self) -> [f64; 6] {
         [
             self.drift,
             self.neighbours,
             self.pairs,
             self.gather,
             self.checks,
+            self.dispatch,
         ]
+    }
+
+    /// The sections measured inside the step (all but `dispatch`).
+    pub(super) fn inside_step(&self) -> f64 {
+        self.drift + self.neighbours + self.pairs + self.gather + self.checks
     }
 
     pub fn total(&self) -> f64 {
@@ -44,6 +59,7 @@ impl SectionSeconds {
             pairs: self.pairs - earlier.pairs,
             gather: self.gather - earlier.gather,
             checks: self.checks - earlier.checks,
+            dispatch: self.dispatch - earlier.dispatch,
         }
     }
 }

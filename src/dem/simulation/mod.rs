@@ -310,12 +310,19 @@ impl Simulation {
 
     /// Advances one step. On an abort the state is left as it was when the problem was found.
     pub fn step(&mut self) -> Result<(), KernelAbort> {
+        let started = Instant::now();
+        let inside_before = self.section_seconds.inside_step();
         let pool = self.pool.take();
         let result = match &pool {
             Some(p) => p.install(|| self.step_inner()),
             None => self.step_inner(),
         };
         self.pool = pool;
+        // Handing the step to the pool thread and back (a wake-up each way; long when the
+        // machine is oversubscribed).
+        self.section_seconds.dispatch += (started.elapsed().as_secs_f64()
+            - (self.section_seconds.inside_step() - inside_before))
+            .max(0.0);
         result
     }
 
