@@ -12,7 +12,15 @@ pub(super) fn export_fields(db_path: &Path, job: Option<&str>, out: &Path) -> an
         return Ok(2);
     };
     let db = Db::open_read_only(db_path)?;
-    let matches = db.job_with_bed(prefix)?;
+    // The one key resolution of every command: exact or a unique hexadecimal prefix.
+    let full_key = match super::names::resolve_key(&db, prefix)? {
+        Ok(k) => k,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
+    let matches = db.job_with_bed(&full_key)?;
     let key = match matches.as_slice() {
         [(key, _, _)] => key.clone(),
         [] => {

@@ -11,7 +11,15 @@ pub(super) fn plot_fields(
     out: &Path,
 ) -> anyhow::Result<i32> {
     let db = Db::open_read_only(db_path)?;
-    let matches = db.job_with_bed(job)?;
+    // The one key resolution of every command: exact or a unique hexadecimal prefix.
+    let full_key = match super::names::resolve_key(&db, job)? {
+        Ok(k) => k,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
+    let matches = db.job_with_bed(&full_key)?;
     let (key, json) = match matches.as_slice() {
         [(key, json, _)] => (key.clone(), json.clone()),
         [] => {

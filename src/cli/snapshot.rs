@@ -24,7 +24,15 @@ pub(super) fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> a
     }
     targets.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let db = Db::open_read_only(db_path)?;
-    let found = db.job_with_bed(job)?;
+    // The one key resolution of every command: exact or a unique hexadecimal prefix.
+    let full_key = match super::names::resolve_key(&db, job)? {
+        Ok(k) => k,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
+    let found = db.job_with_bed(&full_key)?;
     let (key, params_json, bed) = match found.len() {
         1 => found[0].clone(),
         0 => {
