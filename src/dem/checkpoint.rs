@@ -16,9 +16,9 @@ use std::io::Write;
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"KPHICKPT";
-/// Version 2 added the clump section of the kernel state; version 1 files (spheres only) are
-/// still read.
-pub const FORMAT_VERSION: u32 = 2;
+/// Version 2 added the clump section of the kernel state (and the scene's shape and size
+/// distribution), version 3 the scene's penetration time step; versions 1 and 2 are still read.
+pub const FORMAT_VERSION: u32 = 3;
 const OLDEST_READABLE_FORMAT: u32 = 1;
 
 #[derive(Debug, thiserror::Error)]

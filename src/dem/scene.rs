@@ -74,6 +74,9 @@ pub struct SceneDescription {
     /// Sphere diameters drawn by number (None: all `grain_diameter`; spheres only). With a
     /// distribution `grain_diameter` is its number mean, the unit of lengths given in d.
     pub size_distribution: Option<SizeDistribution>,
+    /// Time step of lowering and penetration as a fraction of T_R, when it differs from
+    /// `dt_fraction` (which the bed is prepared at): paired dt studies on one bed.
+    pub penetration_dt_fraction: Option<f64>,
 }
 
 impl SceneDescription {
@@ -104,6 +107,10 @@ impl SceneDescription {
     /// The time step, from the Rayleigh time of the smallest grain.
     pub fn dt(&self) -> f64 {
         self.dt_fraction * self.rayleigh_time()
+    }
+    /// Time step of lowering and penetration.
+    pub fn penetration_dt(&self) -> f64 {
+        self.penetration_dt_fraction.unwrap_or(self.dt_fraction) * self.rayleigh_time()
     }
     pub fn smallest_diameter(&self) -> f64 {
         self.size_distribution
@@ -145,7 +152,7 @@ impl SceneDescription {
     }
     /// Steps of the penetration phase.
     pub fn penetration_steps(&self) -> u64 {
-        (self.target_depth / (self.intruder_speed * self.dt())).ceil() as u64
+        (self.target_depth / (self.intruder_speed * self.penetration_dt())).ceil() as u64
     }
     /// A rough step count of pouring and settling, for cost estimates.
     pub fn preparation_steps(&self) -> u64 {
@@ -211,6 +218,7 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
         packing_tolerance: PACKING_TOLERANCE,
         grain_shape: GrainShape::Sphere,
         size_distribution: None,
+        penetration_dt_fraction: None,
     };
     Some(match name {
         "paper-fig2" => base,

@@ -59,6 +59,17 @@ fn is_element_key(key: &str) -> bool {
     key == "test" || key.starts_with("triaxial.")
 }
 
+/// Keys that enter no identity at the value that reproduces the behaviour from before they
+/// existed: the penetration's own time step when unset (0) or equal to the preparation's, and
+/// `numerics.allow_unsafe_dt` always (a permission, never a change of any trajectory).
+fn omitted_at_default(params: &Params, key: &str) -> bool {
+    match key {
+        "numerics.penetration_dt_fraction" => super::params::penetration_dt_of(params).is_none(),
+        "numerics.allow_unsafe_dt" => true,
+        _ => false,
+    }
+}
+
 /// The parameters a job's identity hashes. A penetration job leaves out `test` and every
 /// `triaxial.*` key (so adding them changed no existing key); an element test keeps only its
 /// material ([`MATERIAL_KEYS`]), `test`, `triaxial.*`, the time step and the seed — nothing
@@ -67,6 +78,7 @@ fn identity_params(params: &Params) -> Params {
     let triaxial = super::params::is_triaxial(params);
     params
         .iter()
+        .filter(|(k, _)| !omitted_at_default(params, k))
         .filter(|(k, _)| {
             if triaxial {
                 is_element_key(k) || MATERIAL_KEYS.contains(k) || ELEMENT_NUMERICS.contains(k)
@@ -107,10 +119,12 @@ pub fn point_identity(params: &Params) -> (String, String) {
 }
 
 /// Keys that do not shape the prepared bed: jobs differing only in these share one bed.
-pub const PENETRATION_ONLY_KEYS: [&str; 3] = [
+pub const PENETRATION_ONLY_KEYS: [&str; 5] = [
     "intruder.speed",
     "penetration.target_depth",
     "penetration.fdr_interval",
+    "numerics.penetration_dt_fraction",
+    "numerics.allow_unsafe_dt",
 ];
 
 /// With protocol `insert` the intruder is absent while the bed forms, so these do not shape it

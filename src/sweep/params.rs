@@ -7,7 +7,8 @@ use crate::dem::params::{GrainMaterial, RollingModel};
 use crate::dem::scene::{Protocol, SceneDescription};
 use crate::dem::shapes::GrainShape;
 use crate::dem::size_distribution::SizeDistribution;
-use crate::dem::timestep::MAX_DT_FRACTION;
+/// The largest time step a sweep can ask for at all, with `numerics.allow_unsafe_dt`.
+pub const UNSAFE_DT_LIMIT: f64 = 0.5;
 use std::collections::BTreeMap;
 
 /// What values a key takes.
@@ -190,8 +191,18 @@ pub const PARAMS: &[ParamSpec] = &[
     },
     ParamSpec {
         key: "numerics.dt_fraction",
-        kind: number(Dimensionless, 0.0, MAX_DT_FRACTION, true, false),
-        doc: "time step / Rayleigh time",
+        kind: number(Dimensionless, 0.0, UNSAFE_DT_LIMIT, true, false),
+        doc: "time step / Rayleigh time (above MAX_DT_FRACTION = 0.3 only with numerics.allow_unsafe_dt)",
+    },
+    ParamSpec {
+        key: "numerics.penetration_dt_fraction",
+        kind: number(Dimensionless, 0.0, UNSAFE_DT_LIMIT, false, false),
+        doc: "time step of lowering and penetration / Rayleigh time; 0 = numerics.dt_fraction (the bed is prepared at that, so one bed serves several)",
+    },
+    ParamSpec {
+        key: "numerics.allow_unsafe_dt",
+        kind: Kind::Choice(&["false", "true"]),
+        doc: "accept time steps above MAX_DT_FRACTION (for convergence studies; flagged in every output)",
     },
     ParamSpec {
         key: "numerics.skin_fraction",
@@ -373,11 +384,16 @@ pub fn params_from_scene(s: &SceneDescription) -> Params {
     n("penetration.target_depth", s.target_depth);
     n("penetration.fdr_interval", s.fdr_interval);
     n("numerics.dt_fraction", s.dt_fraction);
+    n(
+        "numerics.penetration_dt_fraction",
+        s.penetration_dt_fraction.unwrap_or(0.0),
+    );
     n("numerics.skin_fraction", s.skin_fraction);
     n("preparation.immersion", s.immersion_target);
     n("preparation.settle_energy_ratio", s.settle_energy_ratio);
     n("preparation.settle_time_cap", s.settle_time_cap);
     n("preparation.packing_fraction", s.packing_fraction_target);
+    p.insert("numerics.allow_unsafe_dt", Value::Text("false".into()));
     p.insert("grain.shape", Value::Text(s.grain_shape.name().into()));
     for (k, v) in size_distribution_params(s) {
         p.insert(k, v);
@@ -451,8 +467,16 @@ pub fn scene_from_params(p: &Params) -> SceneDescription {
         packing_tolerance: crate::dem::scene::PACKING_TOLERANCE,
         grain_shape: GrainShape::from_name(&t("grain.shape")).unwrap_or(GrainShape::Sphere),
         size_distribution: size_distribution_of(p),
+        penetration_dt_fraction: penetration_dt_of(p),
     }
     .with_mean_diameter()
+}
+
+/// The penetration's own time-step fraction, if it is set and differs from the preparation's.
+pub fn penetration_dt_of(p: &Params) -> Option<f64> {
+    let own = p.get("numerics.penetration_dt_fraction")?.as_f64();
+    let preparation = p.get("numerics.dt_fraction")?.as_f64();
+    (own > 0.0 && own != preparation).then_some(own)
 }
 
 /// The numbers of a canonical list value.
@@ -639,6 +663,8 @@ pub fn params_from_json(json: &str) -> Result<Params, String> {
                 serde_json::json!("")
             }
             "test" => serde_json::json!("penetration"),
+            "numerics.penetration_dt_fraction" => serde_json::json!(0.0),
+            "numerics.allow_unsafe_dt" => serde_json::json!("false"),
             // An element test's JSON leaves out the scene's keys; any stand-in serves, as
             // nothing of an element test reads them.
             _ if is_triaxial_json => return scene_stand_in(key),

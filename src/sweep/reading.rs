@@ -231,6 +231,12 @@ pub(super) fn convert(
             }
             Value::Text(values.join(","))
         }
+        // A yes/no key takes a TOML boolean (or the strings "true"/"false").
+        (Kind::Choice(options), Item::Value(toml_edit::Value::Boolean(b)))
+            if *options == ["false", "true"] =>
+        {
+            Value::Text(b.value().to_string())
+        }
         (Kind::Choice(options), Item::Value(toml_edit::Value::String(s))) => {
             if !options.contains(&s.value().as_str()) {
                 return Err(ctx.error(

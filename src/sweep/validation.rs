@@ -66,7 +66,7 @@ pub(super) fn check_triaxial_point(
             "the triaxial element test draws diameters uniformly in d(1 ± triaxial.size_spread); set grain.size_distribution.kind = \"mono\"".into(),
         ));
     }
-    let mut warnings = Vec::new();
+    let mut warnings = check_time_step(ctx, point, context)?;
     let steps = triaxial_shear_steps(&point.params);
     let cost = steps * point.num("triaxial.grains");
     if !force && !(cost <= COST_CEILING) {
@@ -119,13 +119,43 @@ fn cost_message(cost: f64) -> String {
     )
 }
 
+/// Time steps above `MAX_DT_FRACTION` only with `numerics.allow_unsafe_dt = true`, and then
+/// with a warning; the penetration's own step is checked like the preparation's.
+fn check_time_step(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String>, SweepError> {
+    let allowed = point.params["numerics.allow_unsafe_dt"].display() == "true";
+    let mut warnings = Vec::new();
+    for key in ["numerics.dt_fraction", "numerics.penetration_dt_fraction"] {
+        let fraction = point.num(key);
+        if fraction <= timestep::MAX_DT_FRACTION {
+            continue;
+        }
+        if !allowed {
+            let (span, k, raw) = point.blame(&[key]);
+            return Err(ctx.error(
+                span,
+                &k,
+                &raw,
+                format!(
+                    "{key} = {fraction} is above the largest accepted time step, {} T_R (stability of the loaded bed; at 0.4 an established code loses 40 % of the steady force); set numerics.allow_unsafe_dt = true to run it anyway, for a convergence study{context}",
+                    timestep::MAX_DT_FRACTION
+                ),
+            ));
+        }
+        warnings.push(format!(
+            "{key} = {fraction} is above MAX_DT_FRACTION = {} T_R: allowed by numerics.allow_unsafe_dt, and flagged in the job's warnings",
+            timestep::MAX_DT_FRACTION
+        ));
+    }
+    Ok(warnings)
+}
+
 pub(super) fn check_point(
     ctx: &Ctx,
     point: &Point,
     context: &str,
     force: bool,
 ) -> Result<Vec<String>, SweepError> {
-    let mut warnings = Vec::new();
+    let mut warnings = check_time_step(ctx, point, context)?;
     let d = point.num("grain.diameter");
     let big_d = point.num("container.diameter");
     let d1 = point.num("intruder.diameter");

@@ -581,6 +581,21 @@ impl SceneRun {
                 critical * 100.0
             ));
         }
+        let fractions = [
+            self.scene.dt_fraction,
+            self.scene.penetration_dt_fraction.unwrap_or(0.0),
+        ];
+        if fractions
+            .iter()
+            .any(|f| *f > super::timestep::MAX_DT_FRACTION)
+        {
+            self.warnings.push(format!(
+                "unsafe time step: preparation {} T_R, penetration {} T_R, above MAX_DT_FRACTION = {} (run for a convergence study; do not use its numbers as results)",
+                self.scene.dt_fraction,
+                self.scene.penetration_dt_fraction.unwrap_or(self.scene.dt_fraction),
+                super::timestep::MAX_DT_FRACTION
+            ));
+        }
         let largest = self.sim.diagnostics.max_overlap_fraction;
         if largest > super::params::OVERLAP_WARNING_FRACTION {
             let stretched = super::params::HERTZ_STRETCHED_FRACTION;

@@ -275,6 +275,7 @@ impl SceneRun {
                 self.check_containment()?;
                 self.bed = Some(self.bed_summary(m, self.scene.immersion_target, kinetic));
                 self.phase = Phase::Lower;
+                self.use_penetration_dt();
             }
         }
         Ok(())
@@ -319,6 +320,7 @@ impl SceneRun {
         }
         self.scene = scene;
         self.sim.numerics.max_speed = 20.0 + 10.0 * self.scene.intruder_speed;
+        self.use_penetration_dt();
         match self.phase {
             Phase::Penetrate => {
                 self.sim.contact.grain_intruder.sliding = self.scene.friction_grain_intruder;
@@ -351,7 +353,14 @@ impl SceneRun {
         }
     }
 
+    /// Lowering and penetration run at the scene's penetration time step (the bed was prepared
+    /// at `dt_fraction`).
+    pub(super) fn use_penetration_dt(&mut self) {
+        self.sim.numerics.dt = self.scene.penetration_dt();
+    }
+
     pub(super) fn begin_penetration(&mut self) {
+        self.use_penetration_dt();
         let speed = self.scene.intruder_speed;
         if let Some(body) = &mut self.sim.intruder {
             body.velocity = [0.0, 0.0, -speed];

@@ -110,7 +110,10 @@ impl SceneRun {
         let mut r = StateReader::new(&payload);
         r.format = format;
         let scene = read_scene(&mut r)?;
-        let sim = Simulation::load_state(&mut r)?;
+        let mut sim = Simulation::load_state(&mut r)?;
+        // The overlap limit is this build's, not the one the file was written under (beds
+        // prepared under the old 0.3 r limit continue under today's).
+        sim.numerics.max_overlap_fraction = super::super::params::DEFAULT_MAX_OVERLAP_FRACTION;
         let phase = Phase::from_code(r.u8()?);
         let mut seed = [0u8; 32];
         for b in seed.iter_mut() {
@@ -300,6 +303,8 @@ pub(super) fn write_scene(w: &mut StateWriter, s: &SceneDescription) {
             w.f64s(fractions);
         }
     }
+    // Format 3: the penetration's own time step (0 = the preparation's).
+    w.f64(s.penetration_dt_fraction.unwrap_or(0.0));
 }
 
 pub(super) fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> {
@@ -348,6 +353,7 @@ pub(super) fn read_scene(r: &mut StateReader) -> Result<SceneDescription, Checkp
         seed: r.u64()?,
         grain_shape: GrainShape::Sphere,
         size_distribution: None,
+        penetration_dt_fraction: None,
     })
     .and_then(|mut scene| {
         if r.format >= 2 {
@@ -370,6 +376,10 @@ pub(super) fn read_scene(r: &mut StateReader) -> Result<SceneDescription, Checkp
                 }),
                 _ => None,
             };
+        }
+        if r.format >= 3 {
+            let fraction = r.f64()?;
+            scene.penetration_dt_fraction = (fraction > 0.0).then_some(fraction);
         }
         Ok(scene)
     })
