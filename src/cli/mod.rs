@@ -14,6 +14,7 @@ mod fig7;
 mod plot;
 mod predict;
 mod progress;
+mod report;
 mod run;
 mod snapshot;
 mod status;
@@ -83,6 +84,17 @@ enum Format {
     Table,
     Csv,
     Json,
+}
+
+#[derive(Subcommand)]
+enum ReportCommand {
+    /// Per varied knob of a one-at-a-time campaign: K_φ and φ per value (seed mean ± SE), Δ
+    /// from the finest studied value (paired by replica where possible), resolved or not, wall
+    /// time per job.
+    Convergence {
+        #[arg(long)]
+        campaign: String,
+    },
 }
 
 #[derive(Subcommand)]
@@ -165,6 +177,11 @@ enum Command {
     },
     /// Show what went into a job key.
     Explain { job: String },
+    /// Reports over finished campaigns.
+    Report {
+        #[command(subcommand)]
+        command: ReportCommand,
+    },
     /// Maintenance of the database file.
     Db {
         #[command(subcommand)]
@@ -556,6 +573,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         Command::Db {
             command: DbCommand::Check,
         } => db_check::check(&db_path),
+        Command::Report {
+            command: ReportCommand::Convergence { campaign },
+        } => report::convergence(&db_path, &campaign),
         Command::Explain { job } => {
             let db = Db::open_read_only(&db_path)?;
             let found = db.explain(&job)?;

@@ -173,4 +173,57 @@ impl Db {
         }
         Ok(done)
     }
+
+    /// The finished penetration jobs of a campaign with what a convergence table needs.
+    pub fn convergence_rows(&self, campaign: &str) -> Result<Vec<ConvergenceRow>> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT c.parameter, c.value, c.replica, c.job_key, j.params_json, fa.k_phi, fa.k_phi_stderr,
+                        fm.phi_deg, fm.phi_spread_deg, r.wall_seconds
+                 FROM campaign_jobs c
+                 JOIN jobs j ON j.job_key = c.job_key AND j.kind = 'penetration' AND j.state = 'done'
+                 LEFT JOIN fits fa ON fa.job_key = c.job_key AND fa.method = 'auto'
+                 LEFT JOIN fits fm ON fm.job_key = c.job_key AND fm.method = 'auto-mc'
+                 LEFT JOIN results r ON r.job_key = c.job_key
+                 WHERE c.campaign = ?1 AND c.study <> '(beds)'
+                 ORDER BY c.parameter, c.value, c.replica",
+            )
+            .map_err(self.err())?;
+        let rows = stmt
+            .query_map([campaign], |r| {
+                Ok(ConvergenceRow {
+                    parameter: r.get(0)?,
+                    value: r.get(1)?,
+                    replica: r.get(2)?,
+                    job_key: r.get(3)?,
+                    params_json: r.get(4)?,
+                    k_phi: r.get(5)?,
+                    k_phi_stderr: r.get(6)?,
+                    phi_deg: r.get(7)?,
+                    phi_error_deg: r.get(8)?,
+                    wall_seconds: r.get(9)?,
+                })
+            })
+            .map_err(self.err())?;
+        rows.collect::<std::result::Result<_, _>>()
+            .map_err(self.err())
+    }
+}
+
+/// One finished job of a campaign, for the convergence tables.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConvergenceRow {
+    /// The varied key ('' for a study's baseline) and its value as submitted.
+    pub parameter: String,
+    pub value: Option<String>,
+    pub replica: i64,
+    pub job_key: String,
+    pub params_json: String,
+    pub k_phi: Option<f64>,
+    pub k_phi_stderr: Option<f64>,
+    /// The averaged-field φ (method `auto-mc`) and its jackknife error.
+    pub phi_deg: Option<f64>,
+    pub phi_error_deg: Option<f64>,
+    pub wall_seconds: Option<f64>,
 }

@@ -18,7 +18,7 @@ mod rows;
 mod states;
 mod submit;
 
-pub use costs::{AttemptCost, CostItem, CostObservation, OverlapRow};
+pub use costs::{AttemptCost, ConvergenceRow, CostItem, CostObservation, OverlapRow};
 pub use elements::StoredElementTest;
 pub use integrity::StoredFile;
 pub use reads::{ExportTables, StoredPhi};

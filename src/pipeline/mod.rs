@@ -2,6 +2,7 @@
 //! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
+pub mod convergence;
 pub mod cost;
 pub mod element;
 mod fields;

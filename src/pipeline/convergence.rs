@@ -1,0 +1,292 @@
+//! Convergence tables of a one-knob-at-a-time campaign (`kphi report convergence`): per knob and
+//! value the seed mean of K_φ and of the averaged-field φ, and their differences Δ from the knob's
+//! finest studied value. Where the same replicas ran at both values (same seeds, and for
+//! penetration-only knobs the same beds), Δ is the mean of the paired differences and σ_Δ their
+//! standard error; otherwise σ_Δ combines the two seed standard errors. A difference counts as
+//! resolved only when |Δ| > 2σ_Δ.
+
+use crate::db::ConvergenceRow;
+use crate::sweep::params::{params_from_json, penetration_dt_of};
+use std::collections::BTreeMap;
+
+/// Which end of a knob's range is the most accurate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Finest {
+    Smallest,
+    Largest,
+}
+
+/// The finest end of the knobs this table knows; any other knob is compared with the baseline.
+pub fn finest_end(knob: &str) -> Option<Finest> {
+    Some(match knob {
+        "numerics.dt_fraction"
+        | "numerics.penetration_dt_fraction"
+        | "grain.diameter"
+        | "preparation.settle_energy_ratio"
+        | "intruder.speed" => Finest::Smallest,
+        "container.diameter" | "bed.height" | "preparation.settle_time_cap" => Finest::Largest,
+        _ => return None,
+    })
+}
+
+/// A mean with its standard error (None below two values) and count.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Mean {
+    pub mean: f64,
+    pub stderr: Option<f64>,
+    pub n: usize,
+}
+
+fn mean_of(values: &[f64]) -> Option<Mean> {
+    let n = values.len();
+    if n == 0 {
+        return None;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    let stderr = (n >= 2).then(|| {
+        let var = values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        (var / n as f64).sqrt()
+    });
+    Some(Mean { mean, stderr, n })
+}
+
+/// Δ from the finest value, its error and whether it was paired.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Difference {
+    pub delta: f64,
+    pub sigma: Option<f64>,
+    pub paired: bool,
+}
+
+impl Difference {
+    pub fn resolved(&self) -> Option<bool> {
+        self.sigma.map(|s| self.delta.abs() > 2.0 * s)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct KnobValue {
+    pub value: f64,
+    pub k_phi: Option<Mean>,
+    pub phi: Option<Mean>,
+    pub k_delta: Option<Difference>,
+    pub phi_delta: Option<Difference>,
+    pub wall_seconds: Option<Mean>,
+    pub is_reference: bool,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct KnobTable {
+    pub knob: String,
+    pub reference: f64,
+    pub values: Vec<KnobValue>,
+}
+
+/// The knob's effective value in a job (the penetration's step defaults to the preparation's).
+fn knob_value(knob: &str, params_json: &str) -> Option<f64> {
+    let params = params_from_json(params_json).ok()?;
+    if knob == "numerics.penetration_dt_fraction" {
+        return Some(
+            penetration_dt_of(&params).unwrap_or(params.get("numerics.dt_fraction")?.as_f64()),
+        );
+    }
+    Some(params.get(knob)?.as_f64())
+}
+
+fn difference(at: &BTreeMap<i64, f64>, reference: &BTreeMap<i64, f64>) -> Option<Difference> {
+    let paired: Vec<f64> = at
+        .iter()
+        .filter_map(|(r, x)| reference.get(r).map(|y| x - y))
+        .collect();
+    if paired.len() >= 2 {
+        let m = mean_of(&paired)?;
+        return Some(Difference {
+            delta: m.mean,
+            sigma: m.stderr,
+            paired: true,
+        });
+    }
+    let a = mean_of(&at.values().copied().collect::<Vec<_>>())?;
+    let b = mean_of(&reference.values().copied().collect::<Vec<_>>())?;
+    Some(Difference {
+        delta: a.mean - b.mean,
+        sigma: match (a.stderr, b.stderr) {
+            (Some(x), Some(y)) => Some((x * x + y * y).sqrt()),
+            _ => None,
+        },
+        paired: false,
+    })
+}
+
+/// One table per varied knob of the campaign (baseline jobs join every knob at their value).
+pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
+    let mut knobs: Vec<String> = rows
+        .iter()
+        .filter(|r| !r.parameter.is_empty() && !r.parameter.contains(','))
+        .map(|r| r.parameter.clone())
+        .collect();
+    knobs.sort();
+    knobs.dedup();
+    let mut tables = Vec::new();
+    for knob in knobs {
+        // value (as bits, for grouping) → replica → (K, φ, wall)
+        let mut by_value: BTreeMap<u64, BTreeMap<i64, (Option<f64>, Option<f64>, Option<f64>)>> =
+            BTreeMap::new();
+        for r in rows
+            .iter()
+            .filter(|r| r.parameter.is_empty() || r.parameter == knob)
+        {
+            let Some(v) = knob_value(&knob, &r.params_json) else {
+                continue;
+            };
+            by_value
+                .entry(v.to_bits())
+                .or_default()
+                .insert(r.replica, (r.k_phi, r.phi_deg, r.wall_seconds));
+        }
+        let values: Vec<f64> = by_value.keys().map(|b| f64::from_bits(*b)).collect();
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        let baseline = rows
+            .iter()
+            .find(|r| r.parameter.is_empty())
+            .and_then(|r| knob_value(&knob, &r.params_json));
+        let reference = match finest_end(&knob) {
+            Some(Finest::Smallest) => sorted.first().copied(),
+            Some(Finest::Largest) => sorted.last().copied(),
+            None => baseline.or(sorted.first().copied()),
+        };
+        let Some(reference) = reference else {
+            continue;
+        };
+        let column = |v: f64, pick: fn(&(Option<f64>, Option<f64>, Option<f64>)) -> Option<f64>| {
+            by_value
+                .get(&v.to_bits())
+                .map(|m| {
+                    m.iter()
+                        .filter_map(|(r, t)| pick(t).map(|x| (*r, x)))
+                        .collect::<BTreeMap<i64, f64>>()
+                })
+                .unwrap_or_default()
+        };
+        let mut table = KnobTable {
+            knob: knob.clone(),
+            reference,
+            values: Vec::new(),
+        };
+        for v in sorted {
+            let k = column(v, |t| t.0);
+            let phi = column(v, |t| t.1);
+            let wall = column(v, |t| t.2);
+            let is_reference = v == reference;
+            table.values.push(KnobValue {
+                value: v,
+                k_phi: mean_of(&k.values().copied().collect::<Vec<_>>()),
+                phi: mean_of(&phi.values().copied().collect::<Vec<_>>()),
+                k_delta: (!is_reference)
+                    .then(|| difference(&k, &column(reference, |t| t.0)))
+                    .flatten(),
+                phi_delta: (!is_reference)
+                    .then(|| difference(&phi, &column(reference, |t| t.1)))
+                    .flatten(),
+                wall_seconds: mean_of(&wall.values().copied().collect::<Vec<_>>()),
+                is_reference,
+            });
+        }
+        tables.push(table);
+    }
+    tables
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(parameter: &str, replica: i64, json: &str, k: f64, phi: f64) -> ConvergenceRow {
+        ConvergenceRow {
+            parameter: parameter.into(),
+            value: None,
+            replica,
+            job_key: format!("{parameter}{replica}"),
+            params_json: json.into(),
+            k_phi: Some(k),
+            k_phi_stderr: Some(1.0),
+            phi_deg: Some(phi),
+            phi_error_deg: Some(0.1),
+            wall_seconds: Some(10.0),
+        }
+    }
+
+    #[test]
+    fn paired_differences_resolve_a_planted_shift_and_not_noise() {
+        let sweep = crate::sweep::parse(
+            "c.toml",
+            "name = \"c\"\nreplicas = 3\n[base]\npreset = \"smoke\"\nseed = 1\n[[study]]\nname = \"dt\"\nmode = \"one-at-a-time\"\n[study.vary]\n\"numerics.penetration_dt_fraction\" = [0.1, 0.3]\n",
+            crate::sweep::ExpandOptions::default(),
+        )
+        .unwrap();
+        let json_of = |value: Option<&str>| {
+            sweep
+                .jobs
+                .iter()
+                .find(|j| j.value.as_deref() == value)
+                .unwrap()
+                .canonical_json
+                .clone()
+        };
+        let base = json_of(None);
+        let fine = json_of(Some("0.1"));
+        let coarse = json_of(Some("0.3"));
+        // Seeds differ by a lot (10 units) but each seed's shift between values is small and
+        // steady: +0.1 at 0.2 (noise-sized), −6 ± 0.1 at 0.3 (planted).
+        let mut rows = Vec::new();
+        for (r, seed_level) in [(0, 30.0), (1, 40.0), (2, 35.0)] {
+            rows.push(row(
+                "numerics.penetration_dt_fraction",
+                r,
+                &fine,
+                seed_level,
+                24.0,
+            ));
+            rows.push(row("", r, &base, seed_level + 0.1 * (r as f64 - 1.0), 24.0));
+            rows.push(row(
+                "numerics.penetration_dt_fraction",
+                r,
+                &coarse,
+                seed_level - 6.0 + 0.1 * r as f64,
+                24.0,
+            ));
+        }
+        let tables = knob_tables(&rows);
+        assert_eq!(tables.len(), 1);
+        let t = &tables[0];
+        assert_eq!(t.reference, 0.1, "the smallest step is the finest");
+        let at = |v: f64| {
+            t.values
+                .iter()
+                .find(|x| (x.value - v).abs() < 1e-12)
+                .unwrap()
+        };
+        assert!(at(0.1).is_reference && at(0.1).k_delta.is_none());
+        let base_delta = at(0.2).k_delta.unwrap();
+        assert!(base_delta.paired);
+        assert_eq!(base_delta.resolved(), Some(false), "{base_delta:?}");
+        let coarse_delta = at(0.3).k_delta.unwrap();
+        assert!((coarse_delta.delta + 5.9).abs() < 1e-9, "{coarse_delta:?}");
+        assert_eq!(coarse_delta.resolved(), Some(true), "{coarse_delta:?}");
+        // Unpaired, the 10-unit seed spread would hide the same shift.
+        let mut unpaired = rows.clone();
+        for r in unpaired.iter_mut().filter(|r| r.parameter.is_empty()) {
+            r.replica += 10;
+        }
+        let t = &knob_tables(&unpaired)[0];
+        let d = t
+            .values
+            .iter()
+            .find(|x| (x.value - 0.2).abs() < 1e-12)
+            .unwrap()
+            .k_delta
+            .unwrap();
+        assert!(!d.paired);
+    }
+}
