@@ -8,7 +8,6 @@
 //! fixed order without atomics.
 
 use super::vec3::Vec3;
-use rayon::prelude::*;
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct NeighbourList {
@@ -42,10 +41,8 @@ impl NeighbourList {
         let cell_of = |p: &Vec3| grid.cell_of(p);
         let linear = |c: [usize; 3]| grid.linear(c);
         let n_cells = dims[0] * dims[1] * dims[2];
-        let particle_cell: Vec<u32> = positions
-            .par_iter()
-            .map(|p| linear(cell_of(p)) as u32)
-            .collect();
+        let particle_cell: Vec<u32> =
+            super::parallel::map_collect(n, |i| linear(cell_of(&positions[i])) as u32);
         let mut cell_start = vec![0u32; n_cells + 1];
         for &c in &particle_cell {
             cell_start[c as usize + 1] += 1;
@@ -60,9 +57,7 @@ impl NeighbourList {
             fill[c as usize] += 1;
         }
 
-        let rows: Vec<Vec<u32>> = (0..n)
-            .into_par_iter()
-            .map(|i| {
+        let rows: Vec<Vec<u32>> = super::parallel::map_collect(n, |i| {
                 let p = positions[i];
                 let c = cell_of(&p);
                 let mut row = Vec::new();
@@ -93,8 +88,7 @@ impl NeighbourList {
                 }
                 row.sort_unstable();
                 row
-            })
-            .collect();
+            });
 
         let total: usize = rows.iter().map(|r| r.len()).sum();
         let mut pair_first = Vec::with_capacity(total);

@@ -6,6 +6,41 @@
 //! which hands out `&mut` to distinct indices from parallel tasks.
 
 use rayon::prelude::*;
+use std::cell::Cell;
+
+thread_local! {
+    /// Set while a one-thread simulation steps on its caller's thread: the passes run as plain
+    /// loops, with the same chunks in the same order, so results are bitwise those of a pool.
+    static SEQUENTIAL: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f` with every helper of this module sequential on the calling thread (no hand-off to a
+/// pool thread and back at each step: measured 8 % of a one-thread `reduced` penetration on a
+/// loaded machine).
+pub fn run_sequential<R>(f: impl FnOnce() -> R) -> R {
+    let before = SEQUENTIAL.with(|s| s.replace(true));
+    let result = f();
+    SEQUENTIAL.with(|s| s.set(before));
+    result
+}
+
+fn sequential() -> bool {
+    SEQUENTIAL.with(|s| s.get())
+}
+
+/// `(0..n).map(f).collect()`, in parallel unless [`run_sequential`] is active; the order of the
+/// result is the index order either way.
+pub fn map_collect<T, F>(n: usize, f: F) -> Vec<T>
+where
+    T: Send,
+    F: Fn(usize) -> T + Sync + Send,
+{
+    if sequential() {
+        (0..n).map(f).collect()
+    } else {
+        (0..n).into_par_iter().map(f).collect()
+    }
+}
 
 /// Chunk length of every deterministic reduction.
 pub const REDUCTION_CHUNK: usize = 256;
@@ -18,10 +53,9 @@ where
     T: Send,
     F: Fn(std::ops::Range<usize>) -> T + Sync + Send,
 {
-    (0..n.div_ceil(REDUCTION_CHUNK))
-        .into_par_iter()
-        .map(|c| body(c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n)))
-        .collect()
+    map_collect(n.div_ceil(REDUCTION_CHUNK), |c| {
+        body(c * REDUCTION_CHUNK..((c + 1) * REDUCTION_CHUNK).min(n))
+    })
 }
 
 /// Sums `term(i)` over `0..n` in a thread-count–independent order.

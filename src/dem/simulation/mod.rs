@@ -314,6 +314,10 @@ impl Simulation {
         let inside_before = self.section_seconds.inside_step();
         let pool = self.pool.take();
         let result = match &pool {
+            // One thread: step on the caller's thread, no hand-off (bitwise the same passes).
+            Some(_) if self.threads == 1 => {
+                super::parallel::run_sequential(|| self.step_inner())
+            }
             Some(p) => p.install(|| self.step_inner()),
             None => self.step_inner(),
         };
