@@ -58,37 +58,37 @@ impl NeighbourList {
         }
 
         let rows: Vec<Vec<u32>> = super::parallel::map_collect(n, |i| {
-                let p = positions[i];
-                let c = cell_of(&p);
-                let mut row = Vec::new();
-                for cz in c[2].saturating_sub(1)..=(c[2] + 1).min(dims[2] - 1) {
-                    for cy in c[1].saturating_sub(1)..=(c[1] + 1).min(dims[1] - 1) {
-                        for cx in c[0].saturating_sub(1)..=(c[0] + 1).min(dims[0] - 1) {
-                            let cell = linear([cx, cy, cz]);
-                            for &j in &cell_members
-                                [cell_start[cell] as usize..cell_start[cell + 1] as usize]
-                            {
-                                if (j as usize) <= i {
+            let p = positions[i];
+            let c = cell_of(&p);
+            let mut row = Vec::new();
+            for cz in c[2].saturating_sub(1)..=(c[2] + 1).min(dims[2] - 1) {
+                for cy in c[1].saturating_sub(1)..=(c[1] + 1).min(dims[1] - 1) {
+                    for cx in c[0].saturating_sub(1)..=(c[0] + 1).min(dims[0] - 1) {
+                        let cell = linear([cx, cy, cz]);
+                        for &j in
+                            &cell_members[cell_start[cell] as usize..cell_start[cell + 1] as usize]
+                        {
+                            if (j as usize) <= i {
+                                continue;
+                            }
+                            if let Some(g) = group {
+                                if g[i] != u32::MAX && g[i] == g[j as usize] {
                                     continue;
                                 }
-                                if let Some(g) = group {
-                                    if g[i] != u32::MAX && g[i] == g[j as usize] {
-                                        continue;
-                                    }
-                                }
-                                let q = positions[j as usize];
-                                let cutoff = radii[i] + radii[j as usize] + skin;
-                                let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < cutoff * cutoff {
-                                    row.push(j);
-                                }
+                            }
+                            let q = positions[j as usize];
+                            let cutoff = radii[i] + radii[j as usize] + skin;
+                            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < cutoff * cutoff {
+                                row.push(j);
                             }
                         }
                     }
                 }
-                row.sort_unstable();
-                row
-            });
+            }
+            row.sort_unstable();
+            row
+        });
 
         let total: usize = rows.iter().map(|r| r.len()).sum();
         let mut pair_first = Vec::with_capacity(total);

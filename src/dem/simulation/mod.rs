@@ -315,9 +315,7 @@ impl Simulation {
         let pool = self.pool.take();
         let result = match &pool {
             // One thread: step on the caller's thread, no hand-off (bitwise the same passes).
-            Some(_) if self.threads == 1 => {
-                super::parallel::run_sequential(|| self.step_inner())
-            }
+            Some(_) if self.threads == 1 => super::parallel::run_sequential(|| self.step_inner()),
             Some(p) => p.install(|| self.step_inner()),
             None => self.step_inner(),
         };
