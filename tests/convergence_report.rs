@@ -1,0 +1,64 @@
+//! A smoke-scale two-knob mini-sweep (penetration time step and intruder speed, two seeds, on
+//! shared beds) through the real runner, then `kphi report convergence`: both knobs get a table
+//! with a reference row and paired differences for the other values.
+
+use std::process::Command;
+
+fn kphi(dir: &std::path::Path, args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir)
+        .args(["--db", "k.sqlite"])
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+#[test]
+fn a_two_knob_mini_sweep_reports_paired_differences() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("mini.toml"),
+        r#"name = "mini"
+replicas = 2
+[base]
+preset = "smoke"
+seed = 1
+penetration.target_depth = "6 mm"
+[[study]]
+name = "knobs"
+mode = "one-at-a-time"
+[study.vary]
+"numerics.penetration_dt_fraction" = [0.1]
+"intruder.speed" = ["1 cm/s"]
+"#,
+    )
+    .unwrap();
+    let (code, _, err) = kphi(dir.path(), &["run", "mini.toml", "--workers", "2"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = kphi(dir.path(), &["report", "convergence", "--campaign", "mini"]);
+    assert_eq!(code, 0, "{err}");
+    for needed in [
+        "numerics.penetration_dt_fraction (reference: 0.1",
+        "intruder.speed (reference: 0.01",
+        "reference",
+        "paired",
+        "K_φ: method `auto`",
+    ] {
+        assert!(out.contains(needed), "{needed} missing from:\n{out}");
+    }
+    // Two seeds at each of two values per knob: every non-reference row has a Δ with an error.
+    let rows: Vec<&str> = out
+        .lines()
+        .filter(|l| l.contains("(2)") && !l.contains("reference"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{out}");
+    assert!(rows.iter().all(|r| r.contains(" ± ")), "{out}");
+    let (code, _, err) = kphi(dir.path(), &["report", "convergence", "--campaign", "nope"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("no finished penetration jobs"), "{err}");
+}
