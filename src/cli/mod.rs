@@ -92,6 +92,7 @@ enum ReportCommand {
     /// from the finest studied value (paired by replica where possible), resolved or not, wall
     /// time per job.
     Convergence {
+        /// The campaign whose knobs were varied one at a time.
         #[arg(long)]
         campaign: String,
     },
