@@ -8,6 +8,7 @@
 mod identity;
 pub mod params;
 mod reading;
+mod stored;
 pub mod units;
 mod validation;
 
