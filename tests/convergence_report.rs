@@ -2,21 +2,9 @@
 //! shared beds) through the real runner, then `kphi report convergence`: both knobs get a table
 //! with a reference row and paired differences for the other values.
 
-use std::process::Command;
+mod common;
 
-fn kphi(dir: &std::path::Path, args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
-        .current_dir(dir)
-        .args(["--db", "k.sqlite"])
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-        String::from_utf8_lossy(&out.stderr).to_string(),
-    )
-}
+use common::kphi_in as kphi;
 
 #[test]
 fn a_two_knob_mini_sweep_reports_paired_differences() {

@@ -6,19 +6,9 @@ mod common;
 use std::process::Command;
 
 fn kphi(dir: &std::path::Path, args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
-        .current_dir(dir)
-        .args(["--db", "k.sqlite"])
-        .args(args)
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).to_string()
+    let (code, out, err) = common::kphi_in(dir, args);
+    assert_eq!(code, 0, "{err}");
+    out
 }
 
 fn rows(db: &std::path::Path, sql: &str) -> Vec<Vec<String>> {

@@ -3,35 +3,18 @@
 //! run does about them, and the command exits 1.
 
 mod common;
-use std::process::Command;
 
 fn check(dir: &std::path::Path) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
-        .current_dir(dir)
-        .args(["--db", "k.sqlite", "db", "check"])
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-    )
+    let (code, out, _) = common::kphi_in(dir, &["db", "check"]);
+    (code, out)
 }
 
 #[test]
 fn damaged_and_missing_beds_are_found() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::copy("sweeps/smoke.toml", dir.path().join("smoke.toml")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
-        .current_dir(dir.path())
-        .args(["--db", "k.sqlite", "run", "smoke.toml", "--workers", "1"])
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, _, err) = common::kphi_in(dir.path(), &["run", "smoke.toml", "--workers", "1"]);
+    assert_eq!(code, 0, "{err}");
     let (code, text) = check(dir.path());
     assert_eq!(code, 0, "{text}");
     assert!(

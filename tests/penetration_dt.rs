@@ -3,9 +3,9 @@
 //! bed is shared across penetration steps, the penetration really runs at its own step, and an
 //! unsafe step is flagged.
 
-use kphi::dem::penetration::{Phase, RunControl, RunStatus, SceneRun};
+mod common;
+use kphi::dem::penetration::{Phase, SceneRun};
 use kphi::sweep::{parse, ExpandOptions};
-use std::sync::atomic::{AtomicBool, AtomicUsize};
 
 fn keys(extra: &str) -> (String, String, Vec<String>) {
     let text = format!("name = \"x\"\n[base]\npreset = \"smoke\"\nseed = 1\n{extra}\n");
@@ -44,20 +44,7 @@ fn defaults_keep_every_key_and_a_new_step_shares_the_bed() {
     );
 }
 
-fn run(run: &mut SceneRun, stop_at_bed: bool) -> Option<Box<kphi::dem::penetration::JobResult>> {
-    let cancel = AtomicBool::new(false);
-    let threads = AtomicUsize::new(2);
-    let mut progress = |_: &kphi::dem::penetration::Progress| {};
-    let mut control = RunControl {
-        stop_at_preparation_end: stop_at_bed,
-        ..RunControl::new(&cancel, &threads, &mut progress)
-    };
-    match run.run(&mut control).expect("run") {
-        RunStatus::Finished(r) => Some(r),
-        RunStatus::BedReady(_) => None,
-        RunStatus::Interrupted => panic!("interrupted"),
-    }
-}
+use common::run_scene as run;
 
 #[test]
 fn the_penetration_runs_at_its_own_step_from_a_shared_bed() {

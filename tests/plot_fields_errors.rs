@@ -3,21 +3,8 @@
 //! and an estimator the job does not have are clear errors (exit 2) that write nothing.
 
 mod common;
-use std::process::Command;
 
-fn kphi(dir: &std::path::Path, args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kphi"))
-        .current_dir(dir)
-        .args(["--db", "k.sqlite"])
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-        String::from_utf8_lossy(&out.stderr).to_string(),
-    )
-}
+use common::kphi_in as kphi;
 
 #[test]
 fn plot_fields_draws_a_job_and_refuses_bad_keys_and_estimators() {

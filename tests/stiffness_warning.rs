@@ -4,28 +4,13 @@
 //! grain–intruder contacts). The warning is a fraction of the damped Verlet bound, so heavier
 //! damping (lower e) warns earlier.
 
-use kphi::dem::penetration::{Phase, RunControl, RunStatus, SceneRun};
+mod common;
+use kphi::dem::penetration::{Phase, RunControl, SceneRun};
 use kphi::dem::scene::preset;
 use kphi::dem::timestep::{stiffness_warning, verlet_bound};
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
-fn run_to_end(
-    run: &mut SceneRun,
-    stop_at_bed: bool,
-) -> Option<Box<kphi::dem::penetration::JobResult>> {
-    let cancel = AtomicBool::new(false);
-    let threads = AtomicUsize::new(2);
-    let mut progress = |_: &kphi::dem::penetration::Progress| {};
-    let mut control = RunControl {
-        stop_at_preparation_end: stop_at_bed,
-        ..RunControl::new(&cancel, &threads, &mut progress)
-    };
-    match run.run(&mut control).expect("run") {
-        RunStatus::Finished(r) => Some(r),
-        RunStatus::BedReady(_) => None,
-        RunStatus::Interrupted => panic!("interrupted"),
-    }
-}
+use common::run_scene as run_to_end;
 
 #[test]
 fn the_bound_follows_the_damping() {

@@ -83,3 +83,39 @@ pub fn query_csv(db: &std::path::Path, sql: &str) -> String {
     );
     String::from_utf8(out.stdout).unwrap()
 }
+
+/// Runs the kphi binary in `dir` on the database `k.sqlite` there: (exit code, stdout, stderr).
+pub fn kphi_in(dir: &std::path::Path, args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir)
+        .args(["--db", "k.sqlite"])
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+/// Runs a scene until it finishes (`Some`) or, with `stop_at_bed`, until its preparation ends
+/// (`None`), on two threads.
+pub fn run_scene(
+    run: &mut kphi::dem::penetration::SceneRun,
+    stop_at_bed: bool,
+) -> Option<Box<kphi::dem::penetration::JobResult>> {
+    use kphi::dem::penetration::{RunControl, RunStatus};
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let threads = std::sync::atomic::AtomicUsize::new(2);
+    let mut progress = |_: &kphi::dem::penetration::Progress| {};
+    let mut control = RunControl {
+        stop_at_preparation_end: stop_at_bed,
+        ..RunControl::new(&cancel, &threads, &mut progress)
+    };
+    match run.run(&mut control).expect("run") {
+        RunStatus::Finished(r) => Some(r),
+        RunStatus::BedReady(_) => None,
+        RunStatus::Interrupted => panic!("interrupted"),
+    }
+}
