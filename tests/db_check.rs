@@ -10,6 +10,15 @@ fn check(dir: &std::path::Path) -> (i32, String) {
 }
 
 #[test]
+fn a_missing_database_is_an_error_that_creates_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, err) = common::kphi_in(dir.path(), &["db", "check"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("does not exist"), "{err}");
+    assert!(!dir.path().join("k.sqlite").exists());
+}
+
+#[test]
 fn damaged_and_missing_beds_are_found() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::copy("sweeps/smoke.toml", dir.path().join("smoke.toml")).unwrap();
