@@ -4,7 +4,6 @@
 
 mod common;
 use common::*;
-use kphi::dem::checkpoint::StateWriter;
 use kphi::dem::penetration::{Phase, RunControl, RunStatus, SceneRun};
 use kphi::dem::scene::preset;
 use kphi::dem::timestep::{rayleigh_time, MAX_DT_FRACTION};
@@ -52,9 +51,7 @@ fn prepared_smoke_bed() -> PathBuf {
 }
 
 fn state_bytes(sim: &Simulation) -> Vec<u8> {
-    let mut w = StateWriter::default();
-    sim.save_state(&mut w);
-    w.bytes
+    sim.encode_state()
 }
 
 #[test]

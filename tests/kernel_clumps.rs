@@ -6,7 +6,6 @@
 
 mod common;
 use common::*;
-use kphi::dem::checkpoint::{StateReader, StateWriter};
 use kphi::dem::rigid_body::Quaternion;
 use kphi::dem::shapes::{mass_properties, GrainShape};
 use kphi::dem::timestep::hertz_collision_time;
@@ -177,9 +176,7 @@ fn a_clump_bed_is_bitwise_identical_for_any_thread_count_and_across_a_checkpoint
     };
     assert_eq!(bits(&one), bits(&two));
     assert!(one.diagnostics.contacts_last_step > 0);
-    let mut w = StateWriter::default();
-    one.save_state(&mut w);
-    let mut restored = Simulation::load_state(&mut StateReader::new(&w.bytes)).unwrap();
+    let mut restored = Simulation::decode_state(&one.encode_state()).unwrap();
     for _ in 0..steps {
         one.step().unwrap();
         restored.step().unwrap();

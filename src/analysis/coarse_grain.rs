@@ -65,7 +65,7 @@ pub struct Snapshot {
     pub contacts: Vec<Contact>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Estimator {
     Paper { grain_diameter: f64 },
     Gauss { width: f64 },
@@ -96,7 +96,7 @@ impl Estimator {
 
 /// Rings of cells around the z axis: cell (k, l) is r ∈ [k dr, (k+1) dr), z ∈ [z0 + l dz, z0 + (l+1) dz),
 /// probed at its centre by `max(1, round(2π r_k / azimuth_spacing))` points around the ring.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RingGrid {
     pub dr: f64,
     pub dz: f64,
@@ -127,7 +127,7 @@ impl RingGrid {
 }
 
 /// Fields of one cell, averaged around its ring, in the cylindrical frame (r, θ, z).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CellField {
     /// Row-major 3×3 stress (r, θ, z), compression positive, not symmetrised \[Pa\].
     pub stress: [f64; 9],
@@ -139,7 +139,7 @@ pub struct CellField {
     pub contacts: f64,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FieldGrid {
     pub grid: RingGrid,
     pub estimator: Estimator,

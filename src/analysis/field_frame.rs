@@ -1,26 +1,19 @@
 //! One recorded frame of coarse-grained fields (geometry + one grid per estimator) and its
 //! compact binary form, kept opaque by the kernel in checkpoints and stored in the database.
-//! Little-endian f64 throughout, so a frame round-trips bit for bit.
+//! Format `kphiCG02`: the magic, then the serde form in postcard (every f64 as its 8
+//! little-endian bytes, so a frame round-trips bit for bit; an unknown estimator is an error).
+//! Format `kphiCG01` (field by field, before serde) is still read.
 
 use super::coarse_grain::{CellField, Estimator, FieldGrid, RingGrid};
 use super::friction_angle::FrameGeometry;
 
-const MAGIC: &[u8; 8] = b"kphiCG01";
+const MAGIC: &[u8; 8] = b"kphiCG02";
+const MAGIC_V1: &[u8; 8] = b"kphiCG01";
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FieldFrame {
     pub geometry: FrameGeometry,
     pub fields: Vec<FieldGrid>,
-}
-
-struct Writer(Vec<u8>);
-impl Writer {
-    fn f(&mut self, x: f64) {
-        self.0.extend_from_slice(&x.to_le_bytes());
-    }
-    fn u(&mut self, x: u64) {
-        self.0.extend_from_slice(&x.to_le_bytes());
-    }
 }
 
 /// Reads 8-byte little-endian words off a byte slice; `what` names the format in errors.
@@ -47,57 +40,48 @@ impl Reader<'_> {
     }
 }
 
+/// The magic followed by the serde form of `value` in postcard; shared with the co-moving blob.
+pub(super) fn encode_tagged<T: serde::Serialize>(magic: &[u8; 8], value: &T) -> Vec<u8> {
+    postcard::to_extend(value, magic.to_vec()).expect("postcard writes into memory without failing")
+}
+
+/// Reads [`encode_tagged`]'s body (after the magic); trailing bytes are an error.
+pub(super) fn decode_tagged<T: serde::de::DeserializeOwned>(
+    body: &[u8],
+    what: &str,
+) -> Result<T, String> {
+    let (value, rest) = postcard::take_from_bytes(body).map_err(|e| format!("{what}: {e}"))?;
+    if !rest.is_empty() {
+        return Err(format!("trailing bytes after the {what}"));
+    }
+    Ok(value)
+}
+
 impl FieldFrame {
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = Writer(MAGIC.to_vec());
-        let g = &self.geometry;
-        for x in [
-            g.depth,
-            g.surface_height,
-            g.intruder_bottom,
-            g.intruder_radius,
-            g.intruder_length,
-            g.container_radius,
-            g.grain_diameter,
-            g.lithostatic_gradient,
-        ] {
-            w.f(x);
-        }
-        w.u(self.fields.len() as u64);
-        for field in &self.fields {
-            let (kind, parameter) = match field.estimator {
-                Estimator::Paper { grain_diameter } => (0, grain_diameter),
-                Estimator::Gauss { width } => (1, width),
-            };
-            w.u(kind);
-            w.f(parameter);
-            let grid = &field.grid;
-            w.f(grid.dr);
-            w.f(grid.dz);
-            w.u(grid.n_r as u64);
-            w.u(grid.n_z as u64);
-            w.f(grid.z0);
-            w.f(grid.azimuth_spacing);
-            for c in &field.cells {
-                for x in c.stress {
-                    w.f(x);
-                }
-                w.f(c.density);
-                for x in c.velocity {
-                    w.f(x);
-                }
-                w.f(c.contacts);
-            }
-        }
-        w.0
+        encode_tagged(MAGIC, self)
     }
 
+    /// Reads a frame of format `kphiCG02` or `kphiCG01`.
     pub fn decode(bytes: &[u8]) -> Result<FieldFrame, String> {
-        if bytes.len() < 8 || &bytes[..8] != MAGIC {
-            return Err("not a kphi field frame".into());
+        let frame: FieldFrame = match bytes.get(..8) {
+            Some(m) if m == MAGIC => decode_tagged(&bytes[8..], "field frame")?,
+            Some(m) if m == MAGIC_V1 => FieldFrame::decode_v1(&bytes[8..])?,
+            _ => return Err("not a kphi field frame".into()),
+        };
+        for field in &frame.fields {
+            if field.grid.n_r.checked_mul(field.grid.n_z) != Some(field.cells.len()) {
+                return Err("field frame: cell count does not match its grid".into());
+            }
         }
+        Ok(frame)
+    }
+
+    /// Format `kphiCG01`: geometry, then per estimator its code and parameter, the grid and
+    /// the cells, all as 8-byte little-endian words.
+    fn decode_v1(body: &[u8]) -> Result<FieldFrame, String> {
         let mut r = Reader {
-            rest: &bytes[8..],
+            rest: body,
             what: "field frame",
         };
         let geometry = FrameGeometry {

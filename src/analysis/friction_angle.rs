@@ -12,7 +12,7 @@
 use super::coarse_grain::{principal, FieldGrid};
 
 /// Where the boundaries were when a frame was recorded.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameGeometry {
     /// Intruder displacement since the start of penetration \[m\].
     pub depth: f64,

@@ -4,7 +4,7 @@
 //! The settled bed is cached as a checkpoint under `target/kphi-bench/`, so only the first run
 //! of a size pays for settling. The last line is `particle_steps_per_s=<value>`.
 
-use crate::dem::checkpoint::{self, StateReader, StateWriter};
+use crate::dem::checkpoint;
 use crate::dem::rigid_body::Quaternion;
 use crate::dem::shapes::GrainShape;
 use crate::dem::{
@@ -71,9 +71,7 @@ pub fn settled_bed(
     };
     if let Ok((_, payload, format)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
         // A cache from an older build that no longer parses is simply rebuilt.
-        let mut reader = StateReader::new(&payload);
-        reader.format = format;
-        if let Ok(mut sim) = Simulation::load_state(&mut reader) {
+        if let Ok(mut sim) = Simulation::load_payload(&payload, format) {
             sim.contact.rolling_model = rolling;
             return Ok((sim, true));
         }
@@ -156,9 +154,12 @@ pub fn settled_bed(
             }
         }
     }
-    let mut w = StateWriter::default();
-    sim.save_state(&mut w);
-    checkpoint::write_file(&cache, "bench-bed", crate::dem::MODEL_VERSION, &w.bytes)?;
+    checkpoint::write_file(
+        &cache,
+        "bench-bed",
+        crate::dem::MODEL_VERSION,
+        &sim.encode_state(),
+    )?;
     sim.contact.rolling_model = rolling;
     Ok((sim, false))
 }

@@ -10,7 +10,7 @@
 use super::vec3::{self, Vec3};
 
 /// Which friction pair a wall uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum WallMaterial {
     /// The container (grain–wall friction).
     Container,
@@ -20,7 +20,7 @@ pub enum WallMaterial {
     Frictionless,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum WallShape {
     /// Infinite plane through `point` with unit `normal` pointing into the grain region.
     Plane { point: Vec3, normal: Vec3 },
@@ -29,7 +29,7 @@ pub enum WallShape {
     CylinderInner { axis_xy: [f64; 2], radius: f64 },
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Wall {
     pub shape: WallShape,
     pub material: WallMaterial,
@@ -108,7 +108,7 @@ pub enum IntruderPart {
 
 /// The flat-bottomed cylindrical intruder, axis along z. `bottom_centre` is the centre of its
 /// bottom face, the reference point for the torque it feels.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Intruder {
     pub bottom_centre: Vec3,
     pub radius: f64,
@@ -191,7 +191,7 @@ impl Intruder {
 
 /// Force and torque totals on the intruder, per part. Force on the intruder is minus the sum of
 /// the forces it exerts on grains; torque is about the centre of its bottom face.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IntruderLoad {
     pub total_force: Vec3,
     pub total_torque: Vec3,

@@ -17,7 +17,7 @@ use super::vec3::{self, Vec3};
 /// `body_of` value of a free sphere.
 pub const NO_BODY: u32 = u32::MAX;
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Clumps {
     /// Per particle: its body, or [`NO_BODY`].
     pub body_of: Vec<u32>,

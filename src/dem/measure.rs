@@ -95,7 +95,7 @@ pub fn sphere_volume_in_cylinder(
     total * half
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BedMeasurement {
     pub surface_height: f64,
     pub surface_height_footprint: Option<f64>,

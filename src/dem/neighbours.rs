@@ -9,7 +9,7 @@
 
 use super::vec3::Vec3;
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NeighbourList {
     pub pair_first: Vec<u32>,
     pub pair_second: Vec<u32>,

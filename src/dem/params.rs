@@ -6,7 +6,7 @@
 //! (`1/E* = Σ(1−ν²)/E`, `1/G* = Σ(2−ν)/G`), so the rigid partner contributes nothing.
 
 /// Elastic and dissipative properties of the grains.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GrainMaterial {
     /// Density ρ \[kg/m³\]; paper Table 2: 2500.
     pub density: f64,
@@ -49,7 +49,7 @@ impl GrainMaterial {
 }
 
 /// Friction of one surface pairing.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SurfaceFriction {
     /// Coulomb sliding friction μ ≥ 0.
     pub sliding: f64,
@@ -58,7 +58,7 @@ pub struct SurfaceFriction {
 }
 
 /// Which rolling-resistance law to use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum RollingModel {
     /// Paper eq 4: τ_i = −μ_r F_n,el R₀ ω̂_i with the grain's own spin and R₀ the
     /// contact-to-centre distance; per-grain guard so it never reverses the spin in a step.
@@ -69,7 +69,7 @@ pub enum RollingModel {
 }
 
 /// Everything the contact laws need, shared by all contacts of a simulation.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ContactParams {
     pub material: GrainMaterial,
     pub grain_grain: SurfaceFriction,
@@ -79,7 +79,7 @@ pub struct ContactParams {
 }
 
 /// Numerical settings of the kernel.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NumericsParams {
     /// Time step \[s\].
     pub dt: f64,

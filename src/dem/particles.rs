@@ -3,7 +3,7 @@
 
 use super::vec3::Vec3;
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Particles {
     pub id: Vec<u32>,
     pub position: Vec<Vec3>,

@@ -9,7 +9,7 @@
 use super::vec3::{self, Vec3};
 
 /// q = (w, x, y, z), rotating body-frame vectors into the world frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Quaternion {
     pub w: f64,
     pub x: f64,

@@ -11,7 +11,7 @@ use super::size_distribution::SizeDistribution;
 use super::timestep;
 
 /// How the bed and the intruder meet.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Protocol {
     /// The paper's: the intruder stands at its start position while grains are poured around it
     /// and settle; the grain count is adjusted so the surface lies 2–3 d above its bottom.
@@ -31,7 +31,7 @@ impl Protocol {
 }
 
 /// Everything that defines one penetration job, in SI units.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SceneDescription {
     pub container_diameter: f64,
     /// Height of the container's side wall; grains above it at the end of preparation fail it.

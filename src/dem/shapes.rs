@@ -15,7 +15,7 @@
 //! I_axis = 17/40 m r², I_⊥ = 59/80 m r²; for the trimer V = (19/6)πr³, I_axis = 331/760 m r²,
 //! I_⊥ = 1877/1520 m r² (tests compare with these fractions and with Monte Carlo).
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum GrainShape {
     Sphere,
     Dimer,

@@ -6,7 +6,7 @@
 
 use rand::Rng;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum SizeDistribution {
     Mono {
         diameter: f64,

@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 mod diagnosis;
 mod fdr;
+mod legacy_state;
 mod pour;
 mod preparation;
 mod state_file;
@@ -40,7 +41,7 @@ pub const PACKING_FRICTION_MAX: f64 = 1.0;
 /// State of the μ_prep search (protocol `friction-tuned`): pour and settle with μ_prep, restore
 /// the job's μ, settle again, measure ψ_core; the first two tries are the ends of
 /// [0, PACKING_FRICTION_MAX], then regula falsi inside the bracket.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PackingSearch {
     /// 0: preparing with μ_prep; 1: re-settling with the job's μ; 2: accepted (or not controlled).
     pub stage: u8,
@@ -49,7 +50,7 @@ pub struct PackingSearch {
     pub tries: Vec<(f64, f64)>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Phase {
     Pour,
     Settle,
@@ -68,22 +69,10 @@ impl Phase {
             Phase::Done => "done",
         }
     }
-    fn code(&self) -> u8 {
-        *self as u8
-    }
-    fn from_code(c: u8) -> Phase {
-        [
-            Phase::Pour,
-            Phase::Settle,
-            Phase::Lower,
-            Phase::Penetrate,
-            Phase::Done,
-        ][c.min(4) as usize]
-    }
 }
 
 /// One FDR sample: averages over a depth interval of every step's intruder load.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FdrSample {
     /// Centre of the depth interval: intruder displacement since the start of penetration \[m\].
     pub depth: f64,
@@ -97,7 +86,7 @@ pub struct FdrSample {
     pub steps: u32,
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PhaseTiming {
     pub steps: u64,
     pub wall_seconds: f64,
@@ -121,7 +110,7 @@ impl PhaseTiming {
 }
 
 /// What the preparation produced.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BedSummary {
     pub measurement: BedMeasurement,
     /// Intruder bottom at the start of penetration \[m above the floor\].

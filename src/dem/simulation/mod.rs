@@ -80,7 +80,7 @@ impl std::fmt::Display for KernelAbort {
 }
 
 /// Running maxima and last-step counts, for reports and warnings.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Diagnostics {
     /// Largest overlap / smaller radius seen so far.
     pub max_overlap_fraction: f64,
@@ -102,7 +102,7 @@ pub(crate) struct PairOutput {
 }
 
 /// The prescribed motion of the intruder: position = start + velocity·(step − start_step)·dt.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IntruderMotion {
     pub start: Vec3,
     pub start_step: u64,

@@ -20,7 +20,6 @@
 //! least [`AXIS_EXCLUSION_D`] d from the axis (the innermost rings hold a handful of grains).
 
 use super::coarse_grain::{CellField, FieldGrid};
-use super::field_frame::Reader;
 use super::friction_angle::{intruder_distance, FrameGeometry};
 
 /// Travel over which the force network renews itself (the unit of independence), in d.
@@ -32,7 +31,7 @@ pub const BOUNDARY_MASK_WIDTHS: f64 = 3.0;
 
 /// Rings of cells around the axis in the intruder's frame: cell (k, j) covers r ∈ [k dr, (k+1) dr)
 /// and z′ ∈ [(j_min + j) dz, (j_min + j + 1) dz) relative to the intruder bottom.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ComovingGrid {
     pub dr: f64,
     pub dz: f64,
@@ -58,7 +57,7 @@ impl ComovingGrid {
 }
 
 /// Sums of one configuration (or of a pool of them).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ComovingSums {
     pub grid: ComovingGrid,
     /// Σ σ / p_i (row-major r, θ, z).
@@ -383,186 +382,5 @@ pub fn in_depth_window(configurations: &[ComovingSums], start: f64, end: f64) ->
         .collect()
 }
 
-/// Compact binary form (little-endian, bit-exact) of a list of configurations, for storage.
-/// Format `kphiCM02` adds each configuration's first and last frame depth and its window flag
-/// to `kphiCM01`, which is still read (depths unknown, every configuration in the window).
-pub fn encode_configurations(configurations: &[ComovingSums]) -> Vec<u8> {
-    let mut out = b"kphiCM02".to_vec();
-    let f = |x: f64, out: &mut Vec<u8>| out.extend_from_slice(&x.to_le_bytes());
-    out.extend_from_slice(&(configurations.len() as u64).to_le_bytes());
-    for c in configurations {
-        let g = c.grid;
-        for x in [g.dr, g.dz] {
-            f(x, &mut out);
-        }
-        for x in [
-            g.n_r as u64,
-            g.j_min as u64,
-            g.n_z as u64,
-            c.frames as u64,
-            c.configurations as u64,
-        ] {
-            out.extend_from_slice(&x.to_le_bytes());
-        }
-        f(c.first_depth, &mut out);
-        f(c.last_depth, &mut out);
-        out.extend_from_slice(&(c.in_window as u64).to_le_bytes());
-        for i in 0..g.cells() {
-            for a in 0..9 {
-                f(c.stress[i][a], &mut out);
-            }
-            for a in 0..9 {
-                f(c.stress_raw[i][a], &mut out);
-            }
-            for a in 0..3 {
-                f(c.velocity[i][a], &mut out);
-            }
-            f(c.density[i], &mut out);
-            f(c.contacts[i], &mut out);
-            out.extend_from_slice(&(c.count[i] as u64).to_le_bytes());
-        }
-    }
-    out
-}
-
-/// Reads [`encode_configurations`]' output.
-pub fn decode_configurations(bytes: &[u8]) -> Result<Vec<ComovingSums>, String> {
-    let (rest, version) = match bytes.get(..8) {
-        Some(b"kphiCM01") => (&bytes[8..], 1),
-        Some(b"kphiCM02") => (&bytes[8..], 2),
-        _ => return Err("not a co-moving field blob".into()),
-    };
-    let mut r = Reader {
-        rest,
-        what: "co-moving field blob",
-    };
-    let n = r.u()? as usize;
-    let mut out = Vec::with_capacity(n.min(1 << 16));
-    for _ in 0..n {
-        let dr = r.f()?;
-        let dz = r.f()?;
-        let n_r = r.u()? as usize;
-        let j_min = r.u()? as i64;
-        let n_z = r.u()? as usize;
-        let frames = r.u()? as u32;
-        let configurations = r.u()? as u32;
-        if n_r.checked_mul(n_z).is_none_or(|c| c > 1 << 24) {
-            return Err("co-moving grid too large".into());
-        }
-        let grid = ComovingGrid {
-            dr,
-            dz,
-            n_r,
-            j_min,
-            n_z,
-        };
-        let mut c = ComovingSums::new(grid);
-        c.frames = frames;
-        c.configurations = configurations;
-        if version >= 2 {
-            c.first_depth = r.f()?;
-            c.last_depth = r.f()?;
-            c.in_window = match r.u()? {
-                0 => false,
-                1 => true,
-                other => return Err(format!("co-moving field blob: window flag {other}")),
-            };
-        }
-        for i in 0..grid.cells() {
-            for a in 0..9 {
-                c.stress[i][a] = r.f()?;
-            }
-            for a in 0..9 {
-                c.stress_raw[i][a] = r.f()?;
-            }
-            for a in 0..3 {
-                c.velocity[i][a] = r.f()?;
-            }
-            c.density[i] = r.f()?;
-            c.contacts[i] = r.f()?;
-            c.count[i] = r.u()? as u32;
-        }
-        out.push(c);
-    }
-    if !r.rest.is_empty() {
-        return Err("trailing bytes after co-moving fields".into());
-    }
-    Ok(out)
-}
-
-#[cfg(test)]
-mod storage_tests {
-    use super::*;
-
-    fn sums(first: f64, last: f64, in_window: bool, value: f64) -> ComovingSums {
-        let grid = ComovingGrid {
-            dr: 1e-3,
-            dz: 1e-3,
-            n_r: 2,
-            j_min: -3,
-            n_z: 2,
-        };
-        let mut c = ComovingSums::new(grid);
-        c.frames = 3;
-        c.configurations = 1;
-        c.first_depth = first;
-        c.last_depth = last;
-        c.in_window = in_window;
-        c.stress[1][4] = value;
-        c.count[3] = 2;
-        c
-    }
-
-    /// Depths and window flags survive storage bit for bit; blobs of format 1 (no depths) still
-    /// read, all in the window, and never match an analysis-time depth window.
-    #[test]
-    fn configurations_keep_their_depths_and_old_blobs_still_read() {
-        let stored = vec![sums(0.01, 0.02, false, 1.5), sums(0.025, 0.03, true, -0.0)];
-        let decoded = decode_configurations(&encode_configurations(&stored)).unwrap();
-        assert_eq!(decoded.len(), 2);
-        for (a, b) in stored.iter().zip(&decoded) {
-            assert_eq!(a.first_depth.to_bits(), b.first_depth.to_bits());
-            assert_eq!(a.last_depth.to_bits(), b.last_depth.to_bits());
-            assert_eq!(a.in_window, b.in_window);
-            assert_eq!(a.stress[1][4].to_bits(), b.stress[1][4].to_bits());
-            assert_eq!(a.count, b.count);
-        }
-        let chosen = in_depth_window(&decoded, 0.022, 0.05);
-        assert_eq!(chosen.len(), 1);
-        assert_eq!(chosen[0].first_depth, 0.025);
-        // Format 1: the same layout without the depth fields.
-        let mut old = b"kphiCM01".to_vec();
-        old.extend_from_slice(&1u64.to_le_bytes());
-        let c = &stored[0];
-        for x in [c.grid.dr, c.grid.dz] {
-            old.extend_from_slice(&x.to_le_bytes());
-        }
-        for x in [2u64, (-3i64) as u64, 2, 3, 1] {
-            old.extend_from_slice(&x.to_le_bytes());
-        }
-        for i in 0..4 {
-            for a in 0..9 {
-                old.extend_from_slice(&c.stress[i][a].to_le_bytes());
-            }
-            for a in 0..9 {
-                old.extend_from_slice(&c.stress_raw[i][a].to_le_bytes());
-            }
-            for a in 0..3 {
-                old.extend_from_slice(&c.velocity[i][a].to_le_bytes());
-            }
-            old.extend_from_slice(&c.density[i].to_le_bytes());
-            old.extend_from_slice(&c.contacts[i].to_le_bytes());
-            old.extend_from_slice(&(c.count[i] as u64).to_le_bytes());
-        }
-        let legacy = decode_configurations(&old).unwrap();
-        assert_eq!(legacy.len(), 1);
-        assert!(legacy[0].first_depth.is_nan() && legacy[0].in_window);
-        assert_eq!(legacy[0].stress[1][4], 1.5);
-        assert!(in_depth_window(&legacy, 0.0, 1.0).is_empty());
-        // A corrupt window flag is an error, not a default.
-        let mut bad = encode_configurations(&stored[..1]);
-        let flag_at = 8 + 8 + 16 + 40 + 16;
-        bad[flag_at] = 7;
-        assert!(decode_configurations(&bad).is_err());
-    }
-}
+mod storage;
+pub use storage::{decode_configurations, encode_configurations};

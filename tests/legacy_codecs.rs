@@ -1,0 +1,189 @@
+//! The codecs of before serde still read what the last build before them wrote
+//! (`tests/data/codecs/`, see its README): checkpoints of format 3 load with the same state bits
+//! and continue the same trajectory; re-saved as format 4 they give the same state and the same
+//! continuation; the field frame `kphiCG01` and the co-moving blob `kphiCM02` decode to what
+//! today's codecs round-trip bit for bit.
+
+use kphi::analysis::comoving::{decode_configurations, encode_configurations};
+use kphi::analysis::field_frame::FieldFrame;
+use kphi::dem::checkpoint::{self, FORMAT_VERSION};
+use kphi::dem::penetration::{RunControl, SceneRun};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/codecs")
+        .join(name)
+}
+
+/// blake3 over the state bits the fixture README names, plus the counters.
+fn digest(run: &SceneRun) -> String {
+    let mut h = blake3::Hasher::new();
+    let p = &run.sim.particles;
+    for v in p
+        .position
+        .iter()
+        .chain(&p.velocity)
+        .chain(&p.angular_velocity)
+        .chain(&run.sim.neighbours.history)
+    {
+        for x in v {
+            h.update(&x.to_bits().to_le_bytes());
+        }
+    }
+    for x in p.radius.iter().chain(&p.mass) {
+        h.update(&x.to_bits().to_le_bytes());
+    }
+    if let Some(c) = &run.sim.clumps {
+        for q in &c.orientation {
+            for x in [q.w, q.x, q.y, q.z] {
+                h.update(&x.to_bits().to_le_bytes());
+            }
+        }
+        for v in c.momentum.iter().chain(&c.position) {
+            for x in v {
+                h.update(&x.to_bits().to_le_bytes());
+            }
+        }
+    }
+    format!(
+        "{} steps={} grains={} frames={} fdr={} phase={:?}",
+        &h.finalize().to_hex()[..32],
+        run.sim.step_count,
+        p.position.len(),
+        run.field_frames.len(),
+        run.fdr.len(),
+        run.phase
+    )
+}
+
+fn continue_500_steps(run: &mut SceneRun) {
+    let cancel = AtomicBool::new(false);
+    let threads = AtomicUsize::new(1);
+    let mut progress = |_: &kphi::dem::penetration::Progress| {};
+    let mut control = RunControl::new(&cancel, &threads, &mut progress);
+    control.stop_after_steps = Some(500);
+    run.run(&mut control).unwrap();
+}
+
+const CASES: [(&str, &str, &str); 2] = [
+    (
+        "sphere-run-format3.ckpt",
+        "99319eaaaf6951854bbe814702b22e15 steps=20000 grains=838 frames=3 fdr=9 phase=Penetrate",
+        "6ca327bac06f930437bee63dc84c26d1 steps=20500 grains=838 frames=3 fdr=12 phase=Penetrate",
+    ),
+    (
+        "dimer-run-format3.ckpt",
+        "27452657bb7baea9b42f95868c0490b2 steps=3000 grains=416 frames=0 fdr=0 phase=Pour",
+        "c81017d0ff21e15be2615098d7bf6bb6 steps=3500 grains=416 frames=0 fdr=0 phase=Pour",
+    ),
+];
+
+#[test]
+fn format_3_checkpoints_load_and_continue_as_the_build_that_wrote_them() {
+    for (name, state, after) in CASES {
+        let mut run = SceneRun::load(&fixture(name)).unwrap();
+        assert_eq!(digest(&run), state, "{name} as read");
+        continue_500_steps(&mut run);
+        assert_eq!(digest(&run), after, "{name} after 500 steps");
+    }
+}
+
+#[test]
+fn a_format_3_run_resaved_as_format_4_is_the_same_run() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, state, after) in CASES {
+        let old = SceneRun::load(&fixture(name)).unwrap();
+        let path = dir.path().join(name);
+        old.save(&path).unwrap();
+        let (_, _, format) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
+        assert_eq!(format, FORMAT_VERSION);
+        let mut new = SceneRun::load(&path).unwrap();
+        assert_eq!(new.sim.encode_state(), old.sim.encode_state(), "{name}");
+        assert_eq!(new.scene, old.scene);
+        assert_eq!(new.bed, old.bed);
+        assert_eq!(new.field_frames, old.field_frames);
+        assert_eq!(digest(&new), state);
+        continue_500_steps(&mut new);
+        assert_eq!(digest(&new), after, "{name} after 500 steps from format 4");
+    }
+}
+
+#[test]
+fn a_flipped_payload_byte_or_an_unknown_enum_index_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = SceneRun::load(&fixture("sphere-run-format3.ckpt")).unwrap();
+    let path = dir.path().join("run.ckpt");
+    run.save(&path).unwrap();
+    let (kind, payload, _) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
+    // Where the encoder put the phase: the one byte that differs from the same run at another
+    // phase. An index past the last variant there must be refused.
+    let mut other = SceneRun::load(&fixture("sphere-run-format3.ckpt")).unwrap();
+    other.phase = kphi::dem::penetration::Phase::Done;
+    other.save(&path).unwrap();
+    let (_, other_payload, _) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
+    let differing: Vec<usize> = (0..payload.len())
+        .filter(|&i| payload[i] != other_payload[i])
+        .collect();
+    assert_eq!(differing.len(), 1, "the phase is one byte");
+    let mut bad = payload.clone();
+    bad[differing[0]] = 9;
+    let bytes = checkpoint::framed(FORMAT_VERSION, &kind, kphi::dem::MODEL_VERSION, &bad);
+    std::fs::write(&path, bytes).unwrap();
+    let error = SceneRun::load(&path)
+        .err()
+        .expect("an unknown phase index is an error");
+    assert!(error.to_string().contains("does not decode"), "{error}");
+    // A truncated payload (checksum recomputed) is an error too, not a short run.
+    let bytes = checkpoint::framed(
+        FORMAT_VERSION,
+        &kind,
+        kphi::dem::MODEL_VERSION,
+        &payload[..payload.len() - 3],
+    );
+    std::fs::write(&path, bytes).unwrap();
+    assert!(SceneRun::load(&path).is_err());
+}
+
+#[test]
+fn the_field_frame_of_format_cg01_decodes_and_round_trips_in_cg02() {
+    let old = std::fs::read(fixture("field-frame-cg01.bin")).unwrap();
+    assert_eq!(&old[..8], b"kphiCG01");
+    let frame = FieldFrame::decode(&old).unwrap();
+    assert!(!frame.fields.is_empty() && frame.geometry.grain_diameter > 0.0);
+    let new = frame.encode();
+    assert_eq!(&new[..8], b"kphiCG02");
+    let again = FieldFrame::decode(&new).unwrap();
+    let bits = |f: &FieldFrame| -> Vec<u64> {
+        f.fields
+            .iter()
+            .flat_map(|g| g.cells.iter())
+            .flat_map(|c| {
+                c.stress
+                    .iter()
+                    .chain(&c.velocity)
+                    .chain([&c.density, &c.contacts])
+            })
+            .map(|x| x.to_bits())
+            .collect()
+    };
+    assert_eq!(bits(&again), bits(&frame));
+    assert_eq!(again.geometry, frame.geometry);
+    // The frame stored in the format-3 checkpoint is the same bytes as the fixture.
+    let run = SceneRun::load(&fixture("sphere-run-format3.ckpt")).unwrap();
+    assert_eq!(run.field_frames[0], old);
+}
+
+#[test]
+fn the_comoving_blob_of_format_cm02_decodes_and_round_trips_in_cm03() {
+    let old = std::fs::read(fixture("comoving-cm02.bin")).unwrap();
+    assert_eq!(&old[..8], b"kphiCM02");
+    let configurations = decode_configurations(&old).unwrap();
+    assert!(configurations[0].in_window && configurations[0].first_depth.is_finite());
+    assert!(configurations.iter().skip(1).all(|c| !c.in_window));
+    let new = encode_configurations(&configurations);
+    assert_eq!(&new[..8], b"kphiCM03");
+    let again = decode_configurations(&new).unwrap();
+    assert_eq!(again, configurations);
+}
