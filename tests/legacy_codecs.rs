@@ -187,3 +187,26 @@ fn the_comoving_blob_of_format_cm02_decodes_and_round_trips_in_cm03() {
     let again = decode_configurations(&new).unwrap();
     assert_eq!(again, configurations);
 }
+
+/// postcard is not self-describing: a field added to, removed from or reordered in any struct
+/// of a checkpoint changes the layout, and a file of the old layout would then fail to decode
+/// (or worse, decode wrongly). This pins the layout of format 4 through a fresh run's payload
+/// (its arrays are empty, so only the field structure and the preset's values are in it).
+/// When it fails: bump `checkpoint::FORMAT_VERSION`, keep a reader for the old layout, and
+/// update the digest.
+#[test]
+fn the_layout_of_format_4_is_pinned() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fresh.ckpt");
+    SceneRun::new(kphi::dem::scene::preset("crash").unwrap())
+        .save(&path)
+        .unwrap();
+    let (_, payload, format) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
+    assert_eq!(format, 4, "the digest below is format 4's");
+    let digest = blake3::hash(&payload).to_hex()[..16].to_string();
+    assert_eq!(
+        (payload.len(), digest.as_str()),
+        (1042, "27149c874d3623e3"),
+        "checkpoint layout changed: bump FORMAT_VERSION (see this test's comment)"
+    );
+}

@@ -1,7 +1,7 @@
 //! Job and bed identity: the canonical JSON of resolved parameters, its BLAKE3 key, the bed's
 //! parameter subset, and replica seeds.
 
-use super::params::{Params, Value};
+use super::params::{BedRole, InIdentity, ParamSpec, Params, ReadBy, Value};
 
 /// What an identity names; a bed's canonical JSON carries `"kind": "bed"` first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,59 +31,34 @@ fn identity(subject: Subject, params: &Params) -> (String, String) {
     (hex(&blake3::hash(json.as_bytes()).as_bytes()[..16]), json)
 }
 
-/// The keys of the *material*: what an element test and a penetration run of the same grains
-/// share (grains and grain–grain contact law). The packing fraction is measured in each, not
-/// part of the material.
-const MATERIAL_KEYS: [&str; 15] = [
-    "grain.diameter",
-    "grain.density",
-    "grain.shear_modulus",
-    "grain.poisson_ratio",
-    "grain.restitution",
-    "grain.shape",
-    "grain.size_distribution.kind",
-    "grain.size_distribution.sd",
-    "grain.size_distribution.min",
-    "grain.size_distribution.max",
-    "grain.size_distribution.diameters",
-    "grain.size_distribution.fractions",
-    "friction.grain_grain",
-    "friction.rolling",
-    "friction.rolling_model",
-];
-
-/// What an element test reads besides its material and `test`/`triaxial.*`.
-const ELEMENT_NUMERICS: [&str; 2] = ["numerics.dt_fraction", "seed"];
-
-fn is_element_key(key: &str) -> bool {
-    key == "test" || key.starts_with("triaxial.")
+fn spec_of(key: &str) -> &'static ParamSpec {
+    super::params::spec(key).expect("a resolved parameter set holds only the table's keys")
 }
 
-/// Keys that enter no identity at the value that reproduces the behaviour from before they
-/// existed: the penetration's own time step when unset (0) or equal to the preparation's, and
-/// `numerics.allow_unsafe_dt` always (a permission, never a change of any trajectory).
+/// Whether the identity leaves `key` out at its value in `params` (see [`InIdentity`]).
 fn omitted_at_default(params: &Params, key: &str) -> bool {
-    match key {
-        "numerics.penetration_dt_fraction" => super::params::penetration_dt_of(params).is_none(),
-        "numerics.allow_unsafe_dt" => true,
-        _ => false,
+    match spec_of(key).identity {
+        InIdentity::Always => false,
+        InIdentity::Never => true,
+        InIdentity::OmittedWhen(omitted) => omitted(params),
     }
 }
 
-/// The parameters a job's identity hashes. A penetration job leaves out `test` and every
-/// `triaxial.*` key (so adding them changed no existing key); an element test keeps only its
-/// material ([`MATERIAL_KEYS`]), `test`, `triaxial.*`, the time step and the seed — nothing
-/// of the container, intruder or bed preparation.
+/// The parameters a job's identity hashes: those its kind reads ([`ReadBy`]). A penetration
+/// job leaves out `test` and every `triaxial.*` key (so adding them changed no existing key); an
+/// element test keeps only its material, `test`, `triaxial.*`, the time step and the seed —
+/// nothing of the container, intruder or bed preparation.
 fn identity_params(params: &Params) -> Params {
     let triaxial = super::params::is_triaxial(params);
     params
         .iter()
         .filter(|(k, _)| !omitted_at_default(params, k))
         .filter(|(k, _)| {
+            let read_by = spec_of(k).read_by;
             if triaxial {
-                is_element_key(k) || MATERIAL_KEYS.contains(k) || ELEMENT_NUMERICS.contains(k)
+                read_by != ReadBy::Penetration
             } else {
-                !is_element_key(k)
+                read_by != ReadBy::Element
             }
         })
         .map(|(k, v)| (*k, v.clone()))
@@ -95,13 +70,13 @@ pub fn canonical_identity(params: &Params) -> (String, String) {
     identity(Subject::Job, &identity_params(params))
 }
 
-/// The material key: the hash of [`MATERIAL_KEYS`] (plus the model version), shared by the
+/// The material key: the hash of the material's keys (plus the model version), shared by the
 /// element tests and penetration runs of the same grains, so one element test serves every
 /// penetration point of its material.
 pub fn material_identity(params: &Params) -> (String, String) {
     let material: Params = params
         .iter()
-        .filter(|(k, _)| MATERIAL_KEYS.contains(k))
+        .filter(|(k, _)| spec_of(k).material)
         .map(|(k, v)| (*k, v.clone()))
         .collect();
     identity(Subject::Job, &material)
@@ -118,34 +93,17 @@ pub fn point_identity(params: &Params) -> (String, String) {
     canonical_identity(&without_seed)
 }
 
-/// Keys that do not shape the prepared bed: jobs differing only in these share one bed.
-pub const PENETRATION_ONLY_KEYS: [&str; 5] = [
-    "intruder.speed",
-    "penetration.target_depth",
-    "penetration.fdr_interval",
-    "numerics.penetration_dt_fraction",
-    "numerics.allow_unsafe_dt",
-];
-
-/// With protocol `insert` the intruder is absent while the bed forms, so these do not shape it
-/// either (sharing across μ_gi is possible only then).
-pub const INSERT_INTRUDER_KEYS: [&str; 4] = [
-    "intruder.diameter",
-    "intruder.length",
-    "friction.grain_intruder",
-    "preparation.immersion",
-];
-
-/// The parameters that shape a job's bed.
+/// The parameters that shape a job's bed ([`BedRole`]): jobs that differ only in the others
+/// share one bed.
 pub fn bed_params(params: &Params) -> Params {
     let insert =
         matches!(params.get("preparation.protocol"), Some(Value::Text(p)) if p == "insert");
     params
         .iter()
-        .filter(|(k, _)| {
-            !PENETRATION_ONLY_KEYS.contains(k)
-                && (!insert || !INSERT_INTRUDER_KEYS.contains(k))
-                && !is_element_key(k)
+        .filter(|(k, _)| match spec_of(k).bed {
+            BedRole::Shapes => true,
+            BedRole::Not => false,
+            BedRole::WithIntruderStanding => !insert,
         })
         .map(|(k, v)| (*k, v.clone()))
         .collect()

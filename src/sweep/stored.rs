@@ -2,7 +2,7 @@
 //! out what does not shape the bed) and an element test's (which leaves out the scene), with the
 //! values that reproduce old behaviour for keys added after the job was stored.
 
-use super::params::{params_from_scene, Kind, Params, Value, PARAMS, TRIAXIAL_DEFAULTS};
+use super::params::{params_from_scene, Home, Kind, Params, Value, PARAMS};
 
 /// Stand-ins for the keys a bed's JSON leaves out (`sweep::bed_params`): they do not influence
 /// the preparation, only what comes after it, and a job replaces them with its own.
@@ -46,31 +46,20 @@ pub fn params_from_json(json: &str) -> Result<Params, String> {
         .ok_or("parameters lack a 'params' object")?;
     let mut params = Params::new();
     let is_triaxial_json = object.get("test").and_then(|t| t.as_str()) == Some("triaxial");
-    // Keys added after a job was stored take the value that reproduces the old behaviour.
-    let legacy = |key: &str| -> Option<serde_json::Value> {
-        Some(match key {
-            "grain.size_distribution.kind" => serde_json::json!("mono"),
-            "grain.size_distribution.sd"
-            | "grain.size_distribution.min"
-            | "grain.size_distribution.max" => serde_json::json!(0.0),
-            "grain.size_distribution.diameters" | "grain.size_distribution.fractions" => {
-                serde_json::json!("")
+    // Keys added after a job was stored take the value that reproduces the old behaviour; an
+    // element test's JSON leaves out the scene's keys, and any stand-in serves, as nothing of an
+    // element test reads them.
+    let legacy = |spec: &super::params::ParamSpec| -> Option<serde_json::Value> {
+        match (spec.since, spec.home) {
+            (Some(value), _) => Some(value.value().to_json()),
+            (None, Home::Scene { .. } | Home::SizeDistribution { .. }) if is_triaxial_json => {
+                scene_stand_in(spec.key)
             }
-            "test" => serde_json::json!("penetration"),
-            "numerics.penetration_dt_fraction" => serde_json::json!(0.0),
-            "numerics.allow_unsafe_dt" => serde_json::json!("false"),
-            // An element test's JSON leaves out the scene's keys; any stand-in serves, as
-            // nothing of an element test reads them.
-            _ if is_triaxial_json => return scene_stand_in(key),
-            _ => match TRIAXIAL_DEFAULTS.iter().find(|(k, _)| *k == key) {
-                Some((k, v)) if *k == "triaxial.grains" => serde_json::json!(*v as u64),
-                Some((_, v)) => serde_json::json!(v),
-                None => return None,
-            },
-        })
+            _ => None,
+        }
     };
     for spec in PARAMS {
-        let fallback = legacy(spec.key);
+        let fallback = legacy(spec);
         let value = object
             .get(spec.key)
             .or(fallback.as_ref())
