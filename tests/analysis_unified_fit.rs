@@ -114,3 +114,73 @@ fn fit_recovers_the_parameters_and_prefers_the_right_reading() {
         "the +K reading must fit the printed curve worse"
     );
 }
+
+/// The fit's error bars on curves with a known answer: the paper's printed-reading curve plus
+/// noise, 40 realisations each. With white noise the covariance error of K covers the true 23 at
+/// about the nominal rate; with noise correlated over ≈ 10 samples (AR(1), ρ = 0.9, as FDR
+/// residuals are) the white error undercovers and the correlation-aware one, which is what
+/// kphi stores as `k_phi_stderr`, covers as it should.
+#[test]
+fn the_k_error_covers_the_true_k_for_white_and_correlated_noise() {
+    use rand::{Rng, SeedableRng};
+    let r = reference();
+    let h: Vec<f64> = column(&r, "h").into_iter().skip(1).collect();
+    let clean: Vec<f64> = column(&r, "p_asis").into_iter().skip(1).collect();
+    let phi = 26.928177572833192;
+    let start = UnifiedParams {
+        h_a: 0.2,
+        h_b: 0.7,
+        k_a: 30.0,
+        k: 20.0,
+        delta: 0.05,
+        h_ss: 1.6,
+        p_start: 0.5,
+        reading: Reading::Printed,
+        clamped: false,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut gaussian = move || {
+        let (u, v): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let trials = 40;
+    for (rho, label) in [(0.0, "white"), (0.9, "AR(1) 0.9")] {
+        let (mut covered_white, mut covered_hac, mut fitted) = (0, 0, 0);
+        for _ in 0..trials {
+            let mut e = 0.0;
+            let p: Vec<f64> = clean
+                .iter()
+                .map(|c| {
+                    e = rho * e + (1.0f64 - rho * rho).sqrt() * 0.05 * gaussian();
+                    c + e
+                })
+                .collect();
+            let Some(fit) = fit_unified(&h, &p, Reading::Printed, Tie::KFreeHss(phi), start) else {
+                continue;
+            };
+            fitted += 1;
+            let miss = (fit.params.k - 23.0).abs();
+            let white = fit.errors.k.unwrap();
+            let hac = fit.k_stderr.unwrap();
+            assert!(white > 0.0 && hac > 0.0 && fit.termination.contains("Converged"));
+            covered_white += (miss < 2.0 * white) as usize;
+            covered_hac += (miss < 2.0 * hac) as usize;
+        }
+        assert!(
+            fitted >= trials - 2,
+            "{label}: {fitted} of {trials} fits converged"
+        );
+        let white = covered_white as f64 / fitted as f64;
+        let hac = covered_hac as f64 / fitted as f64;
+        eprintln!("{label}: ±2σ coverage white {white:.2}, correlation-aware {hac:.2}");
+        assert!(hac >= 0.85, "{label}: correlation-aware coverage {hac}");
+        if rho == 0.0 {
+            assert!(white >= 0.85, "white noise: covariance coverage {white}");
+        } else {
+            assert!(
+                white < 0.75,
+                "correlated noise: the white error should undercover ({white})"
+            );
+        }
+    }
+}

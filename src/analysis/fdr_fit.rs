@@ -110,9 +110,19 @@ fn effective_dof_factor(n: usize, tau: f64) -> f64 {
 }
 
 fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f64, f64) {
-    let n = x.len();
-    let nf = n as f64;
     let weights: Vec<f64> = x.iter().map(|v| (v - mean_x) / sxx).collect();
+    hac_variance(&weights, residuals, 2)
+}
+
+/// Variance of an estimate that is, to first order, the weighted sum Σ wᵢ eᵢ of correlated
+/// residuals (the OLS slope; a nonlinear fit's parameter through its linearisation, whose
+/// weights are a row of (JᵀJ)⁻¹Jᵀ), for a fit of `parameters` parameters: the larger of a
+/// Sokal-window sum of autocovariances and an AR(1) model of the residuals, each with the
+/// small-sample factor above; and the correlation time used, in samples.
+pub fn hac_variance(weights: &[f64], residuals: &[f64], parameters: usize) -> (f64, f64) {
+    let n = weights.len();
+    let nf = n as f64;
+    let dof = nf - parameters as f64;
     let (tau, window) = integrated_autocorrelation(residuals);
     let c0 = autocovariance(residuals, 0);
     let mut flat = weights.iter().map(|w| w * w).sum::<f64>() * c0;
@@ -120,7 +130,7 @@ fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f
         let cross: f64 = (0..n - k).map(|i| weights[i] * weights[i + k]).sum();
         flat += 2.0 * autocovariance(residuals, k) * cross;
     }
-    let flat = flat * nf / (nf - 2.0) * effective_dof_factor(n, tau);
+    let flat = flat * nf / dof * effective_dof_factor(n, tau);
 
     let rho_hat = if c0 > 0.0 {
         autocovariance(residuals, 1) / c0
@@ -146,9 +156,8 @@ fn hac_slope_variance(x: &[f64], residuals: &[f64], mean_x: f64, sxx: f64) -> (f
     let quadratic: f64 = (0..n)
         .map(|i| weights[i] * (forward[i] + backward[i] - weights[i]))
         .sum();
-    let ar1 = quadratic * c0 * nf / (nf - 2.0)
-        * (1.0 + 2.0 * tau_ar / nf)
-        * effective_dof_factor(n, tau_ar);
+    let ar1 =
+        quadratic * c0 * nf / dof * (1.0 + 2.0 * tau_ar / nf) * effective_dof_factor(n, tau_ar);
     (flat.max(ar1), tau.max(tau_ar))
 }
 

@@ -65,8 +65,16 @@ pub(super) fn analyse(
     }
     let curves = db.finished_curves(campaign)?;
     println!(
-        "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14} {:>15} {:>7}",
-        "job", "method", "K_phi", "h_A", "h_B", "rms residual", "R^2", "window h_s", "steady"
+        "{:<14} {:>12} {:>18} {:>10} {:>10} {:>14} {:>14} {:>15} {:>7}",
+        "job",
+        "method",
+        "K_phi ± error",
+        "h_A",
+        "h_B",
+        "rms residual",
+        "R^2",
+        "window h_s",
+        "steady"
     );
     for (key, h, p) in curves {
         let phi_mc = db
@@ -99,11 +107,16 @@ pub(super) fn analyse(
                 (Some(a), Some(b)) => format!("{a:.2}–{b:.2}"),
                 _ => "-".into(),
             };
+            // The correlation-aware error where the fit has one.
+            let k = match (row.k_phi, row.k_phi_stderr) {
+                (Some(k), Some(e)) => format!("{k:.3} ± {e:.3}"),
+                (k, _) => fmt(k),
+            };
             println!(
-                "{:<14} {:>12} {:>12} {:>10} {:>10} {:>14} {:>14} {:>15} {:>7}",
+                "{:<14} {:>12} {:>18} {:>10} {:>10} {:>14} {:>14} {:>15} {:>7}",
                 &key[..12],
                 row.method.replace("unified-", "u-"),
-                fmt(row.k_phi),
+                k,
                 fmt(row.h_a),
                 fmt(row.h_b),
                 fmt(row.rms_residual),

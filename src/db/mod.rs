@@ -82,6 +82,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
         "0013_claim_order_index.sql",
         include_str!("../../migrations/0013_claim_order_index.sql"),
     ),
+    (
+        "0014_fit_errors.sql",
+        include_str!("../../migrations/0014_fit_errors.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]

@@ -215,8 +215,10 @@ impl Db {
 fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Result<usize> {
     tx.execute(
         "INSERT INTO fits (job_key, method, k_phi, k_phi_stderr, k_phi_stderr_naive, p0, r2, h_a, h_b, fit_h_min, fit_h_max, n_points,
-            correlation_length, phi_deg, phi_spread_deg, k_theory, psi_used, k_a, delta, h_ss, rms_residual, fit_hs_min, fit_hs_max, steady)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24)",
+            correlation_length, phi_deg, phi_spread_deg, k_theory, psi_used, k_a, delta, h_ss, rms_residual, fit_hs_min, fit_hs_max, steady,
+            h_a_stderr, h_b_stderr, k_a_stderr, delta_stderr, p0_stderr, termination)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24,
+            ?25, ?26, ?27, ?28, ?29, ?30)",
         params![
             key,
             f.method,
@@ -241,7 +243,13 @@ fn insert_fit(tx: &rusqlite::Transaction, key: &str, f: &FitRow) -> rusqlite::Re
             f.rms_residual,
             f.fit_hs_min,
             f.fit_hs_max,
-            f.steady
+            f.steady,
+            f.h_a_stderr,
+            f.h_b_stderr,
+            f.k_a_stderr,
+            f.delta_stderr,
+            f.p0_stderr,
+            f.termination
         ],
     )
 }

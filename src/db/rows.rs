@@ -66,6 +66,14 @@ pub struct FitRow {
     pub fit_hs_max: Option<f64>,
     /// Whether the window's two halves agree within their errors.
     pub steady: Option<bool>,
+    /// Standard errors of a unified fit's other parameters (white residuals).
+    pub h_a_stderr: Option<f64>,
+    pub h_b_stderr: Option<f64>,
+    pub k_a_stderr: Option<f64>,
+    pub delta_stderr: Option<f64>,
+    pub p0_stderr: Option<f64>,
+    /// Why a unified fit's solver stopped.
+    pub termination: Option<String>,
 }
 
 /// One window of a job's local-slope profile.

@@ -247,9 +247,18 @@ pub fn unified_fits(
             };
             if let Some(fit) = fit_unified(h, p, reading, tie, start) {
                 let q = fit.params;
+                let e = fit.errors;
                 out.push(FitRow {
                     method: format!("{method}{suffix}"),
                     k_phi: Some(q.k),
+                    k_phi_stderr: fit.k_stderr,
+                    k_phi_stderr_naive: e.k,
+                    h_a_stderr: Some(e.h_a),
+                    h_b_stderr: Some(e.h_b),
+                    k_a_stderr: Some(e.k_a),
+                    delta_stderr: Some(e.delta),
+                    p0_stderr: Some(e.p_start),
+                    termination: Some(fit.termination.clone()),
                     p0: Some(q.p_start),
                     r2: Some(fit.r2),
                     h_a: Some(q.h_a),
