@@ -2,6 +2,7 @@
 //! cancel flag every step) → FDR in dimensionless form → automatic K_φ fit → a database record.
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
+mod attempt;
 pub mod convergence;
 pub mod cost;
 pub mod element;
@@ -17,13 +18,10 @@ pub use fields::{
 
 use crate::analysis::fdr_fit::fit_steady_state;
 use crate::analysis::field_frame::FieldFrame;
-use crate::db::{BedRecord, FdrRow, FitRow, ResultRecord};
-use crate::dem::penetration::{FieldSampler, JobResult, Phase, RunControl, RunStatus, SceneRun};
+use crate::db::{FdrRow, FitRow, ResultRecord};
+use crate::dem::penetration::{JobResult, Phase};
 use crate::dem::scene::{SceneDescription, GRAVITY};
-use crate::dem::Simulation;
-use crate::sched::{Event, ExecContext, ExecFuture, ExecOutcome, Executor, JobProgress, JobTicket};
-use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params};
-use std::sync::atomic::Ordering;
+use crate::sched::{ExecContext, ExecFuture, ExecOutcome, Executor, JobTicket};
 use std::time::Duration;
 
 /// How often (wall time) a running job checkpoints, besides phase ends and cancellation.
@@ -291,7 +289,7 @@ impl Executor for DemExecutor {
                 if ticket.kind == crate::db::JobKind::Triaxial {
                     element::run_element_job(&ticket, &context)
                 } else {
-                    run_blocking(ticket, context, interval, store_grids, sensitivity)
+                    attempt::run_blocking(ticket, context, interval, store_grids, sensitivity)
                 }
             });
             match blocking.await {
@@ -306,281 +304,5 @@ impl Executor for DemExecutor {
                 },
             }
         })
-    }
-}
-
-fn run_blocking(
-    ticket: JobTicket,
-    context: ExecContext,
-    interval: Duration,
-    store_grids: bool,
-    sensitivity: bool,
-) -> ExecOutcome {
-    let is_bed = ticket.kind == "bed";
-    let params = match if is_bed {
-        bed_params_from_json(&ticket.params_json)
-    } else {
-        params_from_json(&ticket.params_json)
-    } {
-        Ok(p) => p,
-        Err(e) => {
-            return ExecOutcome::Failed {
-                error: e,
-                deterministic: true,
-            }
-        }
-    };
-    let scene = scene_from_params(&params);
-    let started = std::time::Instant::now();
-    let mut note = None;
-    // A checkpoint that could not be used is news for the person at the terminal, not only for
-    // `attempts.error`.
-    let mut checkpoint_problem: Option<String> = None;
-    let mut resumed_step = None;
-    // Err((message, damaged)): a bed file that fails its checksum or cannot be parsed is
-    // damaged, not the job — the scheduler moves it aside and prepares it again (bitwise the
-    // same bed).
-    let fresh = |note: &mut Option<String>| -> Result<SceneRun, (String, bool)> {
-        use crate::dem::checkpoint::CheckpointError;
-        use crate::dem::penetration::RunFailure;
-        match (&ticket.bed_path, is_bed) {
-            (Some(bed), false) => {
-                let mut run = SceneRun::load(bed).map_err(|e| {
-                    let damaged = matches!(
-                        e,
-                        RunFailure::Checkpoint(
-                            CheckpointError::Checksum { .. }
-                                | CheckpointError::BadMagic { .. }
-                                | CheckpointError::Malformed(_)
-                        )
-                    );
-                    (format!("cannot load the prepared bed: {e}"), damaged)
-                })?;
-                run.adopt_scene(scene.clone()).map_err(|e| (e, false))?;
-                *note = note
-                    .take()
-                    .or(Some(format!("started from bed {}", bed.display())));
-                Ok(run)
-            }
-            _ => Ok(SceneRun::new(scene.clone())),
-        }
-    };
-    let started_run = match &ticket.resume_from {
-        Some(path) => match SceneRun::load(path) {
-            Ok(run) if run.scene == scene => {
-                resumed_step = Some(run.sim.step_count as i64);
-                Ok(run)
-            }
-            Ok(_) => {
-                note = Some("checkpoint parameters differ from the job's; restarted".to_string());
-                checkpoint_problem = note.clone();
-                fresh(&mut note)
-            }
-            Err(e) => {
-                note = Some(format!("{e}; restarted"));
-                checkpoint_problem = note.clone();
-                fresh(&mut note)
-            }
-        },
-        None => fresh(&mut note),
-    };
-    let mut run = match started_run {
-        Ok(r) => r,
-        Err((error, true)) => {
-            return ExecOutcome::BedDamaged {
-                bed_path: ticket.bed_path.clone().unwrap_or_default(),
-                error,
-            }
-        }
-        Err((error, false)) => {
-            return ExecOutcome::Failed {
-                error,
-                deterministic: false,
-            }
-        }
-    };
-    let particle_steps_before = run.particle_steps();
-    let timings_before = run.timings().to_vec();
-    let frames_before = run.field_frames.len();
-    let load_seconds = started.elapsed().as_secs_f64();
-    {
-        let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
-        let _ = db.note_attempt(
-            &ticket.job_key,
-            ticket.attempt,
-            resumed_step,
-            note.as_deref(),
-        );
-    }
-    if let Some(problem) = checkpoint_problem {
-        let _ = context.events.send(Event::Log(format!(
-            "{}: {problem}",
-            &ticket.job_key[..12.min(ticket.job_key.len())]
-        )));
-    }
-    let events = context.events.clone();
-    let key = ticket.job_key.clone();
-    let mut progress = |p: &crate::dem::penetration::Progress| {
-        let _ = events.send(Event::Progress {
-            job_key: key.clone(),
-            progress: JobProgress {
-                phase: p.phase.name().to_string(),
-                phase_fraction: p.phase_fraction,
-                depth: p.depth,
-                target_depth: p.target_depth,
-                grains: p.grains,
-                particle_steps_per_second: p.particle_steps_per_second,
-            },
-        });
-    };
-    let mut control = RunControl {
-        checkpoint: Some((&ticket.checkpoint_path, interval)),
-        stop_at_preparation_end: is_bed,
-        ..RunControl::new(&context.cancel, &context.threads, &mut progress)
-    };
-    let db = context.db.clone();
-    let clock = context.clock.clone();
-    let key = ticket.job_key.clone();
-    let attempt = ticket.attempt;
-    let path_text = ticket.checkpoint_path.display().to_string();
-    let mut register = move |phase: &str, step: u64| {
-        crate::failpoints::hit("checkpoint-before-row");
-        let mut db = db.lock().unwrap_or_else(|p| p.into_inner());
-        if let Ok(now) = clock.now(&db) {
-            let _ = db.record_checkpoint(&key, attempt, &path_text, phase, step as i64, now);
-        }
-    };
-    control.on_checkpoint = Some(&mut register);
-    let field_scene = scene.clone();
-    let mut sample = move |sim: &Simulation, depth: f64| {
-        record_field_frame(sim, &field_scene, depth, sensitivity).encode()
-    };
-    if !is_bed {
-        control.field_sampler = Some(FieldSampler {
-            depths: field_depths(&scene),
-            sample: &mut sample,
-        });
-    }
-    let outcome = run.run(&mut control);
-    let wall = started.elapsed().as_secs_f64();
-    let mut phases = cost::attempt_phases(
-        &timings_before,
-        run.timings(),
-        run.field_frames.len().saturating_sub(frames_before),
-        run.sim.particles.len(),
-        sensitivity,
-    );
-    phases.insert(
-        0,
-        crate::db::CostItem {
-            name: cost::LOAD.into(),
-            wall_seconds: load_seconds,
-            ..Default::default()
-        },
-    );
-    let record_cost = |phases: Vec<crate::db::CostItem>, wall: f64| {
-        let cost = cost::attempt_cost(
-            phases,
-            &run.sim.section_seconds(),
-            wall,
-            context.threads.load(Ordering::Relaxed),
-            Some(run.sim.tracked_bytes()),
-            Some(run.sim.overlap_histogram()),
-        );
-        let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
-        let _ = db.record_attempt_cost(&ticket.job_key, ticket.attempt, &cost);
-    };
-    let remove_checkpoints = || {
-        let _ = std::fs::remove_file(&ticket.checkpoint_path);
-        if let Some(old) = &ticket.resume_from {
-            let _ = std::fs::remove_file(old);
-        }
-    };
-    match outcome {
-        Ok(RunStatus::Finished(result)) => {
-            if crate::failpoints::hit("analysis") {
-                return ExecOutcome::Failed {
-                    error: "failpoint analysis (KPHI_FAILPOINTS)".into(),
-                    deterministic: true,
-                };
-            }
-            let analysis_clock = std::time::Instant::now();
-            let analysis_cpu = crate::dem::simulation::thread_cpu_seconds();
-            let mut record = record_from_result(&scene, &result, wall, store_grids);
-            record.particle_steps -= particle_steps_before as i64;
-            let analysis = analysis_clock.elapsed().as_secs_f64();
-            record.wall_seconds = wall + analysis;
-            phases.push(crate::db::CostItem {
-                name: cost::ANALYSIS.into(),
-                steps: Some(result.field_frames.len() as i64),
-                particle_steps: Some((result.field_frames.len() * run.sim.particles.len()) as i64),
-                wall_seconds: analysis,
-                cpu_seconds: Some(crate::dem::simulation::thread_cpu_seconds() - analysis_cpu),
-            });
-            record_cost(phases, wall + analysis);
-            remove_checkpoints();
-            ExecOutcome::Done(Box::new(record))
-        }
-        Ok(RunStatus::BedReady(bed)) => {
-            crate::failpoints::hit("bed-before-publish");
-            // The checkpoint written at the end of preparation is the bed.
-            if let Some(parent) = ticket.bed_output.parent() {
-                let _ = std::fs::create_dir_all(parent);
-            }
-            if let Err(e) = std::fs::rename(&ticket.checkpoint_path, &ticket.bed_output) {
-                return ExecOutcome::Failed {
-                    error: format!("storing the bed at {}: {e}", ticket.bed_output.display()),
-                    deterministic: false,
-                };
-            }
-            if let Some(old) = &ticket.resume_from {
-                let _ = std::fs::remove_file(old);
-            }
-            record_cost(phases, wall);
-            let m = &bed.measurement;
-            ExecOutcome::BedDone(Box::new(BedRecord {
-                path: ticket.bed_output.display().to_string(),
-                grains: m.grains as i64,
-                surface_height_m: m.surface_height,
-                intruder_start_m: bed.intruder_start,
-                immersion_d: bed.immersion,
-                psi_global: m.psi_global,
-                psi_core: m.psi_core,
-                settle_converged: bed.settle_converged,
-                kinetic_ratio: bed.kinetic_final / bed.kinetic_reference.max(f64::MIN_POSITIVE),
-                adjustments: bed.adjustments as i64,
-                steps: run.sim.step_count as i64,
-                particle_steps: (run.particle_steps() - particle_steps_before) as i64,
-                wall_seconds: wall,
-                warnings: run.warnings.clone(),
-                packing_target: (scene.packing_fraction_target > 0.0)
-                    .then_some(scene.packing_fraction_target),
-                packing_tries: bed.packing_tries.clone(),
-            }))
-        }
-        Ok(RunStatus::Interrupted) => {
-            record_cost(phases, wall);
-            if context.cancel.load(Ordering::Relaxed) {
-                ExecOutcome::Interrupted
-            } else {
-                ExecOutcome::Failed {
-                    error: "run stopped without being cancelled".into(),
-                    deterministic: false,
-                }
-            }
-        }
-        Err(failure) if failure.is_storage_full() => {
-            record_cost(phases, wall);
-            ExecOutcome::StorageFull {
-                error: format!("disk full: {failure}"),
-            }
-        }
-        Err(failure) => {
-            record_cost(phases, wall);
-            ExecOutcome::Failed {
-                error: failure.to_string(),
-                deterministic: failure.is_deterministic(),
-            }
-        }
     }
 }
