@@ -22,9 +22,13 @@ fn write(path: &Path, title: &str, piece: PolyDataPiece) -> anyhow::Result<()> {
 
 /// Grains as vertices with point data `radius`, `velocity`, `force` and `id`.
 pub fn write_grains(path: &Path, sim: &Simulation, title: &str) -> anyhow::Result<()> {
-    let p = &sim.particles;
+    let p = sim.particles();
     let n = p.len();
-    let points: Vec<f64> = p.position.iter().flat_map(|x| x.iter().copied()).collect();
+    let points: Vec<f64> = p
+        .position()
+        .iter()
+        .flat_map(|x| x.iter().copied())
+        .collect();
     let mut vertices = Vec::with_capacity(2 * n);
     for i in 0..n {
         vertices.push(1);
@@ -32,21 +36,21 @@ pub fn write_grains(path: &Path, sim: &Simulation, title: &str) -> anyhow::Resul
     }
     let data = Attributes {
         point: vec![
-            Attribute::scalars("radius", 1).with_data(p.radius.clone()),
+            Attribute::scalars("radius", 1).with_data(p.radius().to_vec()),
             Attribute::vectors("velocity").with_data(
-                p.velocity
+                p.velocity()
                     .iter()
                     .flat_map(|v| v.iter().copied())
                     .collect::<Vec<f64>>(),
             ),
             Attribute::vectors("force").with_data(
-                p.force
+                p.force()
                     .iter()
                     .flat_map(|v| v.iter().copied())
                     .collect::<Vec<f64>>(),
             ),
             Attribute::scalars("id", 1)
-                .with_data(p.id.iter().map(|&i| i as i32).collect::<Vec<i32>>()),
+                .with_data(p.id().iter().map(|&i| i as i32).collect::<Vec<i32>>()),
         ],
         cell: vec![],
     };

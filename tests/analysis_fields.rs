@@ -33,7 +33,7 @@ fn settled_bed(wall_friction: f64) -> SceneRun {
         _ => panic!("expected a settled bed"),
     }
     // One more step with the boundary contacts kept.
-    run.sim.record_boundary_contacts = true;
+    run.sim.set_record_boundary_contacts(true);
     run.sim.step().unwrap();
     run
 }
@@ -114,7 +114,7 @@ fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_wit
         let field = coarse_grain(&snapshot, &grid, Estimator::Gauss { width: w }, d);
         let seconds = started.elapsed().as_secs_f64();
         let profile = planar_profile(&field);
-        let p = &run.sim.particles;
+        let p = run.sim.particles();
         let surface = kphi::dem::measure::measure_bed(
             p,
             0.5 * run.scene.container_diameter,
@@ -138,7 +138,7 @@ fn sigma_zz_carries_the_weight_with_frictionless_walls_and_balances_momentum_wit
                 continue;
             }
             let weight_above: f64 = (0..p.len())
-                .map(|i| p.mass[i] * GRAVITY * tail((z - p.position[i][2]) / w))
+                .map(|i| p.mass()[i] * GRAVITY * tail((z - p.position()[i][2]) / w))
                 .sum();
             let wall_support: f64 = wall_contacts
                 .iter()

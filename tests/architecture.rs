@@ -1,7 +1,8 @@
 //! The invariants of ARCHITECTURE.md, checked on the source tree: SQL and its binding live only
 //! in `src/db`; `src/dem` imports nothing else of the crate; only `src/cli` prints; files stay
-//! short unless ARCHITECTURE.md names them. Each rule is also run on a planted violation, so a
-//! checker that silently stopped matching would fail here too.
+//! short unless ARCHITECTURE.md names them; the kernel's state types (Simulation, Particles,
+//! Clumps) have no public fields. Each rule is also run on a planted violation, so a checker
+//! that silently stopped matching would fail here too.
 
 use std::path::{Path, PathBuf};
 
@@ -61,8 +62,23 @@ fn check(src: &Path, allowed_long: &[String]) -> Vec<Violation> {
                 text: t.trim().to_string(),
             })
         };
+        // Inside the body of a kernel state type (Simulation, Particles, Clumps).
+        let mut in_state_type = false;
         for (i, raw) in text.lines().enumerate() {
             let code = code_of(raw);
+            if in_dem {
+                let trimmed = code.trim_start();
+                if ["Simulation", "Particles", "Clumps"]
+                    .iter()
+                    .any(|t| trimmed.starts_with(&format!("pub struct {t} {{")))
+                {
+                    in_state_type = true;
+                } else if in_state_type && code.starts_with('}') {
+                    in_state_type = false;
+                } else if in_state_type && trimmed.starts_with("pub ") {
+                    push(i + 1, "public field of a kernel state type", raw);
+                }
+            }
             if !in_db && code.contains("rusqlite") {
                 push(i + 1, "rusqlite outside src/db", raw);
             }
@@ -168,6 +184,11 @@ fn each_rule_fails_on_a_planted_violation() {
     .unwrap();
     std::fs::write(src.join("dem/bad_import.rs"), "use crate::sweep::Sweep;\n").unwrap();
     std::fs::write(
+        src.join("dem/bad_fields.rs"),
+        "pub struct Particles {\n    pub position: Vec<f64>,\n    pub(in crate::dem) mass: Vec<f64>,\n}\npub struct Other {\n    pub x: f64,\n}\n",
+    )
+    .unwrap();
+    std::fs::write(
         src.join("analysis/bad_print.rs"),
         "fn f() { eprintln!(\"x\"); }\nfn g() { println!(\"y\"); }\n",
     )
@@ -189,6 +210,10 @@ fn each_rule_fails_on_a_planted_violation() {
     assert_eq!(
         rules("dem/bad_import.rs"),
         ["src/dem imports outside crate::dem"]
+    );
+    assert_eq!(
+        rules("dem/bad_fields.rs"),
+        ["public field of a kernel state type"]
     );
     assert_eq!(
         rules("analysis/bad_print.rs"),

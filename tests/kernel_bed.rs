@@ -71,15 +71,15 @@ fn settled_bed_is_carried_by_floor_wall_and_intruder() {
         bed.immersion
     );
     let sim = &mut run.sim;
-    sim.intruder.as_mut().unwrap().velocity = [0.0; 3];
-    sim.intruder_motion = None;
-    let weight = sim.particles.total_mass() * 9.81;
+    sim.intruder_mut().unwrap().velocity = [0.0; 3];
+    sim.set_intruder_motion(None);
+    let weight = sim.particles().total_mass() * 9.81;
     let steps = 2000;
     let mut vertical = 0.0;
     for _ in 0..steps {
         sim.step().unwrap();
         let walls = sim.wall_force_totals();
-        vertical += walls[0][2] + walls[1][2] - sim.intruder_load.total_force[2];
+        vertical += walls[0][2] + walls[1][2] - sim.intruder_load().total_force[2];
     }
     let mean = vertical / steps as f64;
     assert!(
@@ -97,28 +97,29 @@ fn penetration_is_bitwise_identical_for_1_2_and_4_threads() {
         let mut run = SceneRun::load(&prepared_smoke_bed()).unwrap();
         // Exercise the spatial re-sorting too: it runs on every 20th rebuild, so start the
         // counter on a multiple of 20.
-        run.sim.numerics.spatial_sort_min_grains = 0;
-        run.sim.neighbours.builds = run.sim.neighbours.builds.div_ceil(20) * 20;
-        let sorts = run.sim.diagnostics.spatial_sorts;
-        let builds = run.sim.neighbours.builds;
+        run.sim.numerics_mut().spatial_sort_min_grains = 0;
+        run.sim
+            .set_neighbour_builds(run.sim.neighbours().builds.div_ceil(20) * 20);
+        let sorts = run.sim.diagnostics().spatial_sorts;
+        let builds = run.sim.neighbours().builds;
         let mut sliding = 0;
         let mut rim = 0;
         for _ in 0..8 {
             advance(&mut run, 100, threads, None);
-            sliding += run.sim.diagnostics.sliding_last_step;
-            rim += run.sim.intruder_load.contacts_per_part[2];
+            sliding += run.sim.diagnostics().sliding_last_step;
+            rim += run.sim.intruder_load().contacts_per_part[2];
         }
         assert!(
-            run.sim.neighbours.builds - builds >= 2,
+            run.sim.neighbours().builds - builds >= 2,
             "need ≥ 2 rebuilds, got {}",
-            run.sim.neighbours.builds - builds
+            run.sim.neighbours().builds - builds
         );
         assert!(
             sliding > 0 && rim > 0,
             "sliding {sliding}, rim contacts {rim}"
         );
         assert!(
-            run.sim.diagnostics.spatial_sorts > sorts,
+            run.sim.diagnostics().spatial_sorts > sorts,
             "the grains were never re-sorted"
         );
         states.push((state_bytes(&run.sim), run.fdr.clone()));
@@ -150,15 +151,15 @@ fn checkpoint_child_process() {
 #[test]
 fn restart_from_checkpoint_in_a_new_process_is_bitwise_identical() {
     let mut run = SceneRun::load(&prepared_smoke_bed()).unwrap();
-    run.sim.numerics.spatial_sort_min_grains = 0;
+    run.sim.numerics_mut().spatial_sort_min_grains = 0;
     // Stop at a step that is not a rebuild step, mid FDR bin, with sliding contacts.
     advance(&mut run, 337, 1, None);
-    let mut builds = run.sim.neighbours.builds;
+    let mut builds = run.sim.neighbours().builds;
     loop {
         advance(&mut run, 1, 1, None);
-        let rebuilt = run.sim.neighbours.builds != builds;
-        builds = run.sim.neighbours.builds;
-        if !rebuilt && run.sim.diagnostics.sliding_last_step > 0 {
+        let rebuilt = run.sim.neighbours().builds != builds;
+        builds = run.sim.neighbours().builds;
+        if !rebuilt && run.sim.diagnostics().sliding_last_step > 0 {
             break;
         }
     }
@@ -166,10 +167,10 @@ fn restart_from_checkpoint_in_a_new_process_is_bitwise_identical() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("mid.ckpt");
     run.save(&path).unwrap();
-    let builds_at_stop = run.sim.neighbours.builds;
+    let builds_at_stop = run.sim.neighbours().builds;
     advance(&mut run, CONTINUE_STEPS, 2, None);
     assert!(
-        run.sim.neighbours.builds - builds_at_stop >= 2,
+        run.sim.neighbours().builds - builds_at_stop >= 2,
         "need ≥ 2 rebuilds after the restart point"
     );
     let mut expected = state_bytes(&run.sim);
@@ -258,27 +259,28 @@ fn neighbour_list_holds_every_contact_and_matches_brute_force_after_rebuilds() {
     let mut rebuilds_checked = 0;
     for _ in 0..3000 {
         sim.step().unwrap();
-        let p = &sim.particles;
+        let p = sim.particles();
         let listed: std::collections::HashSet<(u32, u32)> = sim
-            .neighbours
+            .neighbours()
             .pair_first
             .iter()
-            .zip(&sim.neighbours.pair_second)
+            .zip(&sim.neighbours().pair_second)
             .map(|(&a, &b)| (a, b))
             .collect();
-        let rebuilt = sim.neighbours.builds != builds;
-        builds = sim.neighbours.builds;
+        let rebuilt = sim.neighbours().builds != builds;
+        builds = sim.neighbours().builds;
         for i in 0..p.len() {
             for j in i + 1..p.len() {
-                let d = kphi::dem::vec3::norm(kphi::dem::vec3::sub(p.position[i], p.position[j]));
-                if d < p.radius[i] + p.radius[j] {
+                let d =
+                    kphi::dem::vec3::norm(kphi::dem::vec3::sub(p.position()[i], p.position()[j]));
+                if d < p.radius()[i] + p.radius()[j] {
                     assert!(
                         listed.contains(&(i as u32, j as u32)),
                         "contact {i}-{j} missing from the list"
                     );
                 }
                 if rebuilt {
-                    let within = d < p.radius[i] + p.radius[j] + skin;
+                    let within = d < p.radius()[i] + p.radius()[j] + skin;
                     assert_eq!(
                         within,
                         listed.contains(&(i as u32, j as u32)),
@@ -348,10 +350,10 @@ fn energy_drift(dt_fraction: f64) -> (f64, u64) {
         .sum::<f64>()
         / n as f64)
         .sqrt();
-    for v in sim.particles.velocity.iter_mut() {
-        *v = kphi::dem::vec3::scale(*v, 0.1 / rms);
+    for (i, v) in velocities.iter().enumerate() {
+        sim.set_velocity(i, kphi::dem::vec3::scale(*v, 0.1 / rms));
     }
-    let energy = |s: &Simulation| s.particles.kinetic_energy() + s.elastic_energy();
+    let energy = |s: &Simulation| s.particles().kinetic_energy() + s.elastic_energy();
     sim.step().unwrap();
     let e0 = energy(&sim);
     let mut touching: Vec<(usize, usize)> = Vec::new();
@@ -366,11 +368,11 @@ fn energy_drift(dt_fraction: f64) -> (f64, u64) {
             .filter(|c| touching.binary_search(c).is_err())
             .count() as u64;
         touching = now;
-        if sim.step_count.is_multiple_of(10) {
+        if sim.step_count().is_multiple_of(10) {
             worst = worst.max(((energy(&sim) - e0) / e0).abs());
         }
     }
-    (worst, sim.step_count)
+    (worst, sim.step_count())
 }
 
 #[test]

@@ -26,7 +26,7 @@ fn a_free_dimer_stepped_by_the_kernel_keeps_its_energy_and_never_touches_itself(
         R,
     );
     let w_body = vec3::scale([0.3, 0.0, 1.0], omega / 1.09f64.sqrt());
-    let q = sim.clumps.as_ref().unwrap().orientation[body];
+    let q = sim.clumps().unwrap().orientation()[body];
     sim.set_clump_motion(body, [0.0; 3], q.rotate(w_body));
     let e0 = sim.kinetic_energy();
     let mut worst: f64 = 0.0;
@@ -34,7 +34,8 @@ fn a_free_dimer_stepped_by_the_kernel_keeps_its_energy_and_never_touches_itself(
         sim.step().unwrap();
         worst = worst.max((sim.kinetic_energy() / e0 - 1.0).abs());
         assert_eq!(
-            sim.diagnostics.contacts_last_step, 0,
+            sim.diagnostics().contacts_last_step,
+            0,
             "members of one clump touched"
         );
     }
@@ -63,7 +64,7 @@ fn a_dimer_falling_on_its_end_has_the_contact_time_of_the_clump_mass() {
     let (mut start, mut end) = (None, None);
     for step in 0..4000 {
         sim.step().unwrap();
-        let touching = sim.diagnostics.contacts_last_step > 0;
+        let touching = sim.diagnostics().contacts_last_step > 0;
         let t = (step + 1) as f64 * dt;
         if touching && start.is_none() {
             start = Some(t);
@@ -78,7 +79,7 @@ fn a_dimer_falling_on_its_end_has_the_contact_time_of_the_clump_mass() {
         hertz_collision_time(sphere_mass, R, mat.effective_youngs_grain_rigid(), speed);
     println!("contact time {measured:.4e} s; Hertz with m* = M {t_c:.4e}, with a sphere's mass {with_sphere_mass:.4e}");
     assert!(relative_error(measured, t_c) < 1e-2);
-    let v = sim.clumps.as_ref().unwrap().velocity[body];
+    let v = sim.clumps().unwrap().velocity()[body];
     assert!(relative_error(v[2], speed) < 1e-3, "elastic rebound {v:?}");
 }
 
@@ -94,7 +95,7 @@ fn a_dimer_lying_on_the_floor_carries_its_weight() {
     for _ in 0..150_000 {
         sim.step().unwrap();
     }
-    let mass = sim.clumps.as_ref().unwrap().mass[body];
+    let mass = sim.clumps().unwrap().mass()[body];
     let floor_force = sim.wall_force_totals()[0];
     println!(
         "floor carries {:.6e} N, weight {:.6e} N",
@@ -102,13 +103,13 @@ fn a_dimer_lying_on_the_floor_carries_its_weight() {
         mass * 9.81
     );
     assert!(relative_error(floor_force[2], mass * 9.81) < 1e-4);
-    let c = sim.clumps.as_ref().unwrap();
-    let axis = c.orientation[body].rotate([0.0, 0.0, 1.0]);
+    let c = sim.clumps().unwrap();
+    let axis = c.orientation()[body].rotate([0.0, 0.0, 1.0]);
     assert!(
         axis[2].abs() < 1e-3,
         "came to rest lying flat: axis {axis:?}"
     );
-    assert!(vec3::norm(c.velocity[body]) < 1e-4);
+    assert!(vec3::norm(c.velocity()[body]) < 1e-4);
 }
 
 fn clump_bed(threads: usize) -> Simulation {
@@ -161,21 +162,21 @@ fn a_clump_bed_is_bitwise_identical_for_any_thread_count_and_across_a_checkpoint
         two.step().unwrap();
     }
     let bits = |s: &Simulation| -> Vec<u64> {
-        let c = s.clumps.as_ref().unwrap();
-        c.position
+        let c = s.clumps().unwrap();
+        c.position()
             .iter()
-            .chain(&c.velocity)
-            .chain(&c.momentum)
+            .chain(c.velocity())
+            .chain(c.momentum())
             .flat_map(|v| v.iter().map(|x| x.to_bits()))
             .chain(
-                c.orientation
+                c.orientation()
                     .iter()
                     .flat_map(|q| [q.w, q.x, q.y, q.z].map(f64::to_bits)),
             )
             .collect()
     };
     assert_eq!(bits(&one), bits(&two));
-    assert!(one.diagnostics.contacts_last_step > 0);
+    assert!(one.diagnostics().contacts_last_step > 0);
     let mut restored = Simulation::decode_state(&one.encode_state()).unwrap();
     for _ in 0..steps {
         one.step().unwrap();
@@ -199,16 +200,16 @@ fn a_clump_spinning_in_place_triggers_neighbour_rebuilds_through_its_members() {
     let omega = 20.0;
     sim.set_clump_motion(body, [0.0; 3], [omega, 0.0, 0.0]);
     sim.step().unwrap();
-    let builds = sim.neighbours.builds;
+    let builds = sim.neighbours().builds;
     // Half the skin of member travel takes (skin/2) / (ω r/2) seconds.
     let steps = ((0.5 * skin) / (omega * 0.5 * R) / dt).ceil() as usize + 2;
     for _ in 0..steps {
         sim.step().unwrap();
     }
-    let c = sim.clumps.as_ref().unwrap();
-    assert_eq!(c.velocity[body], [0.0; 3]);
+    let c = sim.clumps().unwrap();
+    assert_eq!(c.velocity()[body], [0.0; 3]);
     assert!(
-        sim.neighbours.builds > builds,
+        sim.neighbours().builds > builds,
         "rotation alone must trigger a rebuild"
     );
 }
@@ -235,7 +236,7 @@ fn rolling_resistance_of_a_clump_uses_the_lever_to_its_centre_of_mass() {
     for _ in 0..(seconds / dt) as usize {
         sim.step().unwrap();
     }
-    let c = sim.clumps.as_ref().unwrap();
+    let c = sim.clumps().unwrap();
     let omega = c.angular_velocity(body)[2];
     let measured = (omega0 - omega) / seconds;
     let lever = (0.25f64 + 1.0).sqrt() * R;

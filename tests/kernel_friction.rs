@@ -33,14 +33,14 @@ fn oblique_impact_on_a_wall_in_gross_sliding() {
         let mut touched = false;
         for _ in 0..4000 {
             sim.step().unwrap();
-            let gap = sim.particles.position[0][2] - R;
+            let gap = sim.particles().position()[0][2] - R;
             touched |= gap < 0.0;
             if touched && gap > R * 0.01 {
                 break;
             }
         }
-        let v = sim.particles.velocity[0];
-        let w = sim.particles.angular_velocity[0];
+        let v = sim.particles().velocity()[0];
+        let w = sim.particles().angular_velocity()[0];
         let e = v[2] / v_n;
         assert!(
             relative_error(e, E_CONV_08) < 0.01,
@@ -60,8 +60,8 @@ fn oblique_impact_on_a_wall_in_gross_sliding() {
             w[1]
         );
         assert!(w[0].abs() < 1e-9 * expected_spin && w[2].abs() < 1e-9 * expected_spin);
-        let energy_after =
-            0.5 * sphere_mass() * vec3::norm2(v) + 0.5 * sim.particles.inertia[0] * vec3::norm2(w);
+        let energy_after = 0.5 * sphere_mass() * vec3::norm2(v)
+            + 0.5 * sim.particles().inertia()[0] * vec3::norm2(w);
         assert!(energy_after < 0.5 * sphere_mass() * (v_t * v_t + v_n * v_n));
     }
 }
@@ -87,15 +87,15 @@ fn oblique_impact_of_two_stiff_spheres() {
     let mut touched = false;
     for _ in 0..4000 {
         sim.step().unwrap();
-        let p = &sim.particles.position;
+        let p = sim.particles().position();
         let gap = vec3::norm(vec3::sub(p[1], p[0])) - 2.0 * R;
         touched |= gap < 0.0;
         if touched && gap > 0.01 * R {
             break;
         }
     }
-    let v = &sim.particles.velocity;
-    let w = &sim.particles.angular_velocity;
+    let v = sim.particles().velocity();
+    let w = sim.particles().angular_velocity();
     let e = (v[1][0] - v[0][0]) / v_n;
     assert!(relative_error(e, E_CONV_08) < 0.01, "restitution {e}");
     let relative_tangential = v[0][1] - v[1][1];
@@ -127,7 +127,7 @@ fn resting_sphere(mu: f64, mu_r: f64, gravity: [f64; 3]) -> Simulation {
     for _ in 0..20_000 {
         sim.step().unwrap();
     }
-    sim.numerics.gravity = gravity;
+    sim.numerics_mut().gravity = gravity;
     sim
 }
 
@@ -135,20 +135,20 @@ fn resting_sphere(mu: f64, mu_r: f64, gravity: [f64; 3]) -> Simulation {
 fn slip_to_roll(mu: f64, mu_r: f64) -> (f64, f64) {
     let v0 = 0.1;
     let mut sim = resting_sphere(mu, mu_r, [0.0, 0.0, -G]);
-    sim.particles.velocity[0] = [v0, 0.0, 0.0];
-    sim.particles.angular_velocity[0] = [0.0; 3];
+    sim.set_velocity(0, [v0, 0.0, 0.0]);
+    sim.set_angular_velocity(0, [0.0; 3]);
     let t0 = sim.time();
     let slip = |s: &Simulation| {
-        s.particles.velocity[0][0]
-            - s.particles.angular_velocity[0][1] * (R - (R - s.particles.position[0][2]))
+        s.particles().velocity()[0][0]
+            - s.particles().angular_velocity()[0][1] * (R - (R - s.particles().position()[0][2]))
     };
     let mut previous = slip(&sim);
     for _ in 0..10_000 {
         sim.step().unwrap();
         let now = slip(&sim);
         if now <= 0.0 {
-            let t = sim.time() - sim.numerics.dt * now / (now - previous) - t0;
-            return (t, sim.particles.velocity[0][0]);
+            let t = sim.time() - sim.numerics().dt * now / (now - previous) - t0;
+            return (t, sim.particles().velocity()[0][0]);
         }
         previous = now;
     }
@@ -191,30 +191,30 @@ fn rolling_resistance_decelerates_at_five_sevenths_mu_r_g() {
     let mu_r = 0.05;
     let v0 = 0.05;
     let mut sim = resting_sphere(0.5, mu_r, [0.0, 0.0, -G]);
-    sim.particles.velocity[0] = [v0, 0.0, 0.0];
-    sim.particles.angular_velocity[0] = [0.0, v0 / R, 0.0];
+    sim.set_velocity(0, [v0, 0.0, 0.0]);
+    sim.set_angular_velocity(0, [0.0, v0 / R, 0.0]);
     let expected = 5.0 / 7.0 * mu_r * G;
     // Let the tangential spring load, then measure over 0.05 s.
     for _ in 0..200 {
         sim.step().unwrap();
     }
-    let (t1, v1) = (sim.time(), sim.particles.velocity[0][0]);
-    let x_start = sim.particles.position[0][0];
+    let (t1, v1) = (sim.time(), sim.particles().velocity()[0][0]);
+    let x_start = sim.particles().position()[0][0];
     while sim.time() < t1 + 0.05 {
         sim.step().unwrap();
     }
-    let deceleration = (v1 - sim.particles.velocity[0][0]) / (sim.time() - t1);
+    let deceleration = (v1 - sim.particles().velocity()[0][0]) / (sim.time() - t1);
     assert!(
         relative_error(deceleration, expected) < 0.01,
         "deceleration {deceleration} vs {expected}"
     );
     // Stop distance 7 v²/(10 μ_r g) from the speed at t1.
     let mut steps = 0;
-    while sim.particles.velocity[0][0] > 1e-6 && steps < 1_000_000 {
+    while sim.particles().velocity()[0][0] > 1e-6 && steps < 1_000_000 {
         sim.step().unwrap();
         steps += 1;
     }
-    let distance = sim.particles.position[0][0] - x_start;
+    let distance = sim.particles().position()[0][0] - x_start;
     let expected_distance = 7.0 * v1 * v1 / (10.0 * mu_r * G);
     assert!(
         relative_error(distance, expected_distance) < 0.01,
@@ -228,19 +228,19 @@ fn a_sphere_on_a_slope_holds_below_mu_r_and_rolls_above() {
     // tan θ = 0.5 μ_r: at rest, no chatter.
     let theta = (0.5 * mu_r).atan();
     let mut sim = resting_sphere(0.5, mu_r, [G * theta.sin(), 0.0, -G * theta.cos()]);
-    let x0 = sim.particles.position[0];
+    let x0 = sim.particles().position()[0];
     let mut max_spin = 0.0f64;
     for _ in 0..100_000 {
         sim.step().unwrap();
-        max_spin = max_spin.max(vec3::norm(sim.particles.angular_velocity[0]));
+        max_spin = max_spin.max(vec3::norm(sim.particles().angular_velocity()[0]));
     }
-    let drift = vec3::norm(vec3::sub(sim.particles.position[0], x0));
+    let drift = vec3::norm(vec3::sub(sim.particles().position()[0], x0));
     assert!(drift < 1e-3 * R, "drifted {drift} m");
     assert!(max_spin < 1e-6 * 1e3, "spin reached {max_spin} rad/s");
     assert!(
-        vec3::norm(sim.particles.angular_velocity[0]) < 1e-6,
+        vec3::norm(sim.particles().angular_velocity()[0]) < 1e-6,
         "final spin {:?}",
-        sim.particles.angular_velocity[0]
+        sim.particles().angular_velocity()[0]
     );
     // tan θ = 2 μ_r: rolls with a = (5/7) g (sin θ − μ_r cos θ).
     let theta = (2.0 * mu_r).atan();
@@ -248,11 +248,11 @@ fn a_sphere_on_a_slope_holds_below_mu_r_and_rolls_above() {
     for _ in 0..2000 {
         sim.step().unwrap();
     }
-    let (t1, v1) = (sim.time(), sim.particles.velocity[0][0]);
+    let (t1, v1) = (sim.time(), sim.particles().velocity()[0][0]);
     while sim.time() < t1 + 0.05 {
         sim.step().unwrap();
     }
-    let a = (sim.particles.velocity[0][0] - v1) / (sim.time() - t1);
+    let a = (sim.particles().velocity()[0][0] - v1) / (sim.time() - t1);
     let expected = 5.0 / 7.0 * G * (theta.sin() - mu_r * theta.cos());
     assert!(relative_error(a, expected) < 0.01, "a {a} vs {expected}");
 }
@@ -279,14 +279,14 @@ fn rolling_on_a_fixed_sphere_uses_the_contact_to_centre_lever() {
             sim.step().unwrap();
         }
         let spin0 = 50.0;
-        sim.particles.angular_velocity[1] = [0.0, spin0, 0.0];
+        sim.set_angular_velocity(1, [0.0, spin0, 0.0]);
         let t0 = sim.time();
         for _ in 0..500 {
             sim.step().unwrap();
         }
-        let decay = (spin0 - sim.particles.angular_velocity[1][1]) / (sim.time() - t0);
+        let decay = (spin0 - sim.particles().angular_velocity()[1][1]) / (sim.time() - t0);
         let weight = sphere_mass() * G;
-        let expected = mu_r * weight * lever_factor * R / sim.particles.inertia[1];
+        let expected = mu_r * weight * lever_factor * R / sim.particles().inertia()[1];
         assert!(
             relative_error(decay, expected) < 0.01,
             "{model:?}: spin decay {decay} vs {expected}"

@@ -39,7 +39,7 @@ fn impact(speed: f64, restitution: f64, sphere_sphere: bool, steps_per_contact: 
         sim.add_sphere([0.0, 0.0, RADIUS + gap], [0.0, 0.0, -speed], RADIUS);
     }
     let overlap = |sim: &Simulation| {
-        let p = &sim.particles.position;
+        let p = sim.particles().position();
         if sphere_sphere {
             2.0 * RADIUS - (p[1][0] - p[0][0])
         } else {
@@ -69,9 +69,9 @@ fn impact(speed: f64, restitution: f64, sphere_sphere: bool, steps_per_contact: 
         sim.step().unwrap();
     }
     let outgoing = if sphere_sphere {
-        sim.particles.velocity[1][0] - sim.particles.velocity[0][0]
+        sim.particles().velocity()[1][0] - sim.particles().velocity()[0][0]
     } else {
-        sim.particles.velocity[0][2]
+        sim.particles().velocity()[0][2]
     };
     Impact {
         max_overlap,

@@ -20,28 +20,28 @@ fn fixture(name: &str) -> PathBuf {
 /// blake3 over the state bits the fixture README names, plus the counters.
 fn digest(run: &SceneRun) -> String {
     let mut h = blake3::Hasher::new();
-    let p = &run.sim.particles;
+    let p = run.sim.particles();
     for v in p
-        .position
+        .position()
         .iter()
-        .chain(&p.velocity)
-        .chain(&p.angular_velocity)
-        .chain(&run.sim.neighbours.history)
+        .chain(p.velocity())
+        .chain(p.angular_velocity())
+        .chain(&run.sim.neighbours().history)
     {
         for x in v {
             h.update(&x.to_bits().to_le_bytes());
         }
     }
-    for x in p.radius.iter().chain(&p.mass) {
+    for x in p.radius().iter().chain(p.mass()) {
         h.update(&x.to_bits().to_le_bytes());
     }
-    if let Some(c) = &run.sim.clumps {
-        for q in &c.orientation {
+    if let Some(c) = run.sim.clumps() {
+        for q in c.orientation() {
             for x in [q.w, q.x, q.y, q.z] {
                 h.update(&x.to_bits().to_le_bytes());
             }
         }
-        for v in c.momentum.iter().chain(&c.position) {
+        for v in c.momentum().iter().chain(c.position()) {
             for x in v {
                 h.update(&x.to_bits().to_le_bytes());
             }
@@ -50,8 +50,8 @@ fn digest(run: &SceneRun) -> String {
     format!(
         "{} steps={} grains={} frames={} fdr={} phase={:?}",
         &h.finalize().to_hex()[..32],
-        run.sim.step_count,
-        p.position.len(),
+        run.sim.step_count(),
+        p.position().len(),
         run.field_frames.len(),
         run.fdr.len(),
         run.phase

@@ -53,7 +53,7 @@ fn the_penetration_runs_at_its_own_step_from_a_shared_bed() {
     let mut bed = SceneRun::new(scene.clone());
     assert!(run(&mut bed, true).is_none());
     assert_eq!(bed.phase, Phase::Penetrate);
-    let bed_dt = bed.sim.numerics.dt;
+    let bed_dt = bed.sim.numerics().dt;
     assert_eq!(bed_dt, scene.dt());
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bed.ckpt");
@@ -63,10 +63,10 @@ fn the_penetration_runs_at_its_own_step_from_a_shared_bed() {
         let mut s = scene.clone();
         s.penetration_dt_fraction = fraction;
         job.adopt_scene(s.clone()).unwrap();
-        assert_eq!(job.sim.numerics.dt, s.penetration_dt());
-        let start = job.sim.step_count;
+        assert_eq!(job.sim.numerics().dt, s.penetration_dt());
+        let start = job.sim.step_count();
         let result = run(&mut job, false).expect("finished");
-        (job.sim.step_count - start, result)
+        (job.sim.step_count() - start, result)
     };
     let (steps_default, default) = penetrate(None);
     let (steps_half, half) = penetrate(Some(0.1));

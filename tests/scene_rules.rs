@@ -88,15 +88,15 @@ fn paper_fig2_builds_and_runs_a_short_slice() {
     ));
     assert_eq!(run.phase, Phase::Pour);
     assert!(
-        run.sim.particles.len() > 10_000,
+        run.sim.particles().len() > 10_000,
         "the first batch is in: {}",
-        run.sim.particles.len()
+        run.sim.particles().len()
     );
     assert!(run.grains_target() > 2_500_000);
     assert!(run
         .sim
-        .particles
-        .position
+        .particles()
+        .position()
         .iter()
         .all(|p| p.iter().all(|x| x.is_finite())));
 }

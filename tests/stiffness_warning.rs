@@ -45,7 +45,7 @@ fn a_coarse_step_warns_and_the_papers_does_not() {
         s.dt_fraction = fraction;
         s.target_depth = 0.006;
         run.adopt_scene(s.clone()).unwrap();
-        run.sim.numerics.dt = s.dt();
+        run.sim.numerics_mut().dt = s.dt();
         run_to_end(&mut run, false).expect("finished")
     };
     let fine = penetrate(0.2);
@@ -78,7 +78,7 @@ fn a_coarse_step_warns_and_the_papers_does_not() {
 fn a_numerical_failure_says_where_and_what_to_change() {
     let mut run = SceneRun::new(preset("smoke").unwrap());
     // A limit far below what pouring reaches, so the guard trips within the first batches.
-    run.sim.numerics.max_overlap_fraction = 0.01;
+    run.sim.numerics_mut().max_overlap_fraction = 0.01;
     let cancel = AtomicBool::new(false);
     let threads = AtomicUsize::new(1);
     let mut progress = |_: &kphi::dem::penetration::Progress| {};

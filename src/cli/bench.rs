@@ -72,7 +72,7 @@ pub fn settled_bed(
     if let Ok((_, payload, format)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
         // A cache from an older build that no longer parses is simply rebuilt.
         if let Ok(mut sim) = Simulation::load_payload(&payload, format) {
-            sim.contact.rolling_model = rolling;
+            sim.contact_mut().rolling_model = rolling;
             return Ok((sim, true));
         }
     }
@@ -107,12 +107,12 @@ pub fn settled_bed(
     let reach = 0.5 * diameter - 0.1 * d - 0.5 * extent;
     let across = (reach / spacing) as i64;
     let mut layer = 0;
-    while sim.particles.len() + members <= grains {
+    while sim.particles().len() + members <= grains {
         for iy in -across..=across {
             for ix in -across..=across {
                 let x = ix as f64 * spacing + rng.gen_range(-0.04..0.04) * d;
                 let y = iy as f64 * spacing + rng.gen_range(-0.04..0.04) * d;
-                if (x * x + y * y).sqrt() <= reach && sim.particles.len() + members <= grains {
+                if (x * x + y * y).sqrt() <= reach && sim.particles().len() + members <= grains {
                     let z = 0.1 * d + 0.5 * extent + layer as f64 * spacing;
                     match shape {
                         GrainShape::Sphere => {
@@ -160,17 +160,17 @@ pub fn settled_bed(
         crate::dem::MODEL_VERSION,
         &sim.encode_state(),
     )?;
-    sim.contact.rolling_model = rolling;
+    sim.contact_mut().rolling_model = rolling;
     Ok((sim, false))
 }
 
 /// Writes the bed as a LAMMPS/LIGGGHTS `atom_style granular` data file (positions, velocities).
 fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()> {
     use std::fmt::Write;
-    let diameter = bench_container_diameter(sim.particles.len());
+    let diameter = bench_container_diameter(sim.particles().len());
     let top = sim
-        .particles
-        .position
+        .particles()
+        .position()
         .iter()
         .map(|p| p[2])
         .fold(0.0, f64::max)
@@ -179,9 +179,9 @@ fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()>
     writeln!(
         out,
         "kphi bench bed: {} grains, d = {BENCH_DIAMETER} m, container diameter {diameter} m\n",
-        sim.particles.len()
+        sim.particles().len()
     )?;
-    writeln!(out, "{} atoms\n1 atom types\n", sim.particles.len())?;
+    writeln!(out, "{} atoms\n1 atom types\n", sim.particles().len())?;
     let half = 0.5 * diameter + BENCH_DIAMETER;
     writeln!(
         out,
@@ -189,22 +189,22 @@ fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()>
         -half, half, -half, half, -BENCH_DIAMETER, top
     )?;
     writeln!(out, "Atoms\n")?;
-    for i in 0..sim.particles.len() {
-        let p = sim.particles.position[i];
+    for i in 0..sim.particles().len() {
+        let p = sim.particles().position()[i];
         writeln!(
             out,
             "{} 1 {} 2500 {:.17e} {:.17e} {:.17e}",
             i + 1,
-            2.0 * sim.particles.radius[i],
+            2.0 * sim.particles().radius()[i],
             p[0],
             p[1],
             p[2]
         )?;
     }
     writeln!(out, "\nVelocities\n")?;
-    for i in 0..sim.particles.len() {
-        let v = sim.particles.velocity[i];
-        let w = sim.particles.angular_velocity[i];
+    for i in 0..sim.particles().len() {
+        let v = sim.particles().velocity()[i];
+        let w = sim.particles().angular_velocity()[i];
         writeln!(
             out,
             "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
@@ -275,25 +275,25 @@ pub fn run(
     for _ in 0..20 {
         sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
     }
-    let builds_before = sim.neighbours.builds;
+    let builds_before = sim.neighbours().builds;
     let start = Instant::now();
     for _ in 0..steps {
         sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     let seconds = start.elapsed().as_secs_f64();
-    let n = sim.particles.len();
+    let n = sim.particles().len();
     println!("wall_seconds={seconds:.3}");
     println!(
         "contacts_per_grain={:.2}",
-        sim.diagnostics.contacts_last_step as f64 / n as f64
+        sim.diagnostics().contacts_last_step as f64 / n as f64
     );
     println!(
         "neighbour_pairs_per_grain={:.2}",
-        sim.neighbours.len() as f64 / n as f64
+        sim.neighbours().len() as f64 / n as f64
     );
     println!(
         "neighbour_rebuilds={}",
-        sim.neighbours.builds - builds_before
+        sim.neighbours().builds - builds_before
     );
     println!(
         "memory_per_grain_bytes={:.0}",

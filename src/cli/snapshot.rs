@@ -98,7 +98,7 @@ pub(super) fn snapshot(db_path: &Path, job: &str, depths: &str, out: &Path) -> a
             &run.sim,
             &format!("kphi job {key} grains at depth {:.3} mm", run.depth() * 1e3),
         )?;
-        if let Some(intruder) = &run.sim.intruder {
+        if let Some(intruder) = run.sim.intruder() {
             crate::vtk::write_intruder(
                 &out.join(format!("{tag}-intruder.vtk")),
                 intruder,

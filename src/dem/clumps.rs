@@ -20,27 +20,58 @@ pub const NO_BODY: u32 = u32::MAX;
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Clumps {
     /// Per particle: its body, or [`NO_BODY`].
-    pub body_of: Vec<u32>,
+    pub(in crate::dem) body_of: Vec<u32>,
     /// Per particle: member centre in the body frame (relative to the centre of mass).
-    pub offset: Vec<Vec3>,
+    pub(in crate::dem) offset: Vec<Vec3>,
     /// Per particle: x_member − x_com in the world frame, as placed at the last drift.
-    pub arm: Vec<Vec3>,
+    pub(in crate::dem) arm: Vec<Vec3>,
     /// Per particle: Σ μ_r F_n R₀ over the member's contacts in the last gather.
-    pub rolling_capacity: Vec<f64>,
+    pub(in crate::dem) rolling_capacity: Vec<f64>,
     /// Per body: first member index and member count (members are contiguous).
-    pub first_member: Vec<u32>,
-    pub member_count: Vec<u32>,
-    pub position: Vec<Vec3>,
-    pub velocity: Vec<Vec3>,
-    pub orientation: Vec<Quaternion>,
+    pub(in crate::dem) first_member: Vec<u32>,
+    pub(in crate::dem) member_count: Vec<u32>,
+    pub(in crate::dem) position: Vec<Vec3>,
+    pub(in crate::dem) velocity: Vec<Vec3>,
+    pub(in crate::dem) orientation: Vec<Quaternion>,
     /// World-frame angular momentum.
-    pub momentum: Vec<Vec3>,
-    pub mass: Vec<f64>,
+    pub(in crate::dem) momentum: Vec<Vec3>,
+    pub(in crate::dem) mass: Vec<f64>,
     /// Principal moments (body axes).
-    pub inertia: Vec<[f64; 3]>,
+    pub(in crate::dem) inertia: Vec<[f64; 3]>,
     /// Total force and torque (about the centre of mass) of the last gather.
-    pub force: Vec<Vec3>,
-    pub torque: Vec<Vec3>,
+    pub(in crate::dem) force: Vec<Vec3>,
+    pub(in crate::dem) torque: Vec<Vec3>,
+}
+
+/// Read access for code outside the kernel (per body unless named per particle).
+impl Clumps {
+    pub fn body_of(&self) -> &[u32] {
+        &self.body_of
+    }
+    pub fn first_member(&self) -> &[u32] {
+        &self.first_member
+    }
+    pub fn member_count(&self) -> &[u32] {
+        &self.member_count
+    }
+    pub fn position(&self) -> &[Vec3] {
+        &self.position
+    }
+    pub fn velocity(&self) -> &[Vec3] {
+        &self.velocity
+    }
+    pub fn orientation(&self) -> &[Quaternion] {
+        &self.orientation
+    }
+    pub fn momentum(&self) -> &[Vec3] {
+        &self.momentum
+    }
+    pub fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+    pub fn inertia(&self) -> &[[f64; 3]] {
+        &self.inertia
+    }
 }
 
 impl Clumps {

@@ -5,18 +5,54 @@ use super::vec3::Vec3;
 
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Particles {
-    pub id: Vec<u32>,
-    pub position: Vec<Vec3>,
-    pub velocity: Vec<Vec3>,
-    pub angular_velocity: Vec<Vec3>,
-    pub force: Vec<Vec3>,
-    pub torque: Vec<Vec3>,
-    pub radius: Vec<f64>,
-    pub mass: Vec<f64>,
+    pub(in crate::dem) id: Vec<u32>,
+    pub(in crate::dem) position: Vec<Vec3>,
+    pub(in crate::dem) velocity: Vec<Vec3>,
+    pub(in crate::dem) angular_velocity: Vec<Vec3>,
+    pub(in crate::dem) force: Vec<Vec3>,
+    pub(in crate::dem) torque: Vec<Vec3>,
+    pub(in crate::dem) radius: Vec<f64>,
+    pub(in crate::dem) mass: Vec<f64>,
     /// Moment of inertia about the centre (solid sphere: 2/5 m r²).
-    pub inertia: Vec<f64>,
+    pub(in crate::dem) inertia: Vec<f64>,
     /// Position at the last neighbour-list build, for the half-skin rebuild rule.
-    pub reference_position: Vec<Vec3>,
+    pub(in crate::dem) reference_position: Vec<Vec3>,
+}
+
+/// Read access for code outside the kernel: the arrays change only through the kernel's own
+/// methods (stepping, `Simulation::set_velocity`, adding and removing grains), so their lengths
+/// always agree.
+impl Particles {
+    pub fn id(&self) -> &[u32] {
+        &self.id
+    }
+    pub fn position(&self) -> &[Vec3] {
+        &self.position
+    }
+    pub fn velocity(&self) -> &[Vec3] {
+        &self.velocity
+    }
+    pub fn angular_velocity(&self) -> &[Vec3] {
+        &self.angular_velocity
+    }
+    pub fn force(&self) -> &[Vec3] {
+        &self.force
+    }
+    pub fn torque(&self) -> &[Vec3] {
+        &self.torque
+    }
+    pub fn radius(&self) -> &[f64] {
+        &self.radius
+    }
+    pub fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+    pub fn inertia(&self) -> &[f64] {
+        &self.inertia
+    }
+    pub fn reference_position(&self) -> &[Vec3] {
+        &self.reference_position
+    }
 }
 
 impl Particles {

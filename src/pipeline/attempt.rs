@@ -65,7 +65,7 @@ fn start_run(
     let started = match &ticket.resume_from {
         Some(path) => match SceneRun::load(path) {
             Ok(run) if run.scene == *scene => {
-                resumed_step = Some(run.sim.step_count as i64);
+                resumed_step = Some(run.sim.step_count() as i64);
                 Ok(run)
             }
             Ok(_) => {
@@ -256,7 +256,7 @@ fn finish(
         &before.timings,
         run.timings(),
         run.field_frames.len().saturating_sub(before.frames),
-        run.sim.particles.len(),
+        run.sim.particles().len(),
         sensitivity,
     );
     phases.insert(
@@ -360,7 +360,7 @@ fn analyse_finished(
     let item = crate::db::CostItem {
         name: cost::ANALYSIS.into(),
         steps: Some(result.field_frames.len() as i64),
-        particle_steps: Some((result.field_frames.len() * run.sim.particles.len()) as i64),
+        particle_steps: Some((result.field_frames.len() * run.sim.particles().len()) as i64),
         wall_seconds: analysis,
         cpu_seconds: Some(crate::dem::simulation::thread_cpu_seconds() - analysis_cpu),
     };
@@ -387,7 +387,7 @@ fn bed_record(
         settle_converged: bed.settle_converged,
         kinetic_ratio: bed.kinetic_final / bed.kinetic_reference.max(f64::MIN_POSITIVE),
         adjustments: bed.adjustments as i64,
-        steps: run.sim.step_count as i64,
+        steps: run.sim.step_count() as i64,
         particle_steps: (run.particle_steps() - before.particle_steps) as i64,
         wall_seconds: wall,
         warnings: run.warnings.clone(),

@@ -111,11 +111,13 @@ impl TriaxialObserver for Observer<'_> {
         ];
         if self.order_before.is_none() {
             self.order_before = Some(bond_order(
-                &sim.particles.position,
+                sim.particles().position(),
                 self.analysis.bond_cutoff_diameters * self.diameter,
             ));
         }
-        self.last_positions.clone_from(&sim.particles.position);
+        self.last_positions.clear();
+        self.last_positions
+            .extend_from_slice(sim.particles().position());
         self.comparisons.push(StressComparison {
             axial_strain,
             wall,

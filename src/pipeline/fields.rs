@@ -96,26 +96,26 @@ pub fn field_estimators(scene: &SceneDescription, depth: f64, sensitivity: bool)
 /// grain, acting at the middle of the overlap) and boundary contacts of the last step (which
 /// must have run with `record_boundary_contacts`).
 pub fn contact_snapshot(sim: &Simulation) -> Snapshot {
-    let p = &sim.particles;
+    let p = sim.particles();
     let grains = (0..p.len())
         .map(|i| Grain {
-            position: p.position[i],
-            velocity: p.velocity[i],
-            mass: if p.mass[i].is_finite() {
-                p.mass[i]
+            position: p.position()[i],
+            velocity: p.velocity()[i],
+            mass: if p.mass()[i].is_finite() {
+                p.mass()[i]
             } else {
                 0.0
             },
-            radius: p.radius[i],
+            radius: p.radius()[i],
         })
         .collect();
     let mut contacts: Vec<Contact> = sim
         .pair_contacts()
         .map(|(i, j, force, overlap)| {
-            let (xi, xj) = (p.position[i], p.position[j]);
+            let (xi, xj) = (p.position()[i], p.position()[j]);
             let d = [xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            let to_point = (p.radius[i] - 0.5 * overlap) / dist;
+            let to_point = (p.radius()[i] - 0.5 * overlap) / dist;
             Contact {
                 grain: i as u32,
                 other: Some(j as u32),
@@ -147,13 +147,12 @@ pub fn record_field_frame(
     let d = scene.grain_diameter;
     let container_radius = 0.5 * scene.container_diameter;
     let (bottom, radius, length) = sim
-        .intruder
-        .as_ref()
+        .intruder()
         .map(|b| (b.bottom_centre[2], b.radius, b.length))
         .unwrap_or((f64::INFINITY, 0.0, 0.0));
     let scale = sim.volume_scale();
     let bed = measure_bed(
-        &sim.particles,
+        sim.particles(),
         container_radius,
         radius,
         Some(bottom),

@@ -119,26 +119,26 @@ const SORT_EVERY_REBUILDS: u64 = 20;
 const DIAGNOSTIC_INTERVAL: u64 = 8;
 
 pub struct Simulation {
-    pub particles: Particles,
-    pub contact: ContactParams,
-    pub numerics: NumericsParams,
-    pub walls: Vec<Wall>,
+    pub(in crate::dem) particles: Particles,
+    pub(in crate::dem) contact: ContactParams,
+    pub(in crate::dem) numerics: NumericsParams,
+    pub(in crate::dem) walls: Vec<Wall>,
     /// Tangential history per wall and grain.
-    pub wall_history: Vec<Vec<Vec3>>,
-    pub intruder: Option<Intruder>,
-    pub intruder_motion: Option<IntruderMotion>,
-    pub intruder_history: Vec<Vec3>,
-    pub neighbours: NeighbourList,
+    pub(in crate::dem) wall_history: Vec<Vec<Vec3>>,
+    pub(in crate::dem) intruder: Option<Intruder>,
+    pub(in crate::dem) intruder_motion: Option<IntruderMotion>,
+    pub(in crate::dem) intruder_history: Vec<Vec3>,
+    pub(in crate::dem) neighbours: NeighbourList,
     pair_output: Vec<PairOutput>,
     /// Overlap of each listed pair in the last step (0 when apart). Kept apart from the forces so
     /// passes over non-touching pairs read 8 bytes, not a cache line.
     pair_overlap: Vec<f64>,
     pair_rolling_torque: Vec<Vec3>,
-    pub step_count: u64,
-    pub intruder_load: IntruderLoad,
+    pub(in crate::dem) step_count: u64,
+    pub(in crate::dem) intruder_load: IntruderLoad,
     /// Force of each wall on the grains in the last step.
     wall_totals: [Vec3; MAX_WALLS],
-    pub diagnostics: Diagnostics,
+    pub(in crate::dem) diagnostics: Diagnostics,
     last_energy_check: f64,
     /// All grains share radius, mass and inertia (finite): the pair pass uses constants.
     uniform_grains: Option<UniformGrain>,
@@ -146,10 +146,10 @@ pub struct Simulation {
     threads: usize,
     /// When set, each step keeps its boundary contacts (for stress coarse-graining); off in
     /// ordinary steps so they pay nothing for it.
-    pub record_boundary_contacts: bool,
+    pub(in crate::dem) record_boundary_contacts: bool,
     boundary_contacts: Vec<BoundaryContactRecord>,
     /// Rigid clumps, if the scene has any (see `clumps.rs`).
-    pub clumps: Option<Clumps>,
+    pub(in crate::dem) clumps: Option<Clumps>,
     section_seconds: SectionSeconds,
     retired_pool_cpu_seconds: f64,
     overlap_histogram: OverlapHistogram,

@@ -182,3 +182,71 @@ impl Simulation {
         total
     }
 }
+
+/// Access for code outside the kernel. The state is read through these; what may be changed
+/// from outside (initial velocities, the intruder's motion, numerics and contact settings
+/// between runs) has its own method, so every mutation of a running simulation is visible here.
+impl Simulation {
+    pub fn particles(&self) -> &Particles {
+        &self.particles
+    }
+    pub fn contact(&self) -> &ContactParams {
+        &self.contact
+    }
+    pub fn contact_mut(&mut self) -> &mut ContactParams {
+        &mut self.contact
+    }
+    pub fn numerics(&self) -> &NumericsParams {
+        &self.numerics
+    }
+    pub fn numerics_mut(&mut self) -> &mut NumericsParams {
+        &mut self.numerics
+    }
+    pub fn walls(&self) -> &[Wall] {
+        &self.walls
+    }
+    pub fn intruder(&self) -> Option<&Intruder> {
+        self.intruder.as_ref()
+    }
+    pub fn intruder_mut(&mut self) -> Option<&mut Intruder> {
+        self.intruder.as_mut()
+    }
+    pub fn intruder_motion(&self) -> Option<&IntruderMotion> {
+        self.intruder_motion.as_ref()
+    }
+    pub fn set_intruder_motion(&mut self, motion: Option<IntruderMotion>) {
+        self.intruder_motion = motion;
+    }
+    pub fn neighbours(&self) -> &NeighbourList {
+        &self.neighbours
+    }
+    /// Steps taken since the simulation was built (time = steps × dt).
+    pub fn step_count(&self) -> u64 {
+        self.step_count
+    }
+    pub fn intruder_load(&self) -> &IntruderLoad {
+        &self.intruder_load
+    }
+    pub fn diagnostics(&self) -> &Diagnostics {
+        &self.diagnostics
+    }
+    pub fn clumps(&self) -> Option<&Clumps> {
+        self.clumps.as_ref()
+    }
+    /// Keep each step's boundary contacts (for stress coarse-graining).
+    pub fn set_record_boundary_contacts(&mut self, record: bool) {
+        self.record_boundary_contacts = record;
+    }
+    /// Sets grain `i`'s velocity (an initial condition; a clump member's is its body's).
+    pub fn set_velocity(&mut self, i: usize, velocity: Vec3) {
+        self.particles.velocity[i] = velocity;
+    }
+    pub fn set_angular_velocity(&mut self, i: usize, angular_velocity: Vec3) {
+        self.particles.angular_velocity[i] = angular_velocity;
+    }
+    /// Moves the neighbour-list build counter (tests align it with the re-sort period, which
+    /// counts builds).
+    pub fn set_neighbour_builds(&mut self, builds: u64) {
+        self.neighbours.builds = builds;
+    }
+}
