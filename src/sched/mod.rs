@@ -409,6 +409,72 @@ impl Worker {
         let threads = Arc::new(AtomicUsize::new(1));
         let slot = Slot::take(self, &claim, threads.clone());
         self.budget.rebalance(queued);
+        let Some(ticket) = self.ticket_for(&claim).await? else {
+            return Ok(());
+        };
+        let _ = self.events.send(Event::JobStarted {
+            job_key: claim.job_key.to_string(),
+            kind: claim.kind,
+            attempt: claim.attempt,
+            estimated_cost: claim.estimated_cost,
+            threads: threads.load(Ordering::Relaxed),
+        });
+        let context = ExecContext {
+            cancel: cancel.clone(),
+            threads: threads.clone(),
+            events: self.events.clone(),
+            db: self.db.clone(),
+            clock: self.clock.clone(),
+        };
+        let started = Instant::now();
+        let execution = tokio::spawn(self.executor.execute(ticket, context));
+        let joined = self.supervise(execution, &cancel, &claim).await?;
+        let wall = started.elapsed().as_secs_f64();
+        let outcome = match joined {
+            Ok(outcome) => outcome,
+            Err(join_error) => ExecOutcome::Failed {
+                error: if join_error.is_panic() {
+                    format!("job panicked: {}", panic_message(join_error.into_panic()))
+                } else {
+                    "job task was cancelled".to_string()
+                },
+                deterministic: false,
+            },
+        };
+        let requeued = matches!(outcome, ExecOutcome::BedDamaged { .. });
+        let storage_full = match &outcome {
+            ExecOutcome::StorageFull { error } => Some(error.clone()),
+            _ => None,
+        };
+        let (clock, options, claim_for_db) =
+            (self.clock.clone(), self.options.clone(), claim.clone());
+        let (label, detail, committed) = with_db(&self.db, move |db| {
+            let now = clock.now(db)?;
+            store_outcome(db, &claim_for_db, outcome, wall, now, &options)
+        })
+        .await?;
+        self.tally(label, committed, requeued, storage_full);
+        let _ = self.events.send(Event::JobFinished {
+            job_key: claim.job_key.to_string(),
+            outcome: if committed { label } else { Outcome::Lost },
+            detail,
+            wall_seconds: wall,
+        });
+        drop(slot);
+        let campaign = self.options.campaign.clone();
+        let cap = self.options.cores.max(1) as i64 + 1;
+        let queued = with_db(&self.db, move |db| {
+            db.count_in_state_up_to(JobState::Queued, campaign.as_deref(), cap)
+        })
+        .await?;
+        self.budget.rebalance(queued);
+        Ok(())
+    }
+
+    /// What the executor needs for a claim: its checkpoint paths and its bed. `None` when the
+    /// job's bed file is gone: the bed is queued for preparation again and the job put back,
+    /// uncounted.
+    async fn ticket_for(&self, claim: &Claim) -> Result<Option<JobTicket>, DbError> {
         // One file per attempt: a worker that lost its lease never overwrites the live one's.
         let checkpoint_path = self
             .options
@@ -434,7 +500,6 @@ impl Worker {
             &claim.bed_key,
             bed_path.as_ref().is_none_or(|p| !p.exists()),
         ) {
-            // The bed file is gone: prepare it again and put this job back, uncounted.
             let (clock, bed_key, claim_copy) = (self.clock.clone(), bed_key.clone(), claim.clone());
             with_db(&self.db, move |db| -> Result<(), DbError> {
                 let now = clock.now(db)?;
@@ -447,9 +512,9 @@ impl Worker {
                 "bed of {} missing: it will be prepared again",
                 claim.job_key
             )));
-            return Ok(());
+            return Ok(None);
         }
-        let ticket = JobTicket {
+        Ok(Some(JobTicket {
             job_key: claim.job_key.to_string(),
             kind: claim.kind,
             attempt: claim.attempt,
@@ -458,28 +523,22 @@ impl Worker {
             resume_from,
             bed_path,
             bed_output: self.options.bed_dir.join(format!("{}.bed", claim.job_key)),
-        };
-        let _ = self.events.send(Event::JobStarted {
-            job_key: claim.job_key.to_string(),
-            kind: claim.kind,
-            attempt: claim.attempt,
-            estimated_cost: claim.estimated_cost,
-            threads: threads.load(Ordering::Relaxed),
-        });
-        let context = ExecContext {
-            cancel: cancel.clone(),
-            threads: threads.clone(),
-            events: self.events.clone(),
-            db: self.db.clone(),
-            clock: self.clock.clone(),
-        };
-        let started = Instant::now();
-        let mut execution = tokio::spawn(self.executor.execute(ticket, context));
+        }))
+    }
+
+    /// Waits for the execution, beating the lease's heart and passing a shutdown on as a
+    /// cancel; a lost lease cancels the run (its result will be discarded).
+    async fn supervise(
+        &self,
+        mut execution: tokio::task::JoinHandle<ExecOutcome>,
+        cancel: &AtomicBool,
+        claim: &Claim,
+    ) -> Result<Result<ExecOutcome, tokio::task::JoinError>, DbError> {
         let mut heartbeat = tokio::time::interval(self.options.heartbeat_interval);
         heartbeat.tick().await;
         let mut shutdown_poll = tokio::time::interval(Duration::from_millis(200));
         let mut lease_lost = false;
-        let joined = loop {
+        Ok(loop {
             tokio::select! {
                 result = &mut execution => break result,
                 _ = shutdown_poll.tick() => {
@@ -505,146 +564,107 @@ impl Worker {
                     }
                 }
             }
-        };
-        let wall = started.elapsed().as_secs_f64();
-        let outcome = match joined {
-            Ok(outcome) => outcome,
-            Err(join_error) => ExecOutcome::Failed {
-                error: if join_error.is_panic() {
-                    format!("job panicked: {}", panic_message(join_error.into_panic()))
-                } else {
-                    "job task was cancelled".to_string()
-                },
-                deterministic: false,
-            },
-        };
-        let clock = self.clock.clone();
-        let options = self.options.clone();
-        let claim_for_db = claim.clone();
-        let requeued = matches!(outcome, ExecOutcome::BedDamaged { .. });
-        let storage_full = match &outcome {
-            ExecOutcome::StorageFull { error } => Some(error.clone()),
-            _ => None,
-        };
-        let (label, detail, committed) = with_db(
-            &self.db,
-            move |db| -> Result<(Outcome, String, bool), DbError> {
-                let now = clock.now(db)?;
-                Ok(match outcome {
-                    ExecOutcome::Done(record) => {
-                        // Read before completing: completion forgets the checkpoint row.
-                        let stale = db.checkpoint_of(&claim_for_db.job_key)?;
-                        let ok = db.complete(&claim_for_db, &record, now)?;
-                        crate::failpoints::hit("result-after-commit");
-                        if let (true, Some((path, _))) = (ok, stale) {
-                            let _ = std::fs::remove_file(path);
-                        }
-                        (
-                            Outcome::Done,
-                            if ok {
-                                String::new()
-                            } else {
-                                "lease lost: result discarded".into()
-                            },
-                            ok,
-                        )
-                    }
-                    ExecOutcome::BedDamaged { bed_path, error } => {
-                        let aside = bed_path.with_extension("bed.damaged");
-                        let _ = std::fs::rename(&bed_path, &aside);
-                        if let Some(bed_key) = &claim_for_db.bed_key {
-                            db.requeue_bed(bed_key, now)?;
-                        }
-                        let ok = db.interrupt(&claim_for_db, 0.0, now)?;
-                        (
-                            Outcome::Interrupted,
-                            format!(
-                                "its bed is damaged ({error}); moved to {} and queued for preparation again",
-                                aside.display()
-                            ),
-                            ok,
-                        )
-                    }
-                    ExecOutcome::ElementDone(test) => {
-                        let ok = db.complete_element(&claim_for_db, &test, now)?;
-                        (
-                            Outcome::Done,
-                            if ok {
-                                String::new()
-                            } else {
-                                "lease lost: element test discarded".into()
-                            },
-                            ok,
-                        )
-                    }
-                    ExecOutcome::BedDone(bed) => {
-                        let ok = db.complete_bed(&claim_for_db, &bed, now)?;
-                        (
-                            Outcome::Done,
-                            if ok {
-                                "bed prepared".into()
-                            } else {
-                                "lease lost: bed discarded".into()
-                            },
-                            ok,
-                        )
-                    }
-                    ExecOutcome::Failed {
-                        error,
-                        deterministic,
-                    } => {
-                        let ok = db.fail(
-                            &claim_for_db,
-                            &error,
-                            deterministic,
-                            options.max_counted_failures,
-                            wall,
-                            now,
-                        )?;
-                        (Outcome::Failed, error, ok)
-                    }
-                    ExecOutcome::StorageFull { error } => {
-                        let ok = db.fail_uncounted(&claim_for_db, &error, wall, now)?;
-                        (Outcome::Failed, error, ok)
-                    }
-                    ExecOutcome::Interrupted => {
-                        let ok = db.interrupt(&claim_for_db, wall, now)?;
-                        (Outcome::Interrupted, String::new(), ok)
-                    }
-                })
-            },
-        )
-        .await?;
-        {
-            let mut s = self.summary.lock().unwrap();
-            if storage_full.is_some() {
-                s.storage_full = s.storage_full.take().or(storage_full.clone());
-            }
-            match (label, committed) {
-                (_, false) => s.lost += 1,
-                _ if requeued => s.requeued += 1,
-                _ if storage_full.is_some() => s.stopped_by_full_disk += 1,
-                (Outcome::Done, true) => s.done += 1,
-                (Outcome::Failed, true) => s.failed += 1,
-                _ => s.interrupted += 1,
-            }
-        }
-        let _ = self.events.send(Event::JobFinished {
-            job_key: claim.job_key.to_string(),
-            outcome: if committed { label } else { Outcome::Lost },
-            detail,
-            wall_seconds: wall,
-        });
-        drop(slot);
-        let campaign = self.options.campaign.clone();
-        let cap = self.options.cores.max(1) as i64 + 1;
-        let queued = with_db(&self.db, move |db| {
-            db.count_in_state_up_to(JobState::Queued, campaign.as_deref(), cap)
         })
-        .await?;
-        self.budget.rebalance(queued);
-        Ok(())
     }
+
+    /// Counts a finished claim in the run's summary.
+    fn tally(&self, label: Outcome, committed: bool, requeued: bool, storage_full: Option<String>) {
+        let mut s = self.summary.lock().unwrap();
+        let full = storage_full.is_some();
+        if full {
+            s.storage_full = s.storage_full.take().or(storage_full);
+        }
+        match (label, committed) {
+            (_, false) => s.lost += 1,
+            _ if requeued => s.requeued += 1,
+            _ if full => s.stopped_by_full_disk += 1,
+            (Outcome::Done, true) => s.done += 1,
+            (Outcome::Failed, true) => s.failed += 1,
+            _ => s.interrupted += 1,
+        }
+    }
+}
+
+/// Stores an execution's outcome under the attempt's lease: (the attempt's outcome, a detail
+/// for the person at the terminal, whether the write happened — false when the lease was lost).
+fn store_outcome(
+    db: &mut Db,
+    claim: &Claim,
+    outcome: ExecOutcome,
+    wall: f64,
+    now: f64,
+    options: &SchedulerOptions,
+) -> Result<(Outcome, String, bool), DbError> {
+    let lost = |ok: bool, what: &str| {
+        if ok {
+            String::new()
+        } else {
+            format!("lease lost: {what} discarded")
+        }
+    };
+    Ok(match outcome {
+        ExecOutcome::Done(record) => {
+            // Read before completing: completion forgets the checkpoint row.
+            let stale = db.checkpoint_of(&claim.job_key)?;
+            let ok = db.complete(claim, &record, now)?;
+            crate::failpoints::hit("result-after-commit");
+            if let (true, Some((path, _))) = (ok, stale) {
+                let _ = std::fs::remove_file(path);
+            }
+            (Outcome::Done, lost(ok, "result"), ok)
+        }
+        ExecOutcome::BedDamaged { bed_path, error } => {
+            let aside = bed_path.with_extension("bed.damaged");
+            let _ = std::fs::rename(&bed_path, &aside);
+            if let Some(bed_key) = &claim.bed_key {
+                db.requeue_bed(bed_key, now)?;
+            }
+            let ok = db.interrupt(claim, 0.0, now)?;
+            (
+                Outcome::Interrupted,
+                format!(
+                    "its bed is damaged ({error}); moved to {} and queued for preparation again",
+                    aside.display()
+                ),
+                ok,
+            )
+        }
+        ExecOutcome::ElementDone(test) => {
+            let ok = db.complete_element(claim, &test, now)?;
+            (Outcome::Done, lost(ok, "element test"), ok)
+        }
+        ExecOutcome::BedDone(bed) => {
+            let ok = db.complete_bed(claim, &bed, now)?;
+            let detail = if ok {
+                "bed prepared".into()
+            } else {
+                lost(ok, "bed")
+            };
+            (Outcome::Done, detail, ok)
+        }
+        ExecOutcome::Failed {
+            error,
+            deterministic,
+        } => {
+            let ok = db.fail(
+                claim,
+                &error,
+                deterministic,
+                options.max_counted_failures,
+                wall,
+                now,
+            )?;
+            (Outcome::Failed, error, ok)
+        }
+        ExecOutcome::StorageFull { error } => {
+            let ok = db.fail_uncounted(claim, &error, wall, now)?;
+            (Outcome::Failed, error, ok)
+        }
+        ExecOutcome::Interrupted => {
+            let ok = db.interrupt(claim, wall, now)?;
+            (Outcome::Interrupted, String::new(), ok)
+        }
+    })
 }
 
 fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
