@@ -99,6 +99,31 @@ pub(super) fn elements(db_path: &Path, campaign: Option<&str>, out: &Path) -> an
         return Ok(0);
     }
     std::fs::create_dir_all(out)?;
+    print_tests(&tests);
+    super::table::write_csv_rows(
+        &out.join("element_tests.csv"),
+        tests.iter().map(ElementTestRow::of),
+    )?;
+    println!(
+        "\nφ_cs extrapolated to I → 0 (linear in the measured I, weighted by the block errors):"
+    );
+    let limits = limits(&tests);
+    for l in &limits {
+        print_limit(l);
+    }
+    super::table::write_csv_rows(
+        &out.join("element_limits.csv"),
+        limits.iter().map(LimitRow::of),
+    )?;
+    let figures = write_figures(&tests, campaign, out)?;
+    println!(
+        "\nwrote element_tests.csv, element_limits.csv and {figures} figure(s) to {}",
+        out.display()
+    );
+    Ok(0)
+}
+
+fn print_tests(tests: &[StoredElementTest]) {
     println!(
         "{:<16} {:>12} {:>7} {:>8} {:>6} {:>6} {:>11} {:>7} {:>13} {:>8} {:>8} {:>6}",
         "study",
@@ -114,8 +139,7 @@ pub(super) fn elements(db_path: &Path, campaign: Option<&str>, out: &Path) -> an
         "CG/wall",
         "s"
     );
-    let mut csv = String::from("job_key,study,parameter,value,replica,material_key,confining_stress_pa,inertial_number,inertial_number_measured,stiffness_number,psi_global,psi_interior,q6_before,q6_after,phi_peak_deg,strain_at_peak,phi_cs_deg,phi_cs_error_deg,max_dilation,final_volumetric_strain,coarse_over_wall_z,coarse_over_wall_x,coarse_over_wall_y,converged,wall_seconds\n");
-    for t in &tests {
+    for t in tests {
         let r = &t.record;
         let converged = r.compression_converged && r.relaxation_converged;
         println!(
@@ -136,110 +160,168 @@ pub(super) fn elements(db_path: &Path, campaign: Option<&str>, out: &Path) -> an
             r.wall_seconds,
             if converged { "" } else { "  (preparation not converged)" }
         );
-        let o = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            t.job_key,
-            t.study,
-            t.parameter,
-            t.value.clone().unwrap_or_default().replace(',', ";"),
-            t.replica,
-            r.material_key,
-            r.confining_stress,
-            r.inertial_number,
-            o(r.inertial_number_measured),
-            r.stiffness_number,
-            r.psi_global,
-            o(r.psi_interior),
-            r.q6_before,
-            r.q6_after,
-            o(r.phi_peak_deg),
-            o(r.strain_at_peak),
-            o(r.phi_cs_deg),
-            o(r.phi_cs_error_deg),
-            o(r.max_dilation),
-            o(r.final_volumetric_strain),
-            o(r.coarse_over_wall[0]),
-            o(r.coarse_over_wall[1]),
-            o(r.coarse_over_wall[2]),
-            converged,
-            r.wall_seconds
-        ));
     }
-    std::fs::write(out.join("element_tests.csv"), csv)?;
-    println!(
-        "\nφ_cs extrapolated to I → 0 (linear in the measured I, weighted by the block errors):"
-    );
-    let mut limits_csv = String::from(
-        "study,material_key,confining_stress_pa,stiffness_number,tests,inertial_numbers,phi_cs_limit_deg,phi_cs_limit_error_deg,slope_deg_per_unit_i,power_law_limit_deg,power_law_limit_error_deg,power_law_exponent,power_law_exponent_low,power_law_exponent_high,power_law_chi2\n",
-    );
-    for l in limits(&tests) {
-        let numbers = l
-            .inertial_numbers
-            .iter()
-            .map(|i| format!("{i:.0e}"))
-            .collect::<Vec<_>>()
-            .join(" ");
-        match l.phi {
-            Some((phi, error, slope)) => println!(
-                "  {:<16} material {} σ₃ = {:.1} kPa, κ = {:.0}: φ_cs(I→0) = {:.2} ± {:.2}° (dφ/dI = {:.0}°) from {} tests at I = {}",
-                l.study,
-                &l.material_key[..12],
-                l.confining_stress / 1e3,
-                l.stiffness_number,
-                phi,
-                error,
-                slope,
-                l.tests,
-                numbers
-            ),
-            None => println!(
-                "  {:<16} material {} σ₃ = {:.1} kPa: one inertial number ({numbers}), no extrapolation",
-                l.study,
-                &l.material_key[..12],
-                l.confining_stress / 1e3
-            ),
+}
+
+/// One line of `element_tests.csv`.
+#[derive(serde::Serialize)]
+struct ElementTestRow<'a> {
+    job_key: &'a str,
+    study: &'a str,
+    parameter: &'a str,
+    value: &'a str,
+    replica: i64,
+    material_key: &'a str,
+    confining_stress_pa: f64,
+    inertial_number: f64,
+    inertial_number_measured: Option<f64>,
+    stiffness_number: f64,
+    psi_global: f64,
+    psi_interior: Option<f64>,
+    q6_before: f64,
+    q6_after: f64,
+    phi_peak_deg: Option<f64>,
+    strain_at_peak: Option<f64>,
+    phi_cs_deg: Option<f64>,
+    phi_cs_error_deg: Option<f64>,
+    max_dilation: Option<f64>,
+    final_volumetric_strain: Option<f64>,
+    coarse_over_wall_z: Option<f64>,
+    coarse_over_wall_x: Option<f64>,
+    coarse_over_wall_y: Option<f64>,
+    converged: bool,
+    wall_seconds: f64,
+}
+
+impl<'a> ElementTestRow<'a> {
+    fn of(t: &'a StoredElementTest) -> Self {
+        let r = &t.record;
+        ElementTestRow {
+            job_key: &t.job_key,
+            study: &t.study,
+            parameter: &t.parameter,
+            value: t.value.as_deref().unwrap_or_default(),
+            replica: t.replica,
+            material_key: &r.material_key,
+            confining_stress_pa: r.confining_stress,
+            inertial_number: r.inertial_number,
+            inertial_number_measured: r.inertial_number_measured,
+            stiffness_number: r.stiffness_number,
+            psi_global: r.psi_global,
+            psi_interior: r.psi_interior,
+            q6_before: r.q6_before,
+            q6_after: r.q6_after,
+            phi_peak_deg: r.phi_peak_deg,
+            strain_at_peak: r.strain_at_peak,
+            phi_cs_deg: r.phi_cs_deg,
+            phi_cs_error_deg: r.phi_cs_error_deg,
+            max_dilation: r.max_dilation,
+            final_volumetric_strain: r.final_volumetric_strain,
+            coarse_over_wall_z: r.coarse_over_wall[0],
+            coarse_over_wall_x: r.coarse_over_wall[1],
+            coarse_over_wall_y: r.coarse_over_wall[2],
+            converged: r.compression_converged && r.relaxation_converged,
+            wall_seconds: r.wall_seconds,
         }
-        if let Some(p) = &l.power {
-            println!(
-                "  {:<16}   power law φ₀ + c·I^α: φ_cs(I→0) = {:.2} ± {:.2}° at α = {:.2} (Δχ² ≤ 1: {:.2}–{:.2}), χ² = {:.1} for {} dof",
-                "",
-                p.limit.value,
-                p.limit.error,
-                p.exponent,
-                p.exponent_range.0,
-                p.exponent_range.1,
-                p.chi2,
-                p.limit.pieces - 3
-            );
-        }
-        let (phi, error, slope) = l
-            .phi
-            .map(|(a, b, c)| (a.to_string(), b.to_string(), c.to_string()))
-            .unwrap_or_default();
-        let power = l
-            .power
-            .as_ref()
-            .map(|p| {
-                format!(
-                    "{},{},{},{},{},{}",
-                    p.limit.value,
-                    p.limit.error,
-                    p.exponent,
-                    p.exponent_range.0,
-                    p.exponent_range.1,
-                    p.chi2
-                )
-            })
-            .unwrap_or_else(|| ",,,,,".into());
-        limits_csv.push_str(&format!(
-            "{},{},{},{},{},{},{phi},{error},{slope},{power}\n",
-            l.study, l.material_key, l.confining_stress, l.stiffness_number, l.tests, numbers
-        ));
     }
-    std::fs::write(out.join("element_limits.csv"), limits_csv)?;
+}
+
+fn inertial_numbers_text(l: &Limit) -> String {
+    l.inertial_numbers
+        .iter()
+        .map(|i| format!("{i:.0e}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn print_limit(l: &Limit) {
+    let numbers = inertial_numbers_text(l);
+    match l.phi {
+        Some((phi, error, slope)) => println!(
+            "  {:<16} material {} σ₃ = {:.1} kPa, κ = {:.0}: φ_cs(I→0) = {:.2} ± {:.2}° (dφ/dI = {:.0}°) from {} tests at I = {}",
+            l.study,
+            &l.material_key[..12],
+            l.confining_stress / 1e3,
+            l.stiffness_number,
+            phi,
+            error,
+            slope,
+            l.tests,
+            numbers
+        ),
+        None => println!(
+            "  {:<16} material {} σ₃ = {:.1} kPa: one inertial number ({numbers}), no extrapolation",
+            l.study,
+            &l.material_key[..12],
+            l.confining_stress / 1e3
+        ),
+    }
+    if let Some(p) = &l.power {
+        println!(
+            "  {:<16}   power law φ₀ + c·I^α: φ_cs(I→0) = {:.2} ± {:.2}° at α = {:.2} (Δχ² ≤ 1: {:.2}–{:.2}), χ² = {:.1} for {} dof",
+            "",
+            p.limit.value,
+            p.limit.error,
+            p.exponent,
+            p.exponent_range.0,
+            p.exponent_range.1,
+            p.chi2,
+            p.limit.pieces - 3
+        );
+    }
+}
+
+/// One line of `element_limits.csv`.
+#[derive(serde::Serialize)]
+struct LimitRow<'a> {
+    study: &'a str,
+    material_key: &'a str,
+    confining_stress_pa: f64,
+    stiffness_number: f64,
+    tests: usize,
+    inertial_numbers: String,
+    phi_cs_limit_deg: Option<f64>,
+    phi_cs_limit_error_deg: Option<f64>,
+    slope_deg_per_unit_i: Option<f64>,
+    power_law_limit_deg: Option<f64>,
+    power_law_limit_error_deg: Option<f64>,
+    power_law_exponent: Option<f64>,
+    power_law_exponent_low: Option<f64>,
+    power_law_exponent_high: Option<f64>,
+    power_law_chi2: Option<f64>,
+}
+
+impl<'a> LimitRow<'a> {
+    fn of(l: &'a Limit) -> Self {
+        let p = l.power.as_ref();
+        LimitRow {
+            study: &l.study,
+            material_key: &l.material_key,
+            confining_stress_pa: l.confining_stress,
+            stiffness_number: l.stiffness_number,
+            tests: l.tests,
+            inertial_numbers: inertial_numbers_text(l),
+            phi_cs_limit_deg: l.phi.map(|x| x.0),
+            phi_cs_limit_error_deg: l.phi.map(|x| x.1),
+            slope_deg_per_unit_i: l.phi.map(|x| x.2),
+            power_law_limit_deg: p.map(|p| p.limit.value),
+            power_law_limit_error_deg: p.map(|p| p.limit.error),
+            power_law_exponent: p.map(|p| p.exponent),
+            power_law_exponent_low: p.map(|p| p.exponent_range.0),
+            power_law_exponent_high: p.map(|p| p.exponent_range.1),
+            power_law_chi2: p.map(|p| p.chi2),
+        }
+    }
+}
+
+/// φ(ε_a) and ε_v(ε_a) per study, and the caption; returns the number of figures.
+fn write_figures(
+    tests: &[StoredElementTest],
+    campaign: Option<&str>,
+    out: &Path,
+) -> anyhow::Result<usize> {
     let mut studies: BTreeMap<&str, Vec<ElementCurve>> = BTreeMap::new();
-    for t in &tests {
+    for t in tests {
         let r = &t.record;
         let from = r.final_strain * (1.0 - crate::pipeline::element::CRITICAL_FRACTION);
         studies.entry(&t.study).or_default().push(ElementCurve {
@@ -276,10 +358,5 @@ pub(super) fn elements(db_path: &Path, campaign: Option<&str>, out: &Path) -> an
             today()
         ),
     )?;
-    println!(
-        "\nwrote element_tests.csv, element_limits.csv and {} figure(s) to {}",
-        studies.len(),
-        out.display()
-    );
-    Ok(0)
+    Ok(studies.len())
 }

@@ -6,7 +6,6 @@ pub(super) fn export_fields(db_path: &Path, job: Option<&str>, out: &Path) -> an
     use crate::analysis::coarse_grain::principal;
     use crate::analysis::field_frame::FieldFrame;
     use crate::analysis::friction_angle::{cell_kappas, RuleSet};
-    use std::fmt::Write as _;
     let Some(prefix) = job else {
         eprintln!("error: kphi export fields needs a job key (or a unique prefix)");
         return Ok(2);
@@ -52,37 +51,34 @@ pub(super) fn export_fields(db_path: &Path, job: Option<&str>, out: &Path) -> an
         for field in &frame.fields {
             let label = field.estimator.label(d);
             let masks = cell_kappas(field, &frame.geometry, &rules);
-            let mut csv = String::from("r_m,z_m,sigma_rr,sigma_tt,sigma_zz,sigma_rz,sigma_rt,sigma_tz,sigma1,sigma2,sigma3,kappa,admissible,antisymmetry,density,v_r,v_theta,v_z,contacts\n");
-            for (cell, mask) in field.cells.iter().zip(&masks) {
+            let rows = field.cells.iter().zip(&masks).map(|(cell, mask)| {
                 let p = principal(&cell.stress);
                 let s = &cell.stress;
-                let _ = writeln!(
-                    csv,
-                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                    field.grid.r_centre(mask.k),
-                    field.grid.z_centre(mask.l),
-                    s[0],
-                    s[4],
-                    s[8],
-                    0.5 * (s[2] + s[6]),
-                    0.5 * (s[1] + s[3]),
-                    0.5 * (s[5] + s[7]),
-                    p.sigma1,
-                    p.sigma2,
-                    p.sigma3,
-                    p.kappa,
-                    mask.admissible as i32,
-                    p.antisymmetry,
-                    cell.density,
-                    cell.velocity[0],
-                    cell.velocity[1],
-                    cell.velocity[2],
-                    cell.contacts
-                );
-            }
-            std::fs::write(
-                out.join(format!("fields_{frame_index:03}_{label}.csv")),
-                csv,
+                FieldCellRow {
+                    r_m: field.grid.r_centre(mask.k),
+                    z_m: field.grid.z_centre(mask.l),
+                    sigma_rr: s[0],
+                    sigma_tt: s[4],
+                    sigma_zz: s[8],
+                    sigma_rz: 0.5 * (s[2] + s[6]),
+                    sigma_rt: 0.5 * (s[1] + s[3]),
+                    sigma_tz: 0.5 * (s[5] + s[7]),
+                    sigma1: p.sigma1,
+                    sigma2: p.sigma2,
+                    sigma3: p.sigma3,
+                    kappa: p.kappa,
+                    admissible: mask.admissible as i32,
+                    antisymmetry: p.antisymmetry,
+                    density: cell.density,
+                    v_r: cell.velocity[0],
+                    v_theta: cell.velocity[1],
+                    v_z: cell.velocity[2],
+                    contacts: cell.contacts,
+                }
+            });
+            super::table::write_csv_rows(
+                &out.join(format!("fields_{frame_index:03}_{label}.csv")),
+                rows,
             )?;
             written += 1;
         }
@@ -121,4 +117,29 @@ pub(super) fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyh
         out.display()
     );
     Ok(0)
+}
+
+/// One cell of an exported field frame: the (r, θ, z) stress components (symmetrised off the
+/// diagonal), principal values and κ, the φ mask, density, velocity and contact count.
+#[derive(serde::Serialize)]
+struct FieldCellRow {
+    r_m: f64,
+    z_m: f64,
+    sigma_rr: f64,
+    sigma_tt: f64,
+    sigma_zz: f64,
+    sigma_rz: f64,
+    sigma_rt: f64,
+    sigma_tz: f64,
+    sigma1: f64,
+    sigma2: f64,
+    sigma3: f64,
+    kappa: f64,
+    admissible: i32,
+    antisymmetry: f64,
+    density: f64,
+    v_r: f64,
+    v_theta: f64,
+    v_z: f64,
+    contacts: f64,
 }

@@ -16,14 +16,21 @@ pub(super) fn fig7(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyhow
         table::render(&points, Format::Csv),
     )?;
     let mut theory = Vec::new();
-    let mut csv = String::from("phi_deg,k_phi\n");
     for i in 0..=100 {
         let phi = 0.5 * i as f64;
-        let k = crate::analysis::malt::k_of_phi_deg(phi)?;
-        csv.push_str(&format!("{phi},{k}\n"));
-        theory.push((phi, k));
+        theory.push((phi, crate::analysis::malt::k_of_phi_deg(phi)?));
     }
-    std::fs::write(out.join("theory_curve.csv"), csv)?;
+    #[derive(serde::Serialize)]
+    struct TheoryRow {
+        phi_deg: f64,
+        k_phi: f64,
+    }
+    table::write_csv_rows(
+        &out.join("theory_curve.csv"),
+        theory
+            .iter()
+            .map(|&(phi_deg, k_phi)| TheoryRow { phi_deg, k_phi }),
+    )?;
     let real = |v: &Cell| v.as_f64();
     let text = |v: &Cell| v.to_text();
     let mut plotted = Vec::new();

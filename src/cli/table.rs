@@ -213,6 +213,27 @@ pub(super) fn render(result: &QueryResult, format: Format) -> String {
     out
 }
 
+/// Writes `rows` as a CSV file whose header is the row type's field names (serde), so a column
+/// and its value are named in one place; quoting by the `csv` crate, `\n` line ends.
+pub(super) fn write_csv_rows<T: serde::Serialize>(
+    path: &std::path::Path,
+    rows: impl IntoIterator<Item = T>,
+) -> anyhow::Result<()> {
+    let mut writer = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_path(path)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    for row in rows {
+        writer
+            .serialize(row)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    writer
+        .flush()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
