@@ -225,27 +225,15 @@ pub fn run(
     grains: usize,
     steps: u64,
     threads: usize,
-    rolling: &str,
-    shape: &str,
+    model: RollingModel,
+    shape: GrainShape,
     polydisperse: bool,
     export: Option<&std::path::Path>,
 ) -> anyhow::Result<i32> {
-    let Some(shape) = GrainShape::from_name(shape) else {
-        eprintln!("error: --shape {shape}: allowed sphere, dimer, trimer");
-        return Ok(2);
+    let rolling = match model {
+        RollingModel::OwnSpin => "own-spin",
+        RollingModel::RelativeCdt => "relative-cdt",
     };
-    let model = match rolling {
-        "own-spin" => RollingModel::OwnSpin,
-        "relative-cdt" => RollingModel::RelativeCdt,
-        other => {
-            eprintln!("error: --rolling {other}: allowed own-spin, relative-cdt");
-            return Ok(2);
-        }
-    };
-    if grains < 10 || steps == 0 || threads == 0 {
-        eprintln!("error: --grains must be ≥ 10, --steps ≥ 1, --threads ≥ 1");
-        return Ok(2);
-    }
     println!("bench: {grains} spheres ({}{}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s", shape.name(), if polydisperse { ", Gaussian diameters sd 0.1 d" } else { "" });
     let build = Instant::now();
     if polydisperse && shape != GrainShape::Sphere {

@@ -4,6 +4,7 @@
 //! 130 interrupted (running jobs checkpointed and requeued). Only this module prints.
 
 mod analyse;
+mod args;
 mod bench;
 mod db_check;
 mod elements;
@@ -25,7 +26,8 @@ use crate::db::Db;
 use crate::pipeline::DemExecutor;
 use crate::sched::{DatabaseClock, Scheduler, SchedulerOptions};
 use crate::sweep::{self, ExpandOptions};
-use clap::{Parser, Subcommand, ValueEnum};
+use args::*;
+use clap::Parser;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -62,284 +64,6 @@ pub fn version_text() -> &'static str {
             crate::dem::MODEL_VERSION
         )
     })
-}
-
-#[derive(Parser)]
-#[command(
-    name = "kphi",
-    version = version_text(),
-    after_help = "Examples:\n  kphi run sweeps/quick.toml          submit a sweep and run it\n  kphi status                         what is queued, running, done\n  kphi query \"SELECT * FROM fig7_points\"\n  kphi analyse --campaign quick       re-fit curves, pool φ per parameter point\n  kphi fig7 --campaign quick --out fig7",
-    about = "DEM penetration sweeps (Feng, Blumenfeld & Liu 2019) on an embedded kernel, kept in SQLite"
-)]
-struct Cli {
-    /// The job database.
-    #[arg(long, global = true, default_value = "kphi.sqlite")]
-    db: PathBuf,
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Format {
-    Table,
-    Csv,
-    Json,
-}
-
-#[derive(Subcommand)]
-enum ReportCommand {
-    /// Per varied knob of a one-at-a-time campaign: K_φ and φ per value (seed mean ± SE), Δ
-    /// from the finest studied value (paired by replica where possible), resolved or not, wall
-    /// time per job.
-    Convergence {
-        /// The campaign whose knobs were varied one at a time.
-        #[arg(long)]
-        campaign: String,
-    },
-}
-
-#[derive(Subcommand)]
-enum DbCommand {
-    /// SQLite's integrity and foreign-key checks, and every bed and checkpoint file the
-    /// database points to (present, checksum, kernel model); exit 1 on any finding.
-    Check,
-}
-
-#[derive(Subcommand)]
-enum Command {
-    /// Validate a sweep file and add its campaign and jobs to the database.
-    Submit {
-        file: PathBuf,
-        /// Accept a sweep larger than its max_jobs.
-        #[arg(long)]
-        force: bool,
-        /// Validate and expand only; write nothing.
-        #[arg(long)]
-        dry_run: bool,
-    },
-    /// Run queued jobs; with a sweep file, submit it first and run that campaign.
-    Run {
-        file: Option<PathBuf>,
-        #[command(flatten)]
-        run: RunArgs,
-        #[arg(long)]
-        force: bool,
-    },
-    /// Reap stale leases and run what is queued (jobs restart from their checkpoints).
-    Resume {
-        #[command(flatten)]
-        run: RunArgs,
-    },
-    /// Counts by state per campaign, failed jobs, time spent and estimated remaining.
-    Status {
-        #[arg(long)]
-        campaign: Option<String>,
-    },
-    /// Run one SQL statement on the database, opened read-only.
-    Query {
-        sql: String,
-        #[arg(long, value_enum, default_value = "table")]
-        format: Format,
-        /// Stop the query after this many seconds.
-        #[arg(long, default_value_t = 30.0)]
-        timeout: f64,
-        /// Rows shown by the table format (CSV and JSON stream every row).
-        #[arg(long, default_value_t = 1000)]
-        limit: usize,
-    },
-    /// Write CSV files of FDR curves and fits (`kphi export`), or the coarse-grained fields of
-    /// one job as CSV and VTK (`kphi export fields JOB`, needs a run with `--field-grids`).
-    Export {
-        /// `fields` for the field grids of JOB; omitted: curves and fits.
-        #[arg(value_enum)]
-        what: Option<ExportWhat>,
-        /// A job key or a unique prefix (with `fields`).
-        job: Option<String>,
-        #[arg(long)]
-        campaign: Option<String>,
-        #[arg(long, default_value = "export")]
-        out: PathBuf,
-    },
-    /// Cancel queued and running jobs of a campaign or a job.
-    Cancel {
-        #[arg(long)]
-        campaign: Option<String>,
-        /// A job key or a unique prefix.
-        job: Option<String>,
-    },
-    /// Requeue failed jobs.
-    Retry {
-        #[arg(long)]
-        failed: bool,
-        #[arg(long)]
-        cancelled: bool,
-        #[arg(long)]
-        campaign: Option<String>,
-    },
-    /// Show what went into a job key.
-    Explain { job: String },
-    /// Reports over finished campaigns.
-    Report {
-        #[command(subcommand)]
-        command: ReportCommand,
-    },
-    /// Maintenance of the database file.
-    Db {
-        #[command(subcommand)]
-        command: DbCommand,
-    },
-    /// Re-run a job (bitwise, from its prepared bed) and write VTK snapshots of the grains and
-    /// the intruder at chosen depths, for ParaView.
-    Snapshot {
-        /// A job key or a unique prefix.
-        job: String,
-        /// Depths, e.g. "2 mm,5 mm,10 mm" (bare numbers are metres).
-        #[arg(long)]
-        depths: String,
-        #[arg(long, default_value = "snapshots")]
-        out: PathBuf,
-    },
-    /// Recompute the fits of finished jobs from their stored FDR (no re-run): the linear
-    /// steady-state fit and both readings of the unified fit.
-    Analyse {
-        #[arg(long)]
-        campaign: Option<String>,
-        /// Also fit K_φ over a fixed range of h̃, e.g. "0.5,1.5", stored as method `manual`
-        /// (the automatic fit is kept).
-        #[arg(long)]
-        fit_range: Option<String>,
-        /// Fit K_φ over a fixed window of h_s (depth of the intruder bottom below the settled
-        /// surface, in R), e.g. "1.0,2.0": method `window-hs`, recorded on the campaign as an
-        /// analysis setting (needs --campaign).
-        #[arg(long)]
-        fit_window_hs: Option<String>,
-        /// Pool each point's φ readings over a window of the intruder's travel h̃ = h/R, e.g.
-        /// "1.5,2.5", instead of each job's own window (regime C, or the last third): every
-        /// co-moving configuration is stored, so no re-run is needed. Recorded on the campaign
-        /// (needs --campaign); configurations written before they carried depths are left out.
-        #[arg(long)]
-        phi_window: Option<String>,
-    },
-    /// The paper's Fig. 7 dataset: fig7_points.csv, theory_curve.csv, fig7.svg/.png (φ–K_φ points
-    /// by study on the MALT curve) and Fig. 3-style FDR panels per study (fdr_<study>.svg/.png).
-    Fig7 {
-        #[arg(long)]
-        campaign: Option<String>,
-        #[arg(long, default_value = "fig7")]
-        out: PathBuf,
-    },
-    /// Triaxial element tests (jobs of a sweep with test = "triaxial"): a table per test, φ_cs
-    /// extrapolated to I → 0 per study, material and σ₃, element_tests.csv, element_limits.csv
-    /// and stress–strain and volumetric curves per study (element_<study>.svg/.png).
-    Elements {
-        #[arg(long)]
-        campaign: Option<String>,
-        #[arg(long, default_value = "elements")]
-        out: PathBuf,
-    },
-    /// Figures of stored results (`kphi plot fields JOB`: the averaged co-moving field).
-    Plot {
-        #[command(subcommand)]
-        what: PlotCommand,
-    },
-    /// The MALT theory curve K_φ(φ) (paper eqs 10–11) and its inverse.
-    Theory {
-        #[command(subcommand)]
-        what: TheoryCommand,
-    },
-    /// Throughput of the kernel on a settled bed.
-    Bench {
-        #[arg(long, default_value_t = 10_000)]
-        grains: usize,
-        #[arg(long, default_value_t = 1000)]
-        steps: u64,
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
-        /// Rolling model: own-spin (paper eq 4) or relative-cdt (LIGGGHTS).
-        #[arg(long, default_value = "own-spin")]
-        rolling: String,
-        /// Also write the settled bed as a LIGGGHTS data file (for benches/liggghts.sh).
-        #[arg(long)]
-        export_lammps: Option<PathBuf>,
-        /// Grain shape: sphere, dimer or trimer (--grains counts member spheres).
-        #[arg(long, default_value = "sphere")]
-        shape: String,
-        /// Spheres of Gaussian diameters (sd 0.1 d, ±2σ): the kernel's per-grain-size path.
-        #[arg(long)]
-        polydisperse: bool,
-    },
-}
-
-#[derive(Subcommand)]
-enum PlotCommand {
-    /// The averaged co-moving field of a job (or, with --pooled, of its parameter point over all
-    /// done replicas): grain speed, and κ with the plastic zone, the κ_max band and the stagnant
-    /// zone's outline (paper Fig. 5). Writes fields_*.svg/.png and a caption file.
-    Fields {
-        /// A job key or a unique prefix of one.
-        job: String,
-        /// Pool the replicas of the job's parameter point (same parameters but the seed).
-        #[arg(long)]
-        pooled: bool,
-        /// The coarse-graining estimator of the field (gauss-w0.250d … gauss-w1.000d when the
-        /// job ran with --field-sensitivity).
-        #[arg(long, default_value = "gauss-w0.500d")]
-        estimator: String,
-        /// Output folder.
-        #[arg(long, default_value = "figures")]
-        out: PathBuf,
-    },
-}
-
-#[derive(Subcommand)]
-enum TheoryCommand {
-    /// K_φ for an internal friction angle (prints K alone on the last line).
-    K {
-        #[arg(long)]
-        phi_deg: f64,
-    },
-    /// The friction angle in degrees for a steady-state gradient K (alone on the last line).
-    Phi {
-        #[arg(long)]
-        k: f64,
-    },
-    /// A table of K_φ over φ = 0°, step, …, 50°.
-    Curve {
-        #[arg(long, default_value_t = 5.0)]
-        step_deg: f64,
-    },
-}
-
-#[derive(clap::Args, Clone)]
-struct RunArgs {
-    #[arg(long)]
-    campaign: Option<String>,
-    /// Worker tasks (jobs side by side); default: the number of cores.
-    #[arg(long)]
-    workers: Option<usize>,
-    /// Memory budget for running jobs, e.g. 8GiB (default 80 % of RAM).
-    #[arg(long)]
-    max_memory: Option<String>,
-    /// Seconds without heartbeat after which another run may reclaim a job.
-    #[arg(long, default_value_t = 60.0)]
-    grace: f64,
-    /// Keep the full coarse-grained (r, z) grids of every field frame in the database (≈1 MB a
-    /// frame at `reduced` scale), for `kphi export fields`; κ summaries and φ are always kept.
-    #[arg(long)]
-    field_grids: bool,
-    /// Also coarse-grain the co-moving frames at w = d/4, 0.67 d and d, so φ's convergence in
-    /// the width is measured (several times the cost of the default frames; never in a job key).
-    #[arg(long)]
-    field_sensitivity: bool,
-    /// Wall seconds between a running job's checkpoints (default 180; for crash tests). Results
-    /// never depend on it.
-    #[arg(long, hide = true, default_value_t = crate::pipeline::CHECKPOINT_INTERVAL.as_secs_f64())]
-    checkpoint_interval: f64,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum ExportWhat {
-    Fields,
 }
 
 /// Usage or setup error: exit code 2.
@@ -674,11 +398,18 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             shape,
             polydisperse,
         } => bench::run(
-            grains,
+            grains as usize,
             steps,
-            threads,
-            &rolling,
-            &shape,
+            threads as usize,
+            match rolling {
+                RollingArg::OwnSpin => crate::dem::params::RollingModel::OwnSpin,
+                RollingArg::RelativeCdt => crate::dem::params::RollingModel::RelativeCdt,
+            },
+            match shape {
+                ShapeArg::Sphere => crate::dem::shapes::GrainShape::Sphere,
+                ShapeArg::Dimer => crate::dem::shapes::GrainShape::Dimer,
+                ShapeArg::Trimer => crate::dem::shapes::GrainShape::Trimer,
+            },
             polydisperse,
             export_lammps.as_deref(),
         ),
