@@ -99,3 +99,28 @@ fn a_numerical_failure_says_where_and_what_to_change() {
         assert!(text.contains(needed), "{needed} missing from: {text}");
     }
 }
+
+/// The warning is predicted at submission too, from the damping: the default 0.2 T_R warns for
+/// e = 0.05 (damped Verlet bound 1.10; that bed never settled in the edge-case study) and not
+/// for Table 2's e = 0.8; half the step clears e = 0.05.
+#[test]
+fn submission_warns_when_the_damping_lowers_the_bound_below_the_step() {
+    let warns = |extra: &str| -> bool {
+        let text = format!("name = \"x\"\n[base]\npreset = \"quick\"\n{extra}\n");
+        let sweep = kphi::sweep::parse("x.toml", &text, kphi::sweep::ExpandOptions::default())
+            .expect("valid sweep");
+        sweep
+            .warnings
+            .iter()
+            .any(|w| w.contains("damped Verlet bound"))
+    };
+    assert!(!warns(""), "Table 2 at 0.2 T_R");
+    assert!(warns("grain.restitution = 0.05"));
+    assert!(!warns(
+        "grain.restitution = 0.05\nnumerics.dt_fraction = 0.1"
+    ));
+    assert!(
+        warns("numerics.dt_fraction = 0.3"),
+        "0.3 T_R warns after the run too"
+    );
+}

@@ -23,6 +23,17 @@ pub const MAX_DT_FRACTION: f64 = 0.3;
 /// (`tests/stiffness_warning.rs` runs both).
 pub const STIFFNESS_WARNING_FRACTION: f64 = 0.55;
 
+/// The largest dt·√(k/m*) of a loaded penetration run per unit of the dt fraction (dt / T_R):
+/// measured 0.74–0.78 at 0.2 T_R (Table 2 at `quick` and `reduced` scale, μ_gg = 1.5, μ_r =
+/// 0.05), 0.33–0.39 at 0.1 T_R and 1.35–1.36 at 0.4 T_R (README "Numerics"); dt·ω is linear in
+/// dt, and 3.9 is the largest ratio seen. It predicts the warning before the run.
+pub const LOADED_STIFFNESS_PER_DT_FRACTION: f64 = 3.9;
+
+/// The dt·√(k/m*) a loaded penetration run at `dt_fraction` is expected to reach.
+pub fn expected_loaded_stiffness(dt_fraction: f64) -> f64 {
+    LOADED_STIFFNESS_PER_DT_FRACTION * dt_fraction
+}
+
 /// Damping ratio ζ = γ/(2√(k m*)) of the kernel's Hertz–Mindlin damping for restitution `e`:
 /// γ = 2√(5/6) β √(S m*), so ζ = √(5/6) |β| with β = ln e / √(ln² e + π²).
 pub fn damping_ratio(restitution: f64) -> f64 {

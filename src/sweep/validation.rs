@@ -146,6 +146,25 @@ fn check_time_step(ctx: &Ctx, point: &Point, context: &str) -> Result<Vec<String
             timestep::MAX_DT_FRACTION
         ));
     }
+    // The time step is a fraction of the Rayleigh time, which knows nothing of the damping: a
+    // heavily damped material has a lower Verlet bound, and at e = 0.05 the default 0.2 T_R
+    // left a bed that never settled (README "Numerics", stiff and extreme cases).
+    let restitution = point.num("grain.restitution");
+    let penetration = point.num("numerics.penetration_dt_fraction");
+    let (key, fraction) = if penetration > point.num("numerics.dt_fraction") {
+        ("numerics.penetration_dt_fraction", penetration)
+    } else {
+        ("numerics.dt_fraction", point.num("numerics.dt_fraction"))
+    };
+    let expected = timestep::expected_loaded_stiffness(fraction);
+    let threshold = timestep::stiffness_warning(restitution);
+    if expected > threshold && fraction <= timestep::MAX_DT_FRACTION {
+        warnings.push(format!(
+            "at e = {restitution} the damped Verlet bound is {:.2}: a step of {fraction} T_R is expected to reach dt·ω ≈ {expected:.2} on loaded contacts, above the warning at {threshold:.2}; {key} ≤ {:.2} keeps it below",
+            timestep::verlet_bound(restitution),
+            (threshold / timestep::LOADED_STIFFNESS_PER_DT_FRACTION * 100.0).floor() / 100.0
+        ));
+    }
     Ok(warnings)
 }
 
