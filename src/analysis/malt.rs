@@ -145,29 +145,3 @@ pub fn phi_of_k_deg(k: f64) -> Result<f64, TheoryError> {
     }
     Ok(phi.to_degrees())
 }
-
-/// φ(K) in degrees from a table of K at every 0.05° (built once, ≈ 1 s), interpolated linearly in
-/// ln K: |Δφ| < 1e-4° — for fits that need φ(K) thousands of times; use [`phi_of_k_deg`] for
-/// reported values.
-pub fn phi_of_k_deg_fast(k: f64) -> Result<f64, TheoryError> {
-    static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
-    let step = 0.05;
-    let table = TABLE.get_or_init(|| {
-        (0..=(MAX_PHI_DEG / step).round() as usize)
-            .map(|i| k_of_phi((i as f64 * step).to_radians()).ln())
-            .collect()
-    });
-    let target = k.ln();
-    let last = *table.last().unwrap();
-    if !(k >= 1.0 && target <= last) {
-        return Err(TheoryError::KOutOfRange {
-            value: k,
-            max: last.exp(),
-        });
-    }
-    let i = table
-        .partition_point(|&v| v < target)
-        .clamp(1, table.len() - 1);
-    let (a, b) = (table[i - 1], table[i]);
-    Ok(((i - 1) as f64 + (target - a) / (b - a)) * step)
-}

@@ -148,8 +148,8 @@ pub struct ParameterErrors {
 /// How K and H̃_ss are tied during the fit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Tie {
-    /// K free; H̃_ss = tan(π/4 + φ/2) with φ = φ(K) from the MALT curve (tabulated inverse, to
-    /// 1e-4°; no stress φ needed).
+    /// K free; H̃_ss = tan(π/4 + φ/2) with φ = φ(K) from the MALT curve (its exact inverse; no
+    /// stress φ needed).
     KFree,
     /// K = K(φ) and H̃_ss = tan(π/4 + φ/2) for a given φ (degrees), e.g. from the stress field.
     Phi(f64),
@@ -295,8 +295,9 @@ fn physical_jacobian(problem: &UnifiedProblem, q: &UnifiedParams) -> nalgebra::D
 /// Fits (h̃_A, h̃_B, K_A, Δ, p̃_start[, K]) with the MINPACK-style Levenberg–Marquardt of the
 /// `levenberg-marquardt` crate, starting from `start` (which must lie inside the bounds above).
 /// With K free and H̃_ss = H̃_ss(φ(K)) (tie [`Tie::KFree`]), each solve follows H̃_ss through
-/// its tangent at the last K (the MALT inversion is tabulated, its slope from ±0.5 % in K), and
-/// the tangent is moved to the fitted K until the tangent and the curve agree there to 10⁻¹³.
+/// its tangent at the last K (the exact MALT inversion, ≈ 0.5 s each, is too costly for every
+/// residual; its slope from ±0.5 % in K), and the tangent is moved to the fitted K until the
+/// tangent and the curve agree there to 10⁻¹³ (two or three moves).
 /// Returns `None` for fewer than 10 points, a start outside the bounds or a solve that fails.
 pub fn fit_unified(
     h: &[f64],
@@ -316,7 +317,7 @@ pub fn fit_unified(
     let h_ss_for = |k: f64| -> Option<f64> {
         Some(match tie {
             Tie::Phi(phi) | Tie::KFreeHss(phi) => h_ss_of_phi_deg(phi),
-            Tie::KFree => h_ss_of_phi_deg(malt::phi_of_k_deg_fast(k.clamp(1.0, 1800.0)).ok()?),
+            Tie::KFree => h_ss_of_phi_deg(malt::phi_of_k_deg(k.clamp(1.0, 1800.0)).ok()?),
         })
     };
     // H̃_ss and its tangent at K (zero slope when H̃_ss does not follow K).
