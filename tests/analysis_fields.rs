@@ -360,7 +360,12 @@ fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
         "bench", "--grains", "100", "--steps", "1", "--shape", "cube",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("allowed sphere, dimer, trimer"));
+    // clap refuses it, naming the value and the allowed ones.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("cube") && stderr.contains("sphere, dimer, trimer"),
+        "{stderr}"
+    );
     // A job without stored grids says how to get them.
     let out = kphi(&[
         "--db",
