@@ -293,7 +293,7 @@ fn ctrl_c_checkpoints_requeues_and_resume_continues_from_the_checkpoint() {
     let db = dir.path().join("kphi.sqlite");
     let db_arg = db.to_str().unwrap().to_string();
     let mut child = kphi()
-        .args(["--db", &db_arg, "run", "sweeps/smoke.toml"])
+        .args(["--db", &db_arg, "run", "tests/data/sweeps/smoke-slow.toml"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

@@ -16,7 +16,7 @@ fn a_damaged_checkpoint_is_reported_on_the_terminal_and_the_job_restarts() {
         c
     };
     let mut child = kphi()
-        .args(["run", "sweeps/smoke.toml"])
+        .args(["run", "tests/data/sweeps/smoke-slow.toml"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
