@@ -198,9 +198,10 @@ fn the_comoving_blob_of_format_cm02_decodes_and_round_trips_in_cm03() {
 fn the_layout_of_format_4_is_pinned() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("fresh.ckpt");
-    SceneRun::new(kphi::dem::scene::preset("crash").unwrap())
-        .save(&path)
-        .unwrap();
+    let mut fresh = SceneRun::new(kphi::dem::scene::preset("crash").unwrap());
+    // A limit this build chooses, not part of the layout: held at the value the digest saw.
+    fresh.sim.numerics_mut().max_overlap_fraction = 0.5;
+    fresh.save(&path).unwrap();
     let (_, payload, format) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
     assert_eq!(format, 4, "the digest below is format 4's");
     let digest = blake3::hash(&payload).to_hex()[..16].to_string();

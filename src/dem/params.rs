@@ -100,15 +100,18 @@ pub struct NumericsParams {
 /// Default of [`NumericsParams::spatial_sort_min_grains`].
 pub const DEFAULT_SPATIAL_SORT_MIN_GRAINS: usize = 4096;
 
-/// The hard overlap limit, δ/r = 0.5, for every grain shape. Not an integration limit: dt·ω grows
-/// only as (δ/r)^{1/4}, so a contact at 0.5 r is integrated as stably as one at 0.05 r
-/// (1.8× the dt·ω, still below the damped Verlet bound; `tests/stiffness_warning.rs`). It is
-/// where the contact model has lost its meaning: the Hertz contact radius a = √(R* δ) reaches
-/// half the grain radius, and a grain–wall contact's centre is half a radius from the wall. The
-/// old 0.3 r stopped legitimate jobs of the paper's soft G = 1 MPa grains (a dense `reduced` bed
-/// at 18.7 mm, one quick sphere bed in three); loaded contacts reach 0.2–0.3 r there, clump
-/// contacts 0.4–0.5 r.
-pub const DEFAULT_MAX_OVERLAP_FRACTION: f64 = 0.5;
+/// The hard overlap limit, δ/r = 0.8, for every grain shape: geometric sanity, not an
+/// integration limit. dt·ω grows only as (δ/r)^{1/4} (1.8× from 0.05 r to 0.5 r, still below the
+/// damped Verlet bound; `tests/stiffness_warning.rs`), and halving the step leaves the large
+/// overlaps where they are: the trimer bed at ψ = 0.63 (`quick`, G = 1 MPa) reaches 0.52 r at
+/// 0.2 T_R and 0.48 r at 0.1 T_R, with 99.9th percentiles 0.26–0.29 r both times (README
+/// "Numerics"), so those contacts are physics of soft grains, not integration error. Below 1 r a
+/// contact's geometry stays defined (a grain–wall contact's centre is still in front of the
+/// wall, two spheres' centres outside each other); 0.8 r keeps a margin. Where Hertz theory is
+/// stretched is the warning's business ([`OVERLAP_WARNING_FRACTION`]). The earlier 0.3 r and
+/// 0.5 r stopped legitimate jobs of the paper's soft grains (a dense `reduced` bed at 18.7 mm,
+/// one quick sphere bed in three, the quick trimers at ψ = 0.63 at 17 mm).
+pub const DEFAULT_MAX_OVERLAP_FRACTION: f64 = 0.8;
 
 /// Above this largest overlap a run is warned that Hertz theory is stretched, with the share of
 /// contacts beyond [`HERTZ_STRETCHED_FRACTION`] from the sampled distribution.
