@@ -28,6 +28,21 @@ fn column(r: &Reference, name: &str) -> Vec<f64> {
     r.rows.iter().map(|row| row[i]).collect()
 }
 
+/// A start away from the reference parameters, as a fit of real data would have.
+fn rough_start() -> UnifiedParams {
+    UnifiedParams {
+        h_a: 0.2,
+        h_b: 0.7,
+        k_a: 30.0,
+        k: 20.0,
+        delta: 0.05,
+        h_ss: 1.6,
+        p_start: 0.5,
+        reading: Reading::Printed,
+        clamped: false,
+    }
+}
+
 fn paper_params(reading: Reading, clamped: bool) -> UnifiedParams {
     UnifiedParams {
         h_a: 0.16,
@@ -76,17 +91,7 @@ fn fit_recovers_the_parameters_and_prefers_the_right_reading() {
     let r = reference();
     let h: Vec<f64> = column(&r, "h").into_iter().skip(1).collect();
     let p: Vec<f64> = column(&r, "p_asis").into_iter().skip(1).collect();
-    let start = UnifiedParams {
-        h_a: 0.2,
-        h_b: 0.7,
-        k_a: 30.0,
-        k: 20.0,
-        delta: 0.05,
-        h_ss: 1.6,
-        p_start: 0.5,
-        reading: Reading::Printed,
-        clamped: false,
-    };
+    let start = rough_start();
     let mut right_rms = f64::NAN;
     for tie in [Tie::KFree, Tie::Phi(26.928177572833192)] {
         let fit = fit_unified(&h, &p, Reading::Printed, tie, start).expect("fit");
@@ -127,17 +132,7 @@ fn the_k_error_covers_the_true_k_for_white_and_correlated_noise() {
     let h: Vec<f64> = column(&r, "h").into_iter().skip(1).collect();
     let clean: Vec<f64> = column(&r, "p_asis").into_iter().skip(1).collect();
     let phi = 26.928177572833192;
-    let start = UnifiedParams {
-        h_a: 0.2,
-        h_b: 0.7,
-        k_a: 30.0,
-        k: 20.0,
-        delta: 0.05,
-        h_ss: 1.6,
-        p_start: 0.5,
-        reading: Reading::Printed,
-        clamped: false,
-    };
+    let start = rough_start();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut gaussian = move || {
         let (u, v): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
