@@ -16,5 +16,6 @@ pub mod failpoints;
 pub mod pipeline;
 pub mod plots;
 pub mod sched;
+pub mod slurm;
 pub mod sweep;
 pub mod vtk;

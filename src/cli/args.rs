@@ -209,6 +209,25 @@ pub(super) enum Command {
         #[command(subcommand)]
         what: TheoryCommand,
     },
+    /// Run campaigns on a Slurm cluster through job arrays (see the README's "Running on a
+    /// cluster").
+    Slurm {
+        #[command(subcommand)]
+        command: SlurmCommand,
+    },
+    /// One Slurm array task (what the generated sbatch script runs on a compute node; it never
+    /// opens the main database).
+    RunTask {
+        /// The manifest written by `kphi slurm submit`.
+        #[arg(long)]
+        manifest: PathBuf,
+        /// The array task index ($SLURM_ARRAY_TASK_ID).
+        #[arg(long)]
+        task: usize,
+        /// Threads (default: $SLURM_CPUS_PER_TASK, else the manifest's cpus-per-task).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        threads: Option<u64>,
+    },
     /// Throughput of the kernel on a settled bed.
     Bench {
         /// Grains of the settled bed (at least 10).
@@ -352,4 +371,126 @@ mod help_tests {
         walk(&Cli::command(), "kphi", &mut missing);
         assert!(missing.is_empty(), "arguments without help: {missing:?}");
     }
+}
+
+/// Where the Slurm settings come from, shared by `submit` and `resubmit`.
+#[derive(clap::Args, Clone)]
+pub(super) struct SlurmSubmitArgs {
+    /// Only this campaign's queued jobs (default: every queued job).
+    #[arg(long)]
+    pub(super) campaign: Option<String>,
+    /// Slurm partition.
+    #[arg(long)]
+    pub(super) partition: Option<String>,
+    /// Slurm account.
+    #[arg(long)]
+    pub(super) account: Option<String>,
+    /// Slurm quality of service.
+    #[arg(long)]
+    pub(super) qos: Option<String>,
+    /// Time limit per task: `auto` (predicted × 1.5 + 7 min) or a Slurm time (minutes, HH:MM:SS, D-HH:MM:SS).
+    #[arg(long)]
+    pub(super) time: Option<String>,
+    /// Memory per task: `auto` (largest job's estimate × 1.25 + 512 MiB) or a size (4000M, 16G).
+    #[arg(long)]
+    pub(super) mem: Option<String>,
+    /// Cores per task (the kernel's threads; default 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    pub(super) cpus_per_task: Option<u64>,
+    /// Jobs per task: `auto` (about 30 min of predicted work) or a number.
+    #[arg(long)]
+    pub(super) jobs_per_task: Option<String>,
+    /// At most this many tasks of an array at once (`%M`).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(super) throttle: Option<u64>,
+    /// An extra `#SBATCH` line, e.g. `--sbatch-arg=--exclusive` (repeatable).
+    #[arg(long = "sbatch-arg", allow_hyphen_values = true)]
+    pub(super) sbatch_args: Vec<String>,
+    /// Site defaults (TOML); default `kphi-slurm.toml` beside the database, if present.
+    #[arg(long)]
+    pub(super) site: Option<PathBuf>,
+    /// The work directory on the shared file system (default: the site file's `work_dir`, else
+    /// `<db>-slurm` beside the database).
+    #[arg(long)]
+    pub(super) work_dir: Option<PathBuf>,
+    /// Seconds between a task's periodic checkpoints (default 180).
+    #[arg(long)]
+    pub(super) checkpoint_interval: Option<f64>,
+    /// Keep the full coarse-grained grids of every field frame (as `kphi run --field-grids`).
+    #[arg(long)]
+    pub(super) field_grids: bool,
+    /// Also measure φ's sensitivity to the coarse-graining width (as `kphi run --field-sensitivity`).
+    #[arg(long)]
+    pub(super) field_sensitivity: bool,
+    /// Print the resolved settings, tasks, script and predicted times; write and submit nothing.
+    #[arg(long)]
+    pub(super) dry_run: bool,
+}
+
+#[derive(Subcommand)]
+pub(super) enum SlurmCommand {
+    /// Hand the queued jobs of a campaign to Slurm job arrays.
+    Submit {
+        #[command(flatten)]
+        args: SlurmSubmitArgs,
+    },
+    /// Collect what came home, reconcile with Slurm, and count the jobs by state.
+    Status {
+        /// Only this campaign (default: every campaign).
+        #[arg(long)]
+        campaign: Option<String>,
+        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
+        #[arg(long)]
+        site: Option<PathBuf>,
+    },
+    /// Validate and ingest the result files of finished tasks (idempotent).
+    Collect {
+        /// Only this campaign (default: every campaign).
+        #[arg(long)]
+        campaign: Option<String>,
+        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
+        #[arg(long)]
+        site: Option<PathBuf>,
+    },
+    /// Poll, collect and reconcile until no dispatched job is left out.
+    Wait {
+        /// Only this campaign (default: every campaign).
+        #[arg(long)]
+        campaign: Option<String>,
+        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
+        #[arg(long)]
+        site: Option<PathBuf>,
+        /// Seconds between polls.
+        #[arg(long, default_value_t = 10.0)]
+        interval: f64,
+        /// Give up after this many seconds (exit 3); default: wait for ever.
+        #[arg(long)]
+        timeout: Option<f64>,
+        /// Wait until every dispatched job has its completion record, but ingest nothing.
+        #[arg(long)]
+        no_collect: bool,
+    },
+    /// Hand jobs back to Slurm: those that failed there, were lost, or were interrupted.
+    Resubmit {
+        /// Jobs that failed on the cluster (their failures are reset).
+        #[arg(long)]
+        failed: bool,
+        /// Jobs whose task vanished without a record (node failure, TIMEOUT, OUT_OF_MEMORY).
+        #[arg(long)]
+        lost: bool,
+        /// Jobs interrupted or cancelled there (they resume from their checkpoints).
+        #[arg(long)]
+        interrupted: bool,
+        #[command(flatten)]
+        args: SlurmSubmitArgs,
+    },
+    /// scancel the campaign's arrays; their running jobs checkpoint and go back to the queue.
+    Cancel {
+        /// Only this campaign (default: every campaign).
+        #[arg(long)]
+        campaign: Option<String>,
+        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
+        #[arg(long)]
+        site: Option<PathBuf>,
+    },
 }

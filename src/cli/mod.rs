@@ -17,6 +17,7 @@ mod predict;
 mod progress;
 mod report;
 mod run;
+mod slurm;
 mod snapshot;
 mod status;
 mod table;
@@ -389,6 +390,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                 },
         } => plot_fields(&db_path, &job, pooled, &estimator, &out),
         Command::Snapshot { job, depths, out } => snapshot(&db_path, &job, &depths, &out),
+        Command::Slurm { command } => slurm::slurm(&db_path, command),
+        Command::RunTask {
+            manifest,
+            task,
+            threads,
+        } => slurm::run_task(&manifest, task, threads),
         Command::Bench {
             grains,
             steps,

@@ -337,7 +337,11 @@ impl Db {
 }
 
 /// When `bed_key` has just failed for good, its queued dependants fail with it.
-fn fail_dependants(tx: &rusqlite::Transaction, bed_key: &str, now: f64) -> rusqlite::Result<usize> {
+pub(super) fn fail_dependants(
+    tx: &rusqlite::Transaction,
+    bed_key: &str,
+    now: f64,
+) -> rusqlite::Result<usize> {
     tx.execute(
         "UPDATE jobs SET state = 'failed', updated_at = ?2,
             last_error = 'its bed ' || ?1 || ' failed: ' || COALESCE((SELECT last_error FROM jobs WHERE job_key = ?1), '')

@@ -15,6 +15,7 @@ mod measurements;
 mod reads;
 mod results;
 mod rows;
+mod slurm;
 mod states;
 mod submit;
 
@@ -23,6 +24,7 @@ pub use elements::StoredElementTest;
 pub use integrity::{damage_report, StoredFile};
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
+pub use slurm::{DispatchCandidate, DispatchedAttempt, IngestReport, RowJson, ScratchOutcome};
 pub use states::{Cell, JobKey, JobKind, JobState, Liveness, Outcome};
 
 use rusqlite::{Connection, OpenFlags, TransactionBehavior};
@@ -85,6 +87,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     (
         "0014_fit_errors.sql",
         include_str!("../../migrations/0014_fit_errors.sql"),
+    ),
+    (
+        "0015_slurm.sql",
+        include_str!("../../migrations/0015_slurm.sql"),
     ),
 ];
 
