@@ -287,10 +287,33 @@ async fn runs_everything_longest_first_with_the_thread_budget() {
         ["0.4", "0.3", "0.2", "0.1"],
         "largest estimated cost first"
     );
-    // Three or more queued: one thread; the last job alone gets both cores.
-    assert_eq!(started[0].2, 1);
-    assert_eq!(started[3].2, 2);
+    // One worker: nothing else can run beside its job, which gets both cores even while
+    // others wait (it once got one thread while three or more were queued).
+    assert!(
+        started.iter().all(|(_, _, threads)| *threads == 2),
+        "{started:?}"
+    );
     assert!(states(&path).iter().all(|(_, s, a)| s == "done" && *a == 1));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_workers_with_a_long_queue_take_one_thread_each() {
+    let (dir, path) = temp_db();
+    Db::open(&path)
+        .unwrap()
+        .submit(&sweep("c", &[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]), &estimate, 0.0)
+        .unwrap();
+    let executor = FakeExecutor::with(&[]);
+    let (s, _rx) = scheduler(
+        &path,
+        executor.clone(),
+        ManualClock::new(100.0),
+        options(dir.path(), 2),
+    );
+    assert_eq!(s.run().await.unwrap().done, 12);
+    let started = executor.started.lock().unwrap().clone();
+    // Three or more queued and a worker free to take one: one thread each.
+    assert_eq!(started[0].2, 1, "{started:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

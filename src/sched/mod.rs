@@ -282,6 +282,7 @@ impl Scheduler {
         let summary = Arc::new(Mutex::new(RunSummary::default()));
         let budget = Arc::new(ThreadBudget {
             cores: self.options.cores.max(1),
+            workers: self.options.workers.max(1),
             running: Mutex::new(Vec::new()),
         });
         let memory_in_use = Arc::new(Mutex::new(0i64));

@@ -4,9 +4,12 @@
 use super::*;
 
 /// Shares the cores between running jobs: one thread each while more jobs wait than there are
-/// cores, then an equal share as the queue drains. Pools change only at step boundaries.
+/// cores and an idle worker could take one, else an equal share (as the queue drains, or when
+/// every worker is busy: one worker's job gets every core). Pools change only at step
+/// boundaries.
 pub(super) struct ThreadBudget {
     pub(super) cores: usize,
+    pub(super) workers: usize,
     pub(super) running: Mutex<Vec<(String, Arc<AtomicUsize>)>>,
 }
 
@@ -16,7 +19,7 @@ impl ThreadBudget {
         if running.is_empty() {
             return;
         }
-        let share = if queued as usize >= self.cores {
+        let share = if queued as usize >= self.cores && running.len() < self.workers {
             1
         } else {
             (self.cores / running.len()).max(1)
