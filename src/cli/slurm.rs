@@ -340,11 +340,6 @@ pub(super) fn slurm(db_path: &Path, command: SlurmCommand) -> anyhow::Result<i32
         } => {
             let started = std::time::Instant::now();
             loop {
-                let (code, report) =
-                    collect_cmd(db_path, campaign.as_deref(), site.as_deref(), !no_collect)?;
-                if code == 2 {
-                    return Ok(2);
-                }
                 let out = if no_collect {
                     match crate::slurm::collect::unrecorded(
                         &open_db(db_path)?,
@@ -360,6 +355,11 @@ pub(super) fn slurm(db_path: &Path, command: SlurmCommand) -> anyhow::Result<i32
                         }
                     }
                 } else {
+                    let (code, report) =
+                        collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
+                    if code == 2 {
+                        return Ok(2);
+                    }
                     report.open()
                 };
                 if out == 0 {
