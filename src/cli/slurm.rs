@@ -254,6 +254,7 @@ fn print_collect(report: &CollectReport) {
                 "DETERMINISM ERROR: a second result differs from the stored one in {}",
                 t.join(", ")
             ),
+            IngestReport::OtherBuildDiffers(t) => format!("warning: a second result from another binary or CPU level differs from the stored one in {}", t.join(", ")),
             IngestReport::AlreadyCollected => continue,
             IngestReport::Stale => "stale (the job moved on; ignored)".into(),
         };

@@ -24,7 +24,9 @@ pub use elements::StoredElementTest;
 pub use integrity::{damage_report, StoredFile};
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
-pub use slurm::{DispatchCandidate, DispatchedAttempt, IngestReport, RowJson, ScratchOutcome};
+pub use slurm::{
+    DispatchCandidate, DispatchedAttempt, IngestReport, ResultFile, RowJson, ScratchOutcome,
+};
 pub use states::{Cell, JobKey, JobKind, JobState, Liveness, Outcome};
 
 use rusqlite::{Connection, OpenFlags, TransactionBehavior};

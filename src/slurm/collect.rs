@@ -7,7 +7,7 @@
 
 use super::commands::{is_terminal, SlurmCommands};
 use super::manifest::*;
-use crate::db::{Db, DispatchedAttempt, IngestReport};
+use crate::db::{Db, DispatchedAttempt, IngestReport, ResultFile};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -166,14 +166,19 @@ pub fn collect(
                         }
                     };
                     let now = db.now().map_err(e)?;
-                    match db.ingest_result(
-                        &result,
-                        &d.job_key,
-                        d.attempt,
-                        &record.result_checksum,
-                        home.as_ref().map(|p| p.display().to_string()).as_deref(),
-                        now,
-                    ) {
+                    let same_build = binary_hash().ok().as_deref()
+                        == Some(record.binary_hash.as_str())
+                        && record.cpu_level == cpu_level_name(&build_cpu_features());
+                    let home = home.as_ref().map(|p| p.display().to_string());
+                    let file = ResultFile {
+                        path: &result,
+                        job_key: &d.job_key,
+                        attempt: d.attempt,
+                        checksum: &record.result_checksum,
+                        home_bed_path: home.as_deref(),
+                        same_build,
+                    };
+                    match db.ingest_result(&file, now) {
                         Ok(outcome) => {
                             report
                                 .ingested

@@ -8,20 +8,12 @@ impl Db {
     /// Ingests one task's result file for (`job_key`, `attempt`), fenced by the attempt: see
     /// [`IngestReport`]. `home_bed_path` is where a bed job's file now lies beside this
     /// database. The file's schema, job identity and parameters must match this database's.
-    pub fn ingest_result(
-        &mut self,
-        result: &Path,
-        job_key: &str,
-        attempt: i64,
-        checksum: &str,
-        home_bed_path: Option<&str>,
-        now: f64,
-    ) -> Result<IngestReport> {
-        let bed_path = home_bed_path.map(|p| self.relative_file(p));
+    pub fn ingest_result(&mut self, file: &ResultFile, now: f64) -> Result<IngestReport> {
+        let bed_path = file.home_bed_path.map(|p| self.relative_file(p));
         self.conn
-            .execute("ATTACH DATABASE ?1 AS r", [result.display().to_string()])
+            .execute("ATTACH DATABASE ?1 AS r", [file.path.display().to_string()])
             .map_err(self.err())?;
-        let outcome = self.ingest_attached(job_key, attempt, checksum, bed_path.as_deref(), now);
+        let outcome = self.ingest_attached(file, bed_path.as_deref(), now);
         let detached = self
             .conn
             .execute("DETACH DATABASE r", [])
@@ -33,12 +25,11 @@ impl Db {
 
     fn ingest_attached(
         &mut self,
-        job_key: &str,
-        attempt: i64,
-        checksum: &str,
+        file: &ResultFile,
         bed_path: Option<&str>,
         now: f64,
     ) -> Result<IngestReport> {
+        let (job_key, attempt, checksum) = (file.job_key, file.attempt, file.checksum);
         let refuse =
             |what: String| DbError::Query(format!("result file for {job_key}.{attempt}: {what}"));
         let theirs: i64 = self
@@ -129,11 +120,19 @@ impl Db {
                 let differs = self.compare_with_attached(job_key, ours.4, &columns)?;
                 let (collected, note) = if differs.is_empty() {
                     ("duplicate", "duplicate, bitwise equal".to_string())
-                } else {
+                } else if file.same_build {
                     (
                         "determinism-error",
                         format!(
                             "determinism error: a second result differs in {}",
+                            differs.join(", ")
+                        ),
+                    )
+                } else {
+                    (
+                        "duplicate-differs",
+                        format!(
+                            "a second result from another binary or CPU level differs in {} (a warning, not a determinism error)",
                             differs.join(", ")
                         ),
                     )
@@ -151,8 +150,10 @@ impl Db {
                 })?;
                 return Ok(if differs.is_empty() {
                     IngestReport::DuplicateEqual
-                } else {
+                } else if file.same_build {
                     IngestReport::DuplicateDiffers(differs)
+                } else {
+                    IngestReport::OtherBuildDiffers(differs)
                 });
             }
             self.write(|tx| {

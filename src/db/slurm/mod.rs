@@ -84,6 +84,19 @@ pub struct DispatchedAttempt {
     pub closed: bool,
 }
 
+/// A result file to ingest, as its completion record describes it.
+#[derive(Clone, Debug)]
+pub struct ResultFile<'a> {
+    pub path: &'a Path,
+    pub job_key: &'a str,
+    pub attempt: i64,
+    pub checksum: &'a str,
+    /// Where a bed job's file now lies beside this database.
+    pub home_bed_path: Option<&'a str>,
+    /// Written by this very binary on this CPU level (else a differing duplicate only warns).
+    pub same_build: bool,
+}
+
 /// How a job's scratch database says its attempt ended.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScratchOutcome {
@@ -101,6 +114,9 @@ pub enum IngestReport {
     DuplicateEqual,
     /// The job was already done and the second result differs (the columns that differ).
     DuplicateDiffers(Vec<String>),
+    /// As `DuplicateDiffers`, but the second result came from another binary or CPU level, so
+    /// a difference is no evidence against determinism (a warning).
+    OtherBuildDiffers(Vec<String>),
     /// This attempt was collected before: nothing changed.
     AlreadyCollected,
     /// The job no longer runs under this attempt (requeued, re-dispatched): the file is ignored.
