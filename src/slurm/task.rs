@@ -15,8 +15,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// A checkpoint is assumed to reach disk at least this fast (bytes/s) when deciding whether one
-/// fits in the site's KillWait after SIGTERM.
+/// fits in the site's KillWait after SIGTERM (this machine's disk writes 420 MB/s synced; a
+/// shared file system is often slower).
 const CHECKPOINT_WRITE_RATE: f64 = 200e6;
+/// A checkpoint's size as a share of the job's memory estimate (1 200 B a grain): `reduced` bed
+/// files are 14.6 MB for 38 175 grains, 383 B a grain.
+const CHECKPOINT_SHARE_OF_MEMORY: f64 = 0.32;
 
 /// A validated manifest and the task to run.
 pub struct LoadedTask {
@@ -97,7 +101,8 @@ impl LoadedTask {
             .iter()
             .filter_map(|j| j.job_row.get("estimated_memory").and_then(|v| v.as_f64()))
             .fold(0.0, f64::max);
-        largest / CHECKPOINT_WRITE_RATE > self.manifest.kill_wait_s / 3.0
+        largest * CHECKPOINT_SHARE_OF_MEMORY / CHECKPOINT_WRITE_RATE
+            > self.manifest.kill_wait_s / 3.0
     }
 
     /// Runs the task's jobs in order until done or `shutdown`.
@@ -365,6 +370,8 @@ impl LoadedTask {
         write_json(&self.work.completion(&job.job_key, job.attempt), &record)
             .map_err(|e| format!("cannot write the completion record: {e}"))?;
         let _ = std::fs::remove_dir_all(&scratch_dir);
+        // A finished job's checkpoint folder is empty (its checkpoints were removed): drop it.
+        let _ = std::fs::remove_dir(&ckpt_dir);
         log(format!(
             "{} attempt {}: {outcome}{}",
             job.job_key,
