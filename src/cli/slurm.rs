@@ -94,6 +94,53 @@ fn limit_text(limit: &Limit<f64>) -> String {
     }
 }
 
+/// The resolved settings of a dry run.
+fn print_settings(site: &SiteSettings, work_dir: &Path) {
+    println!(
+        "settings{}:",
+        site.source
+            .as_ref()
+            .map(|s| format!(" (site file {})", s.display()))
+            .unwrap_or_default()
+    );
+    println!("  work dir        {}", work_dir.display());
+    for (name, value) in [
+        ("partition", &site.partition),
+        ("account", &site.account),
+        ("qos", &site.qos),
+    ] {
+        println!(
+            "  {name:<15} {}",
+            value.as_deref().unwrap_or("(site default)")
+        );
+    }
+    println!("  time            {}", limit_text(&site.time));
+    println!(
+        "  mem             {}",
+        match site.mem {
+            Limit::Auto => "auto (largest job's estimate × 1.25 + 512 MiB)".into(),
+            Limit::Fixed(m) => format!("{} MiB", m >> 20),
+        }
+    );
+    println!("  cpus per task   {}", site.cpus_per_task);
+    println!(
+        "  jobs per task   {}",
+        match site.jobs_per_task {
+            crate::slurm::plan::JobsPerTask::Auto =>
+                "auto (about 30 min of predicted work a task)".to_string(),
+            crate::slurm::plan::JobsPerTask::Fixed(k) => k.to_string(),
+        }
+    );
+    println!(
+        "  throttle        {}",
+        site.throttle
+            .map(|t| t.to_string())
+            .unwrap_or("none".into())
+    );
+    println!("  sbatch args     {:?}", site.sbatch_args);
+    println!("  checkpoints     every {} s", site.checkpoint_interval_s);
+}
+
 fn submit_cmd(
     db_path: &Path,
     args: &SlurmSubmitArgs,
@@ -122,49 +169,7 @@ fn submit_cmd(
             .unwrap_or_else(|| default_work_dir(db_path)),
     );
     if args.dry_run {
-        println!(
-            "settings{}:",
-            site.source
-                .as_ref()
-                .map(|s| format!(" (site file {})", s.display()))
-                .unwrap_or_default()
-        );
-        println!("  work dir        {}", work_dir.display());
-        for (name, value) in [
-            ("partition", &site.partition),
-            ("account", &site.account),
-            ("qos", &site.qos),
-        ] {
-            println!(
-                "  {name:<15} {}",
-                value.as_deref().unwrap_or("(site default)")
-            );
-        }
-        println!("  time            {}", limit_text(&site.time));
-        println!(
-            "  mem             {}",
-            match site.mem {
-                Limit::Auto => "auto (largest job's estimate × 1.25 + 512 MiB)".into(),
-                Limit::Fixed(m) => format!("{} MiB", m >> 20),
-            }
-        );
-        println!("  cpus per task   {}", site.cpus_per_task);
-        println!(
-            "  jobs per task   {}",
-            match site.jobs_per_task {
-                crate::slurm::plan::JobsPerTask::Auto =>
-                    "auto (about 30 min of predicted work a task)".to_string(),
-                crate::slurm::plan::JobsPerTask::Fixed(k) => k.to_string(),
-            }
-        );
-        println!(
-            "  throttle        {}",
-            site.throttle
-                .map(|t| t.to_string())
-                .unwrap_or("none".into())
-        );
-        println!("  sbatch args     {:?}", site.sbatch_args);
-        println!("  checkpoints     every {} s", site.checkpoint_interval_s);
+        print_settings(&site, &work_dir);
     }
     let request = SubmitRequest {
         campaign: args.campaign.as_deref(),
@@ -306,6 +311,172 @@ fn collect_cmd(
     }
 }
 
+fn status_cmd(
+    db_path: &Path,
+    campaign: Option<String>,
+    site: Option<PathBuf>,
+) -> anyhow::Result<i32> {
+    let (code, report) = collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
+    let mut by_state: std::collections::BTreeMap<&str, usize> = Default::default();
+    for (_, _, state) in &report.waiting {
+        *by_state.entry(state.as_str()).or_default() += 1;
+    }
+    if by_state.is_empty() {
+        println!("no job is out on the cluster");
+    } else {
+        let parts: Vec<String> = by_state
+            .iter()
+            .map(|(s, n)| format!("{n} {}", s.to_lowercase()))
+            .collect();
+        println!("on the cluster: {}", parts.join(", "));
+    }
+    status(db_path, campaign.as_deref())?;
+    Ok(code)
+}
+
+fn wait_cmd(
+    db_path: &Path,
+    campaign: Option<String>,
+    site: Option<PathBuf>,
+    interval: f64,
+    timeout: Option<f64>,
+    no_collect: bool,
+) -> anyhow::Result<i32> {
+    let started = std::time::Instant::now();
+    loop {
+        let out = if no_collect {
+            match crate::slurm::collect::unrecorded(
+                &open_db(db_path)?,
+                campaign.as_deref(),
+                &site_for(site.as_deref(), db_path)
+                    .unwrap_or_default()
+                    .commands,
+            ) {
+                Ok(n) => n,
+                Err(why) => {
+                    eprintln!("error: {why}");
+                    return Ok(1);
+                }
+            }
+        } else {
+            let (code, report) = collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
+            if code == 2 {
+                return Ok(2);
+            }
+            report.open()
+        };
+        if out == 0 {
+            break;
+        }
+        if timeout.is_some_and(|t| started.elapsed().as_secs_f64() > t) {
+            eprintln!("timed out with {out} job(s) still out on the cluster");
+            return Ok(3);
+        }
+        std::thread::sleep(std::time::Duration::from_secs_f64(interval.max(0.2)));
+    }
+    let failed =
+        open_db(db_path)?.count_in_state(crate::db::JobState::Failed, campaign.as_deref())?;
+    if failed > 0 {
+        eprintln!("{failed} failed job(s) (`kphi status` lists them; `kphi slurm resubmit --failed` hands them back)");
+        return Ok(1);
+    }
+    println!("nothing left out on the cluster");
+    Ok(0)
+}
+
+fn resubmit_cmd(
+    db_path: &Path,
+    failed: bool,
+    lost: bool,
+    interrupted: bool,
+    args: SlurmSubmitArgs,
+) -> anyhow::Result<i32> {
+    if !(failed || lost || interrupted) {
+        eprintln!("error: say which jobs: --failed, --lost and/or --interrupted");
+        return Ok(2);
+    }
+    if args.dry_run {
+        eprintln!("error: --dry-run is not available with resubmit (it requeues failed jobs); use `kphi slurm submit --dry-run` after `kphi retry --failed`");
+        return Ok(2);
+    }
+    let mut db = open_db(db_path)?;
+    let again = match crate::slurm::prepare_resubmission(
+        &mut db,
+        args.campaign.as_deref(),
+        failed,
+        lost,
+        interrupted,
+    ) {
+        Ok(r) => r,
+        Err(why) => {
+            eprintln!("error: {why}");
+            return Ok(1);
+        }
+    };
+    drop(db);
+    if again.jobs.is_empty() {
+        println!("nothing to resubmit");
+        return Ok(0);
+    }
+    for (key, what) in &again.granted {
+        println!("{key}: its last task hit its {what} limit; granted twice that");
+    }
+    submit_cmd(
+        db_path,
+        &args,
+        Some(again.jobs),
+        again.min_time,
+        again.min_mem,
+    )
+}
+
+fn cancel_cmd(
+    db_path: &Path,
+    campaign: Option<String>,
+    site: Option<PathBuf>,
+) -> anyhow::Result<i32> {
+    let settings = match site_for(site.as_deref(), db_path) {
+        Ok(s) => s,
+        Err(UsageError(msg)) => {
+            eprintln!("error: {msg}");
+            return Ok(2);
+        }
+    };
+    let arrays = crate::slurm::open_arrays(&open_db(db_path)?, campaign.as_deref())
+        .map_err(anyhow::Error::msg)?;
+    if arrays.is_empty() {
+        println!("no array to cancel");
+        return Ok(0);
+    }
+    for id in &arrays {
+        match settings.commands.cancel(id) {
+            Ok(()) => println!("scancel {id}"),
+            Err(why) => eprintln!("error: {why}"),
+        }
+    }
+    // Running tasks checkpoint and write their records within KillWait; then collect.
+    let wait = settings
+        .commands
+        .config()
+        .map(|c| c.kill_wait_s)
+        .unwrap_or(30.0)
+        + 15.0;
+    let started = std::time::Instant::now();
+    loop {
+        let (code, report) = collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
+        if report.open() == 0 || started.elapsed().as_secs_f64() > wait {
+            if report.open() > 0 {
+                eprintln!(
+                    "{} job(s) still out after {wait:.0} s (`kphi slurm status` later)",
+                    report.open()
+                );
+            }
+            return Ok(code);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+    }
+}
+
 pub(super) fn slurm(db_path: &Path, command: SlurmCommand) -> anyhow::Result<i32> {
     match command {
         SlurmCommand::Submit { args } => {
@@ -314,160 +485,21 @@ pub(super) fn slurm(db_path: &Path, command: SlurmCommand) -> anyhow::Result<i32
         SlurmCommand::Collect { campaign, site } => {
             Ok(collect_cmd(db_path, campaign.as_deref(), site.as_deref(), false)?.0)
         }
-        SlurmCommand::Status { campaign, site } => {
-            let (code, report) = collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
-            let mut by_state: std::collections::BTreeMap<&str, usize> = Default::default();
-            for (_, _, state) in &report.waiting {
-                *by_state.entry(state.as_str()).or_default() += 1;
-            }
-            if by_state.is_empty() {
-                println!("no job is out on the cluster");
-            } else {
-                let parts: Vec<String> = by_state
-                    .iter()
-                    .map(|(s, n)| format!("{n} {}", s.to_lowercase()))
-                    .collect();
-                println!("on the cluster: {}", parts.join(", "));
-            }
-            status(db_path, campaign.as_deref())?;
-            Ok(code)
-        }
+        SlurmCommand::Status { campaign, site } => status_cmd(db_path, campaign, site),
         SlurmCommand::Wait {
             campaign,
             site,
             interval,
             timeout,
             no_collect,
-        } => {
-            let started = std::time::Instant::now();
-            loop {
-                let out = if no_collect {
-                    match crate::slurm::collect::unrecorded(
-                        &open_db(db_path)?,
-                        campaign.as_deref(),
-                        &site_for(site.as_deref(), db_path)
-                            .unwrap_or_default()
-                            .commands,
-                    ) {
-                        Ok(n) => n,
-                        Err(why) => {
-                            eprintln!("error: {why}");
-                            return Ok(1);
-                        }
-                    }
-                } else {
-                    let (code, report) =
-                        collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
-                    if code == 2 {
-                        return Ok(2);
-                    }
-                    report.open()
-                };
-                if out == 0 {
-                    break;
-                }
-                if timeout.is_some_and(|t| started.elapsed().as_secs_f64() > t) {
-                    eprintln!("timed out with {out} job(s) still out on the cluster");
-                    return Ok(3);
-                }
-                std::thread::sleep(std::time::Duration::from_secs_f64(interval.max(0.2)));
-            }
-            let failed = open_db(db_path)?
-                .count_in_state(crate::db::JobState::Failed, campaign.as_deref())?;
-            if failed > 0 {
-                eprintln!("{failed} failed job(s) (`kphi status` lists them; `kphi slurm resubmit --failed` hands them back)");
-                return Ok(1);
-            }
-            println!("nothing left out on the cluster");
-            Ok(0)
-        }
+        } => wait_cmd(db_path, campaign, site, interval, timeout, no_collect),
         SlurmCommand::Resubmit {
             failed,
             lost,
             interrupted,
             args,
-        } => {
-            if !(failed || lost || interrupted) {
-                eprintln!("error: say which jobs: --failed, --lost and/or --interrupted");
-                return Ok(2);
-            }
-            if args.dry_run {
-                eprintln!("error: --dry-run is not available with resubmit (it requeues failed jobs); use `kphi slurm submit --dry-run` after `kphi retry --failed`");
-                return Ok(2);
-            }
-            let mut db = open_db(db_path)?;
-            let again = match crate::slurm::prepare_resubmission(
-                &mut db,
-                args.campaign.as_deref(),
-                failed,
-                lost,
-                interrupted,
-            ) {
-                Ok(r) => r,
-                Err(why) => {
-                    eprintln!("error: {why}");
-                    return Ok(1);
-                }
-            };
-            drop(db);
-            if again.jobs.is_empty() {
-                println!("nothing to resubmit");
-                return Ok(0);
-            }
-            for (key, what) in &again.granted {
-                println!("{key}: its last task hit its {what} limit; granted twice that");
-            }
-            submit_cmd(
-                db_path,
-                &args,
-                Some(again.jobs),
-                again.min_time,
-                again.min_mem,
-            )
-        }
-        SlurmCommand::Cancel { campaign, site } => {
-            let settings = match site_for(site.as_deref(), db_path) {
-                Ok(s) => s,
-                Err(UsageError(msg)) => {
-                    eprintln!("error: {msg}");
-                    return Ok(2);
-                }
-            };
-            let arrays = crate::slurm::open_arrays(&open_db(db_path)?, campaign.as_deref())
-                .map_err(anyhow::Error::msg)?;
-            if arrays.is_empty() {
-                println!("no array to cancel");
-                return Ok(0);
-            }
-            for id in &arrays {
-                match settings.commands.cancel(id) {
-                    Ok(()) => println!("scancel {id}"),
-                    Err(why) => eprintln!("error: {why}"),
-                }
-            }
-            // Running tasks checkpoint and write their records within KillWait; then collect.
-            let wait = settings
-                .commands
-                .config()
-                .map(|c| c.kill_wait_s)
-                .unwrap_or(30.0)
-                + 15.0;
-            let started = std::time::Instant::now();
-            loop {
-                let (code, report) =
-                    collect_cmd(db_path, campaign.as_deref(), site.as_deref(), true)?;
-                if report.open() == 0 || started.elapsed().as_secs_f64() > wait {
-                    if report.open() > 0 {
-                        eprintln!(
-                            "{} job(s) still out after {wait:.0} s (`kphi slurm status` later)",
-                            report.open()
-                        );
-                    }
-                    return Ok(code);
-                }
-                std::thread::sleep(std::time::Duration::from_millis(500));
-            }
-        }
+        } => resubmit_cmd(db_path, failed, lost, interrupted, args),
+        SlurmCommand::Cancel { campaign, site } => cancel_cmd(db_path, campaign, site),
     }
 }
 

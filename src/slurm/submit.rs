@@ -119,21 +119,15 @@ fn copy_checked(from: &Path, to: &Path, checksum: &str) -> Result<(), String> {
     std::fs::rename(&tmp, to).map_err(|e| format!("{}: {e}", to.display()))
 }
 
-/// Plans, and unless `dry_run` writes and submits, the arrays for `request`.
-pub fn submit(db: &mut Db, request: &SubmitRequest) -> Result<SubmitReport, String> {
-    let e = |e: crate::db::DbError| e.to_string();
-    let site = request.site;
-    let mut report = SubmitReport::default();
-    let candidates = db
-        .dispatch_candidates(request.campaign, request.only.as_deref())
-        .map_err(e)?;
+/// The candidates that can go now; the others with the reason.
+fn choose(candidates: &[DispatchCandidate]) -> (Vec<DispatchCandidate>, Vec<(String, String)>) {
     let queued_beds: Vec<&str> = candidates
         .iter()
         .filter(|c| c.kind == JobKind::Bed)
         .map(|c| c.job_key.as_str())
         .collect();
-    let mut chosen: Vec<DispatchCandidate> = Vec::new();
-    for c in &candidates {
+    let (mut chosen, mut skipped) = (Vec::new(), Vec::new());
+    for c in candidates {
         let why = match (&c.bed_key, c.bed_state) {
             (None, _) => None,
             (Some(_), Some(JobState::Done)) => match &c.bed_path {
@@ -147,179 +141,159 @@ pub fn submit(db: &mut Db, request: &SubmitRequest) -> Result<SubmitReport, Stri
             )),
         };
         match why {
-            Some(why) => report.skipped.push((c.job_key.clone(), why)),
+            Some(why) => skipped.push((c.job_key.clone(), why)),
             None => chosen.push(c.clone()),
         }
     }
-    if chosen.is_empty() {
-        return Ok(report);
-    }
-    let model = CostModel::fit(&db.cost_observations(500).map_err(e)?);
-    let mut defaults = false;
-    let seconds: Vec<f64> = chosen
-        .iter()
-        .map(|c| predicted(&model, c, &mut defaults))
-        .collect();
-    report.uses_default_rates = defaults;
-    let plan_jobs: Vec<PlanJob> = chosen
-        .iter()
-        .zip(&seconds)
-        .map(|(c, s)| PlanJob {
+    (chosen, skipped)
+}
+
+/// What every manifest of one submission shares.
+struct Common<'a> {
+    request: &'a SubmitRequest<'a>,
+    chosen: &'a [DispatchCandidate],
+    seconds: &'a [f64],
+    work: WorkDir,
+    hash: String,
+    binary: PathBuf,
+    config: SlurmConfig,
+    /// The attempt each chosen job is dispatched at.
+    attempt_of: HashMap<String, i64>,
+}
+
+impl Common<'_> {
+    fn manifest_job(&self, db: &Db, i: usize) -> Result<ManifestJob, String> {
+        let e = |e: crate::db::DbError| e.to_string();
+        let c = &self.chosen[i];
+        let job_row = db
+            .row_json("jobs", "job_key", &c.job_key)
+            .map_err(e)?
+            .ok_or("job vanished")?;
+        let bed = match &c.bed_key {
+            None => None,
+            Some(b) => {
+                let bed_job = db
+                    .row_json("jobs", "job_key", b)
+                    .map_err(e)?
+                    .ok_or("bed vanished")?;
+                let done = c.bed_state == Some(JobState::Done);
+                let (bed_row, checksum) = if done {
+                    let source = c.bed_path.as_deref().unwrap_or_default();
+                    let sum =
+                        file_checksum(Path::new(source)).map_err(|e| format!("{source}: {e}"))?;
+                    (db.row_json("beds", "bed_key", b).map_err(e)?, Some(sum))
+                } else {
+                    (None, None)
+                };
+                Some(ManifestBed {
+                    bed_key: b.clone(),
+                    file: self.work.relative(&self.work.bed(b)),
+                    checksum,
+                    job_row: bed_job,
+                    bed_row,
+                    prepared_attempt: (!done)
+                        .then(|| self.attempt_of.get(b.as_str()).copied())
+                        .flatten(),
+                })
+            }
+        };
+        Ok(ManifestJob {
             job_key: c.job_key.clone(),
-            bed_key: c.bed_key.clone(),
-            is_bed: c.kind == JobKind::Bed,
-            predicted_seconds: *s,
+            kind: c.kind.as_str().into(),
+            attempt: c.attempts + 1,
+            params_json: c.params_json.clone(),
+            predicted_seconds: self.seconds[i],
+            job_row,
+            bed,
         })
-        .collect();
-    let plan = pack(&plan_jobs, site.jobs_per_task);
-    let config = site.commands.config();
-    let config = match (config, request.dry_run) {
-        (Ok(c), _) => c,
-        (Err(_), true) => SlurmConfig::default(),
-        (Err(why), false) => return Err(format!("cannot read the site's limits: {why}")),
-    };
-    let total_tasks = plan.first.len() + plan.dependants.len();
-    if total_tasks > config.max_job_count {
-        return Err(format!(
-            "{total_tasks} tasks exceed the site's MaxJobCount {}: use --jobs-per-task to pack more jobs a task",
-            config.max_job_count
-        ));
     }
-    report.slurm_config = Some(config.clone());
-    let work = WorkDir(request.work_dir.clone());
-    let hash = binary_hash()?;
-    let binary = work.binary(&hash);
-    let features = build_cpu_features();
-    let schema = db.schema_version().map_err(e)?;
-    let attempt_of: HashMap<&str, i64> = chosen
-        .iter()
-        .map(|c| (c.job_key.as_str(), c.attempts + 1))
-        .collect();
-    let chunk = config.max_array_size.max(1);
-    let mut first_ids: Vec<String> = Vec::new();
-    let mut parts: Vec<(Vec<Vec<usize>>, bool)> = plan
-        .first
-        .chunks(chunk)
-        .map(|c| (c.to_vec(), false))
-        .collect();
-    parts.extend(plan.dependants.chunks(chunk).map(|c| (c.to_vec(), true)));
-    let mut manifests = Vec::new();
-    for (part, (tasks, dependant)) in parts.into_iter().enumerate() {
+
+    /// A task's time and memory limits: the site's or the automatic ones, at least what a
+    /// resubmission was granted.
+    fn limits(&self, members: &[usize]) -> (f64, i64) {
+        let (site, request) = (self.request.site, self.request);
+        let predicted: f64 = members.iter().map(|&i| self.seconds[i]).sum();
+        let key = |i: usize| &self.chosen[i].job_key;
+        let least_time = members
+            .iter()
+            .filter_map(|&i| request.min_time.get(key(i)))
+            .fold(0.0_f64, |a, b| a.max(*b));
+        let least_mem = members
+            .iter()
+            .filter_map(|&i| request.min_mem.get(key(i)))
+            .fold(0_i64, |a, b| a.max(*b));
+        let time = match site.time {
+            Limit::Auto => auto_time_limit(predicted),
+            Limit::Fixed(t) => t,
+        }
+        .max(least_time);
+        let largest = members
+            .iter()
+            .map(|&i| self.chosen[i].estimated_memory)
+            .max()
+            .unwrap_or(0);
+        let mem = match site.mem {
+            Limit::Auto => auto_memory(largest),
+            Limit::Fixed(m) => m,
+        }
+        .max(least_mem);
+        (time, mem)
+    }
+
+    fn manifest(
+        &self,
+        db: &Db,
+        part: usize,
+        tasks: &[Vec<usize>],
+        depends_on: Vec<String>,
+    ) -> Result<Manifest, String> {
+        let e = |e: crate::db::DbError| e.to_string();
         let keys: Vec<&str> = tasks
             .iter()
             .flatten()
-            .map(|&i| chosen[i].job_key.as_str())
+            .map(|&i| self.chosen[i].job_key.as_str())
             .collect();
-        let id = new_manifest_id(request.campaign, &keys, part);
         let mut manifest_tasks = Vec::new();
         for (index, members) in tasks.iter().enumerate() {
-            let mut jobs = Vec::new();
-            for &i in members {
-                let c = &chosen[i];
-                let job_row = db
-                    .row_json("jobs", "job_key", &c.job_key)
-                    .map_err(e)?
-                    .ok_or("job vanished")?;
-                let bed = match &c.bed_key {
-                    None => None,
-                    Some(b) => {
-                        let bed_job = db
-                            .row_json("jobs", "job_key", b)
-                            .map_err(e)?
-                            .ok_or("bed vanished")?;
-                        let done = c.bed_state == Some(JobState::Done);
-                        let (bed_row, checksum) = if done {
-                            let source = c.bed_path.as_deref().unwrap_or_default();
-                            let sum = file_checksum(Path::new(source))
-                                .map_err(|e| format!("{source}: {e}"))?;
-                            (db.row_json("beds", "bed_key", b).map_err(e)?, Some(sum))
-                        } else {
-                            (None, None)
-                        };
-                        Some(ManifestBed {
-                            bed_key: b.clone(),
-                            file: work.relative(&work.bed(b)),
-                            checksum,
-                            job_row: bed_job,
-                            bed_row,
-                            prepared_attempt: (!done)
-                                .then(|| attempt_of.get(b.as_str()).copied())
-                                .flatten(),
-                        })
-                    }
-                };
-                jobs.push(ManifestJob {
-                    job_key: c.job_key.clone(),
-                    kind: c.kind.as_str().into(),
-                    attempt: c.attempts + 1,
-                    params_json: c.params_json.clone(),
-                    predicted_seconds: seconds[i],
-                    job_row,
-                    bed,
-                });
-            }
-            let predicted: f64 = members.iter().map(|&i| seconds[i]).sum();
-            let least_time = members
+            let jobs = members
                 .iter()
-                .filter_map(|&i| request.min_time.get(&chosen[i].job_key))
-                .fold(0.0_f64, |a, b| a.max(*b));
-            let least_mem = members
-                .iter()
-                .filter_map(|&i| request.min_mem.get(&chosen[i].job_key))
-                .fold(0_i64, |a, b| a.max(*b));
-            let time_limit = match site.time {
-                Limit::Auto => auto_time_limit(predicted),
-                Limit::Fixed(t) => t,
-            }
-            .max(least_time);
-            let largest = members
-                .iter()
-                .map(|&i| chosen[i].estimated_memory)
-                .max()
-                .unwrap_or(0);
-            let mem = match site.mem {
-                Limit::Auto => auto_memory(largest),
-                Limit::Fixed(m) => m,
-            }
-            .max(least_mem);
+                .map(|&i| self.manifest_job(db, i))
+                .collect::<Result<Vec<_>, _>>()?;
+            let (time_limit_s, mem_bytes) = self.limits(members);
             manifest_tasks.push(Task {
                 index,
-                predicted_seconds: predicted,
-                time_limit_s: time_limit,
-                mem_bytes: mem,
+                predicted_seconds: members.iter().map(|&i| self.seconds[i]).sum(),
+                time_limit_s,
+                mem_bytes,
                 jobs,
             });
         }
-        let manifest = Manifest {
+        let features = build_cpu_features();
+        Ok(Manifest {
             format: FORMAT,
-            manifest_id: id.clone(),
-            campaign: request.campaign.map(str::to_string),
+            manifest_id: new_manifest_id(self.request.campaign, &keys, part),
+            campaign: self.request.campaign.map(str::to_string),
             created_at: db.now().map_err(e)?,
             kphi_version: env!("CARGO_PKG_VERSION").into(),
-            binary_hash: hash.clone(),
-            binary: work.relative(&binary),
+            binary_hash: self.hash.clone(),
+            binary: self.work.relative(&self.binary),
             cpu_level: cpu_level_name(&features),
-            cpu_features: features.clone(),
+            cpu_features: features,
             model_version: crate::dem::MODEL_VERSION.into(),
-            schema_version: schema,
-            cpus_per_task: site.cpus_per_task,
-            checkpoint_interval_s: site.checkpoint_interval_s,
-            kill_wait_s: config.kill_wait_s,
-            depends_on: if dependant {
-                first_ids.clone()
-            } else {
-                Vec::new()
-            },
-            field_grids: request.field_grids,
-            field_sensitivity: request.field_sensitivity,
+            schema_version: db.schema_version().map_err(e)?,
+            cpus_per_task: self.request.site.cpus_per_task,
+            checkpoint_interval_s: self.request.site.checkpoint_interval_s,
+            kill_wait_s: self.config.kill_wait_s,
+            depends_on,
+            field_grids: self.request.field_grids,
+            field_sensitivity: self.request.field_sensitivity,
             tasks: manifest_tasks,
-        };
-        if !dependant {
-            first_ids.push(id.clone());
-        }
-        manifests.push(manifest);
+        })
     }
-    for manifest in &manifests {
+
+    /// The array's script and summary.
+    fn array_plan(&self, manifest: &Manifest) -> ArrayPlan {
+        let site = self.request.site;
         let longest = manifest
             .tasks
             .iter()
@@ -342,14 +316,14 @@ pub fn submit(db: &mut Db, request: &SubmitRequest) -> Result<SubmitReport, Stri
             account: site.account.as_deref(),
             qos: site.qos.as_deref(),
             extra: &site.sbatch_args,
-            log_dir: &work.logs(),
-            binary: &binary,
-            manifest: &work.manifest(&manifest.manifest_id),
+            log_dir: &self.work.logs(),
+            binary: &self.binary,
+            manifest: &self.work.manifest(&manifest.manifest_id),
         });
-        report.arrays.push(ArrayPlan {
+        ArrayPlan {
             manifest_id: manifest.manifest_id.clone(),
-            manifest_path: work.manifest(&manifest.manifest_id),
-            script_path: work.script(&manifest.manifest_id),
+            manifest_path: self.work.manifest(&manifest.manifest_id),
+            script_path: self.work.script(&manifest.manifest_id),
             script,
             tasks: manifest.tasks.len(),
             jobs: manifest.tasks.iter().map(|t| t.jobs.len()).sum(),
@@ -358,15 +332,88 @@ pub fn submit(db: &mut Db, request: &SubmitRequest) -> Result<SubmitReport, Stri
             longest_time_s: longest,
             largest_mem: largest,
             predicted_seconds: manifest.tasks.iter().map(|t| t.predicted_seconds).sum(),
-        });
+        }
     }
+}
+
+/// Plans, and unless `dry_run` writes and submits, the arrays for `request`.
+pub fn submit(db: &mut Db, request: &SubmitRequest) -> Result<SubmitReport, String> {
+    let e = |e: crate::db::DbError| e.to_string();
+    let mut report = SubmitReport::default();
+    let candidates = db
+        .dispatch_candidates(request.campaign, request.only.as_deref())
+        .map_err(e)?;
+    let (chosen, skipped) = choose(&candidates);
+    report.skipped = skipped;
+    if chosen.is_empty() {
+        return Ok(report);
+    }
+    let model = CostModel::fit(&db.cost_observations(500).map_err(e)?);
+    let mut defaults = false;
+    let seconds: Vec<f64> = chosen
+        .iter()
+        .map(|c| predicted(&model, c, &mut defaults))
+        .collect();
+    report.uses_default_rates = defaults;
+    let plan_jobs: Vec<PlanJob> = chosen
+        .iter()
+        .zip(&seconds)
+        .map(|(c, s)| PlanJob {
+            job_key: c.job_key.clone(),
+            bed_key: c.bed_key.clone(),
+            is_bed: c.kind == JobKind::Bed,
+            predicted_seconds: *s,
+        })
+        .collect();
+    let plan = pack(&plan_jobs, request.site.jobs_per_task);
+    let config = match (request.site.commands.config(), request.dry_run) {
+        (Ok(c), _) => c,
+        (Err(_), true) => SlurmConfig::default(),
+        (Err(why), false) => return Err(format!("cannot read the site's limits: {why}")),
+    };
+    let total_tasks = plan.first.len() + plan.dependants.len();
+    if total_tasks > config.max_job_count {
+        return Err(format!(
+            "{total_tasks} tasks exceed the site's MaxJobCount {}: use --jobs-per-task to pack more jobs a task",
+            config.max_job_count
+        ));
+    }
+    report.slurm_config = Some(config.clone());
+    let work = WorkDir(request.work_dir.clone());
+    let hash = binary_hash()?;
+    let common = Common {
+        request,
+        chosen: &chosen,
+        seconds: &seconds,
+        binary: work.binary(&hash),
+        work,
+        hash,
+        config: config.clone(),
+        attempt_of: chosen
+            .iter()
+            .map(|c| (c.job_key.clone(), c.attempts + 1))
+            .collect(),
+    };
+    // Arrays below MaxArraySize; the dependants' arrays wait for every first array.
+    let chunk = config.max_array_size.max(1);
+    let mut manifests = Vec::new();
+    let mut first_ids: Vec<String> = Vec::new();
+    for tasks in plan.first.chunks(chunk) {
+        let m = common.manifest(db, manifests.len(), tasks, Vec::new())?;
+        first_ids.push(m.manifest_id.clone());
+        manifests.push(m);
+    }
+    for tasks in plan.dependants.chunks(chunk) {
+        manifests.push(common.manifest(db, manifests.len(), tasks, first_ids.clone())?);
+    }
+    report.arrays = manifests.iter().map(|m| common.array_plan(m)).collect();
     if request.dry_run {
         return Ok(report);
     }
-    write_work_files(db, &work, &binary, &hash, &chosen)?;
+    write_work_files(&common.work, &common.binary, &common.hash, &chosen)?;
     let mut array_ids: HashMap<String, String> = HashMap::new();
     for (manifest, array) in manifests.iter().zip(report.arrays.iter_mut()) {
-        dispatch_one(db, request, &work, manifest, array, &array_ids)?;
+        dispatch_one(db, request, &common.work, manifest, array, &array_ids)?;
         array_ids.insert(
             manifest.manifest_id.clone(),
             array.array_id.clone().unwrap_or_default(),
@@ -377,7 +424,6 @@ pub fn submit(db: &mut Db, request: &SubmitRequest) -> Result<SubmitReport, Stri
 
 /// The binary and the done beds, into the work directory.
 fn write_work_files(
-    db: &Db,
     work: &WorkDir,
     binary: &Path,
     hash: &str,
@@ -405,7 +451,6 @@ fn write_work_files(
         std::fs::set_permissions(binary, std::fs::Permissions::from_mode(0o755))
             .map_err(|e| e.to_string())?;
     }
-    let _ = db;
     for c in chosen {
         if let (Some(bed), Some(JobState::Done), Some(path)) =
             (&c.bed_key, c.bed_state, &c.bed_path)

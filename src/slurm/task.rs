@@ -133,11 +133,10 @@ impl LoadedTask {
                         job.job_key, job.attempt, old.outcome
                     ));
                     report.skipped += 1;
-                    if let (Some(file), Some(sum)) = (&old.bed_file, &old.bed_checksum) {
-                        if let Some(row) = self.bed_row_from_result(&old) {
-                            prepared.push((job.job_key.clone(), row, sum.clone()));
-                        }
-                        let _ = file;
+                    if let (Some(sum), Some(row)) =
+                        (&old.bed_checksum, self.bed_row_from_result(&old))
+                    {
+                        prepared.push((job.job_key.clone(), row, sum.clone()));
                     }
                     continue;
                 }
@@ -317,7 +316,36 @@ impl LoadedTask {
                 log,
             )?;
         }
-        let db = Db::open(&scratch_path).map_err(db_error)?;
+        let record = self.send_home(job, &scratch_path, started)?;
+        write_json(&self.work.completion(&job.job_key, job.attempt), &record)
+            .map_err(|e| format!("cannot write the completion record: {e}"))?;
+        let _ = std::fs::remove_dir_all(&scratch_dir);
+        // A finished job's checkpoint folder is empty (its checkpoints were removed): drop it.
+        let _ = std::fs::remove_dir(&ckpt_dir);
+        log(format!(
+            "{} attempt {}: {}{}",
+            job.job_key,
+            job.attempt,
+            record.outcome,
+            record
+                .error
+                .as_deref()
+                .map(|e| format!(" ({e})"))
+                .unwrap_or_default()
+        ));
+        Ok(record)
+    }
+
+    /// The scratch database, compacted, becomes the job's result file (temporary name, synced,
+    /// renamed); the completion record that names it is returned (written by the caller).
+    fn send_home(
+        &self,
+        job: &ManifestJob,
+        scratch_path: &Path,
+        started: Instant,
+    ) -> Result<Completion, String> {
+        let db_error = |e: crate::db::DbError| format!("scratch database: {e}");
+        let db = Db::open(scratch_path).map_err(db_error)?;
         let ended = db.scratch_outcome(&job.job_key).map_err(db_error)?;
         let outcome = match ended.state {
             JobState::Done => "done",
@@ -344,7 +372,7 @@ impl LoadedTask {
             Some(f) => Some(file_checksum(f).map_err(|e| format!("{}: {e}", f.display()))?),
             None => None,
         };
-        let record = Completion {
+        Ok(Completion {
             format: FORMAT,
             manifest_id: self.manifest.manifest_id.clone(),
             task: self.task.index,
@@ -366,23 +394,7 @@ impl LoadedTask {
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(0),
             wall_seconds: started.elapsed().as_secs_f64(),
-        };
-        write_json(&self.work.completion(&job.job_key, job.attempt), &record)
-            .map_err(|e| format!("cannot write the completion record: {e}"))?;
-        let _ = std::fs::remove_dir_all(&scratch_dir);
-        // A finished job's checkpoint folder is empty (its checkpoints were removed): drop it.
-        let _ = std::fs::remove_dir(&ckpt_dir);
-        log(format!(
-            "{} attempt {}: {outcome}{}",
-            job.job_key,
-            job.attempt,
-            record
-                .error
-                .as_deref()
-                .map(|e| format!(" ({e})"))
-                .unwrap_or_default()
-        ));
-        Ok(record)
+        })
     }
 
     /// The ordinary scheduler on the scratch database: one worker, no retries inside the task

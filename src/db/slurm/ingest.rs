@@ -4,6 +4,16 @@
 
 use super::*;
 
+/// What the main database and the attached file say of the job.
+struct Attached {
+    state: JobState,
+    attempt: i64,
+    kind: JobKind,
+    lease_owner: Option<String>,
+    /// How the job ended in the task's scratch database.
+    scratch_state: JobState,
+}
+
 impl Db {
     /// Ingests one task's result file for (`job_key`, `attempt`), fenced by the attempt: see
     /// [`IngestReport`]. `home_bed_path` is where a bed job's file now lies beside this
@@ -29,7 +39,42 @@ impl Db {
         bed_path: Option<&str>,
         now: f64,
     ) -> Result<IngestReport> {
-        let (job_key, attempt, checksum) = (file.job_key, file.attempt, file.checksum);
+        let Some(found) = self.attached_identity(file)? else {
+            return Ok(IngestReport::AlreadyCollected);
+        };
+        let columns = self.copied_columns()?;
+        let columns = |t: &str| columns.get(t).cloned().unwrap_or_default();
+        // Ours to store: still running under this dispatch's lease, or given up as lost and
+        // untouched since (queued at this very attempt).
+        let fenced = found.attempt == file.attempt
+            && match found.state {
+                JobState::Running => found
+                    .lease_owner
+                    .as_deref()
+                    .is_some_and(|o| o.starts_with(SLURM_LEASE_PREFIX)),
+                JobState::Queued => true,
+                _ => false,
+            };
+        if fenced {
+            return self.store_attached(file, &found, bed_path, &columns, now);
+        }
+        if found.state == JobState::Done && found.scratch_state == JobState::Done {
+            return self.record_duplicate(file, found.kind, &columns, now);
+        }
+        self.write(|tx| {
+            tx.execute(
+                "UPDATE slurm_dispatch SET collected = 'stale', result_checksum = ?3, collected_at = ?4 WHERE job_key = ?1 AND attempt = ?2",
+                params![file.job_key, file.attempt, file.checksum, now],
+            )?;
+            Ok(())
+        })?;
+        Ok(IngestReport::Stale)
+    }
+
+    /// The attached file's schema, job, parameters and attempt checked against ours; `None` when
+    /// this attempt was ingested before.
+    fn attached_identity(&self, file: &ResultFile) -> Result<Option<Attached>> {
+        let (job_key, attempt) = (file.job_key, file.attempt);
         let refuse =
             |what: String| DbError::Query(format!("result file for {job_key}.{attempt}: {what}"));
         let theirs: i64 = self
@@ -87,85 +132,89 @@ impl Db {
                     "this attempt was never dispatched from this database".into(),
                 ))
             }
-            Some(Some(_)) => return Ok(IngestReport::AlreadyCollected),
+            Some(Some(_)) => return Ok(None),
             Some(None) => {}
         }
-        let job_columns: Vec<(String, Vec<String>)> = JOB_TABLES
+        Ok(Some(Attached {
+            state: ours.0,
+            attempt: ours.1,
+            kind: ours.4,
+            lease_owner: ours.5,
+            scratch_state,
+        }))
+    }
+
+    /// The columns of every table a result file brings home (this database's own, in order).
+    fn copied_columns(&self) -> Result<std::collections::HashMap<String, Vec<String>>> {
+        JOB_TABLES
             .iter()
             .chain(ATTEMPT_TABLES)
             .chain(["attempts", "beds", "phi_readings"].iter())
             .map(|t| Ok((t.to_string(), columns_of(&self.conn, "main", t)?)))
             .collect::<rusqlite::Result<_>>()
-            .map_err(self.err())?;
-        let columns = |t: &str| -> Vec<String> {
-            job_columns
-                .iter()
-                .find(|(n, _)| n == t)
-                .map(|(_, c)| c.clone())
-                .unwrap_or_default()
+            .map_err(self.err())
+    }
+
+    /// A second result of a done job: compared, and recorded on its attempt.
+    fn record_duplicate(
+        &mut self,
+        file: &ResultFile,
+        kind: JobKind,
+        columns: &dyn Fn(&str) -> Vec<String>,
+        now: f64,
+    ) -> Result<IngestReport> {
+        let (job_key, attempt, checksum) = (file.job_key, file.attempt, file.checksum);
+        let differs = self.compare_with_attached(job_key, kind, columns)?;
+        let (collected, note) = if differs.is_empty() {
+            ("duplicate", "duplicate, bitwise equal".to_string())
+        } else if file.same_build {
+            (
+                "determinism-error",
+                format!(
+                    "determinism error: a second result differs in {}",
+                    differs.join(", ")
+                ),
+            )
+        } else {
+            (
+                "duplicate-differs",
+                format!(
+                    "a second result from another binary or CPU level differs in {} (a warning, not a determinism error)",
+                    differs.join(", ")
+                ),
+            )
         };
-        // Ours to store: still running under this dispatch's lease, or given up as lost and
-        // untouched since (queued at this very attempt).
-        let fenced = ours.1 == attempt
-            && match ours.0 {
-                JobState::Running => ours
-                    .5
-                    .as_deref()
-                    .is_some_and(|o| o.starts_with(SLURM_LEASE_PREFIX)),
-                JobState::Queued => true,
-                _ => false,
-            };
-        if !fenced {
-            if ours.0 == JobState::Done && scratch_state == JobState::Done {
-                let differs = self.compare_with_attached(job_key, ours.4, &columns)?;
-                let (collected, note) = if differs.is_empty() {
-                    ("duplicate", "duplicate, bitwise equal".to_string())
-                } else if file.same_build {
-                    (
-                        "determinism-error",
-                        format!(
-                            "determinism error: a second result differs in {}",
-                            differs.join(", ")
-                        ),
-                    )
-                } else {
-                    (
-                        "duplicate-differs",
-                        format!(
-                            "a second result from another binary or CPU level differs in {} (a warning, not a determinism error)",
-                            differs.join(", ")
-                        ),
-                    )
-                };
-                self.write(|tx| {
-                    tx.execute(
-                        "UPDATE attempts SET outcome = 'done', error = ?3, ended_at = COALESCE(ended_at, ?4) WHERE job_key = ?1 AND attempt = ?2",
-                        params![job_key, attempt, note, now],
-                    )?;
-                    tx.execute(
-                        "UPDATE slurm_dispatch SET collected = ?3, result_checksum = ?4, collected_at = ?5 WHERE job_key = ?1 AND attempt = ?2",
-                        params![job_key, attempt, collected, checksum, now],
-                    )?;
-                    Ok(())
-                })?;
-                return Ok(if differs.is_empty() {
-                    IngestReport::DuplicateEqual
-                } else if file.same_build {
-                    IngestReport::DuplicateDiffers(differs)
-                } else {
-                    IngestReport::OtherBuildDiffers(differs)
-                });
-            }
-            self.write(|tx| {
-                tx.execute(
-                    "UPDATE slurm_dispatch SET collected = 'stale', result_checksum = ?3, collected_at = ?4 WHERE job_key = ?1 AND attempt = ?2",
-                    params![job_key, attempt, checksum, now],
-                )?;
-                Ok(())
-            })?;
-            return Ok(IngestReport::Stale);
-        }
-        let kind = ours.4;
+        self.write(|tx| {
+            tx.execute(
+                "UPDATE attempts SET outcome = 'done', error = ?3, ended_at = COALESCE(ended_at, ?4) WHERE job_key = ?1 AND attempt = ?2",
+                params![job_key, attempt, note, now],
+            )?;
+            tx.execute(
+                "UPDATE slurm_dispatch SET collected = ?3, result_checksum = ?4, collected_at = ?5 WHERE job_key = ?1 AND attempt = ?2",
+                params![job_key, attempt, collected, checksum, now],
+            )?;
+            Ok(())
+        })?;
+        Ok(if differs.is_empty() {
+            IngestReport::DuplicateEqual
+        } else if file.same_build {
+            IngestReport::DuplicateDiffers(differs)
+        } else {
+            IngestReport::OtherBuildDiffers(differs)
+        })
+    }
+
+    /// Copies the attached result's rows for its attempt, in one transaction.
+    fn store_attached(
+        &mut self,
+        file: &ResultFile,
+        found: &Attached,
+        bed_path: Option<&str>,
+        columns: &dyn Fn(&str) -> Vec<String>,
+        now: f64,
+    ) -> Result<IngestReport> {
+        let (job_key, attempt, checksum) = (file.job_key, file.attempt, file.checksum);
+        let (kind, scratch_state) = (found.kind, found.scratch_state);
         self.write(|tx| {
             let copy = |table: &str, filter: &str, args: &[&dyn rusqlite::ToSql]| -> rusqlite::Result<()> {
                 let cols = quoted(&columns(table));
