@@ -8,6 +8,7 @@
 //! tests): no statement here calls `now()` itself.
 
 mod costs;
+mod derived;
 mod elements;
 mod integrity;
 mod leases;
@@ -93,6 +94,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     (
         "0015_slurm.sql",
         include_str!("../../migrations/0015_slurm.sql"),
+    ),
+    (
+        "0016_derived_jobs.sql",
+        include_str!("../../migrations/0016_derived_jobs.sql"),
     ),
 ];
 

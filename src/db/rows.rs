@@ -327,3 +327,12 @@ pub struct ElementStressCheckRow {
     pub wall: [f64; 3],
     pub coarse: [f64; 3],
 }
+
+/// A job derived from a failed one (`numerics.on_blowup = "halve-dt"`): its key, its canonical
+/// parameters, and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DerivedJob {
+    pub job_key: String,
+    pub params_json: String,
+    pub reason: String,
+}

@@ -141,6 +141,13 @@ impl Db {
                             _ => {}
                         }
                     }
+                    // A policy, not an identity: a later campaign asking for it sets it.
+                    if !triaxial && text(job, "numerics.on_blowup").as_deref() == Some("halve-dt") {
+                        tx.execute(
+                            "UPDATE jobs SET on_blowup = 'halve-dt' WHERE job_key = ?1",
+                            [&job.key],
+                        )?;
+                    }
                     summary.new_links += insert_link
                         .execute(params![
                             sweep.name,

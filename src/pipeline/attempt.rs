@@ -326,6 +326,13 @@ fn finish(
                 }
             }
         }
+        Err(failure) if ticket.kind == crate::db::JobKind::Penetration && run.blew_up(&failure) => {
+            record_cost(phases, wall);
+            ExecOutcome::BlowUp {
+                halved: halved_job(&ticket.params_json, scene, &failure),
+                error: failure.to_string(),
+            }
+        }
         Err(failure) if failure.is_storage_full() => {
             record_cost(phases, wall);
             ExecOutcome::StorageFull {
@@ -340,6 +347,35 @@ fn finish(
             }
         }
     }
+}
+
+/// The job at half the penetration time step of one that blew up (the bed, prepared at
+/// `numerics.dt_fraction`, is shared: the penetration step is not part of the bed's key). At
+/// most two halvings below the sweep's step are derived (see `Db::derive_job`).
+fn halved_job(
+    params_json: &str,
+    scene: &SceneDescription,
+    failure: &RunFailure,
+) -> Option<crate::db::DerivedJob> {
+    let mut params = params_from_json(params_json).ok()?;
+    let step = scene.penetration_dt_fraction.unwrap_or(scene.dt_fraction);
+    let halved = step / 2.0;
+    params.insert(
+        "numerics.penetration_dt_fraction",
+        crate::sweep::params::Value::Number(halved),
+    );
+    let (job_key, params_json) = crate::sweep::canonical_identity(&params);
+    let abort = match failure {
+        RunFailure::Kernel { abort, .. } => abort.to_string(),
+        other => other.to_string(),
+    };
+    Some(crate::db::DerivedJob {
+        job_key,
+        params_json,
+        reason: format!(
+            "halve-dt: penetration step {step} → {halved} T_R after a blow-up ({abort})"
+        ),
+    })
 }
 
 /// The stored record of a finished run, and the cost item of its analysis.

@@ -21,7 +21,8 @@ pub use lease_owner::{owner_liveness, process_identity};
 use resources::{Slot, ThreadBudget};
 
 use crate::db::{
-    BedRecord, Claim, Db, DbError, ElementTestRecord, JobKind, JobState, Outcome, ResultRecord,
+    BedRecord, Claim, Db, DbError, DerivedJob, ElementTestRecord, JobKind, JobState, Outcome,
+    ResultRecord,
 };
 use std::future::Future;
 use std::path::PathBuf;
@@ -138,6 +139,12 @@ pub enum ExecOutcome {
     Failed {
         error: String,
         deterministic: bool,
+    },
+    /// A numerical blow-up in the penetration: a deterministic failure, and, where the job's
+    /// policy is `halve-dt`, the job at half its penetration step to queue in its place.
+    BlowUp {
+        error: String,
+        halved: Option<DerivedJob>,
     },
     /// The disk (or quota) is full: the attempt failed through no fault of the job, which goes
     /// back to the queue uncounted; the runner claims nothing more.
@@ -656,6 +663,19 @@ fn store_outcome(
                 now,
             )?;
             (Outcome::Failed, error, ok)
+        }
+        ExecOutcome::BlowUp { error, halved } => {
+            let ok = db.fail(claim, &error, true, options.max_counted_failures, wall, now)?;
+            let derived = match (ok, halved) {
+                (true, Some(job)) => db.derive_job(&claim.job_key, &job, now)?,
+                _ => false,
+            };
+            let detail = if derived {
+                format!("{error}; queued again at half the step as a derived job")
+            } else {
+                error
+            };
+            (Outcome::Failed, detail, ok)
         }
         ExecOutcome::StorageFull { error } => {
             let ok = db.fail_uncounted(claim, &error, wall, now)?;

@@ -266,6 +266,19 @@ impl Db {
                         params![job_key, now],
                     )?;
                     fail_dependants(tx, job_key, now)?;
+                    // A job the task derived in its place (`halve-dt`) comes home queued, in
+                    // the parent's studies.
+                    let jobs = quoted(&columns_of(tx, "main", "jobs")?);
+                    tx.execute(
+                        &format!("INSERT OR IGNORE INTO main.jobs ({jobs}) SELECT {jobs} FROM r.jobs WHERE derived_from = ?1"),
+                        [job_key],
+                    )?;
+                    tx.execute(
+                        "INSERT OR IGNORE INTO main.campaign_jobs (campaign, job_key, study, parameter, value, replica)
+                         SELECT c.campaign, d.job_key, c.study, c.parameter, c.value, c.replica
+                         FROM main.campaign_jobs c JOIN r.jobs d ON d.derived_from = c.job_key WHERE c.job_key = ?1",
+                        [job_key],
+                    )?;
                     "failed"
                 }
                 _ => {

@@ -148,7 +148,7 @@ fn value_of(json: &serde_json::Value) -> std::result::Result<Value, String> {
     })
 }
 
-fn columns_of(
+pub(super) fn columns_of(
     conn: &rusqlite::Connection,
     schema: &str,
     table: &str,
@@ -160,7 +160,7 @@ fn columns_of(
     names.collect()
 }
 
-fn quoted(columns: &[String]) -> String {
+pub(super) fn quoted(columns: &[String]) -> String {
     columns
         .iter()
         .map(|c| format!("\"{c}\""))

@@ -43,3 +43,23 @@ impl SceneRun {
         )
     }
 }
+
+impl SceneRun {
+    /// Whether a failure is a numerical blow-up — the integration lost stability — rather than
+    /// a load the grains cannot bear: a non-finite state or an energy jump, or an overlap or
+    /// speed abort while dt·ω exceeded the damped Verlet bound. Only these may be run again at a
+    /// smaller step (`numerics.on_blowup = "halve-dt"`).
+    pub fn blew_up(&self, failure: &RunFailure) -> bool {
+        match failure {
+            RunFailure::Kernel {
+                abort: KernelAbort::NonFinite { .. } | KernelAbort::EnergyJump { .. },
+                ..
+            } => true,
+            RunFailure::Kernel { .. } => {
+                self.sim.diagnostics.max_stiffness_number
+                    > super::super::timestep::verlet_bound(self.scene.material.restitution)
+            }
+            _ => false,
+        }
+    }
+}

@@ -291,6 +291,15 @@ pub const PARAMS: &[ParamSpec] = &[
         .identity(InIdentity::Never)
         .bed(BedRole::Not),
     ParamSpec::scene(
+        "numerics.on_blowup",
+        Kind::Choice(&["fail", "halve-dt"]),
+        "what a numerical blow-up in the penetration (NaN, energy jump, or an abort with dt·ω above the damped Verlet bound) does: fail, or also queue the job again at half its penetration time step (a derived job)",
+        Home::Job,
+    )
+        .since(Fixed::Text("fail"))
+        .identity(InIdentity::Never)
+        .bed(BedRole::Not),
+    ParamSpec::scene(
         "numerics.skin_fraction",
         number(Dimensionless, 0.0, 1.0, true, false),
         "Verlet skin / grain diameter",
