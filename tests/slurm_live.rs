@@ -4,7 +4,8 @@
 //! SKIPPED and passes, unless `KPHI_REQUIRE_SLURM=1`, when it fails.
 //!
 //! On `crash`-preset jobs (seconds each): a four-job campaign, two jobs a task, waited for and
-//! collected, bitwise equal to a local run on another thread count; a failure injected through
+//! collected, bitwise equal to a local run on another thread count; a bed group split over two
+//! arrays, the second waiting for the first (`afterok`); a failure injected through
 //! `KPHI_FAILPOINTS` (exported by sbatch), then `resubmit --failed` without it; a damaged
 //! result file refused, then the intact one taken; a second collection that changes nothing; a
 //! running array scancelled and resubmitted, its job resuming from its checkpoint.
@@ -142,6 +143,38 @@ fn campaigns_run_on_a_live_slurm_cluster() {
         "cluster (1 thread a task) and local (2 threads) differ"
     );
 
+    // A bed group split over two arrays: the second starts only after the first (afterok) and
+    // its jobs find the bed the first prepared.
+    let speeds = crate_root().join("tests/data/sweeps/crash-speeds.toml");
+    let out = run(&db, &["submit", speeds.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out));
+    let out = run(
+        &db,
+        &[
+            "slurm",
+            "submit",
+            "--campaign",
+            "crash-speeds",
+            "--jobs-per-task",
+            "1",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains(", after "),
+        "a dependent array: {}",
+        text(&out)
+    );
+    let out = run(
+        &db,
+        &["slurm", "wait", "--interval", "0.5", "--timeout", "120"],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(
+        count(&db, "SELECT count(*) FROM jobs WHERE state = 'done'"),
+        7
+    );
+
     // A failure injected through the environment sbatch exports; resubmitted without it.
     let failing = root.path().join("crash-fail.toml");
     std::fs::write(
@@ -225,7 +258,7 @@ fn campaigns_run_on_a_live_slurm_cluster() {
     assert!(out.status.success(), "{}", text(&out));
     assert_eq!(
         count(&db, "SELECT count(*) FROM jobs WHERE state = 'done'"),
-        6
+        9
     );
     let before = collected_state(&db);
     let out = run(&db, &["slurm", "collect"]);

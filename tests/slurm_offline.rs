@@ -285,6 +285,46 @@ fn slurm_dispatch_collect_and_recovery_with_fake_slurm_commands() {
         6
     );
 
+    // A bed group too big for one task (one job a task): the bed in a first array, its two
+    // jobs in a second that waits for it; the jobs find the bed the first array prepared.
+    let speeds = crate_root().join("tests/data/sweeps/crash-speeds.toml");
+    let out = kphi(&db, &["submit", speeds.to_str().unwrap()], &[]);
+    assert!(out.status.success(), "{}", text(&out));
+    let before = submitted(&db).len();
+    let out = kphi(
+        &db,
+        &[
+            "slurm",
+            "submit",
+            "--campaign",
+            "crash-speeds",
+            "--jobs-per-task",
+            "1",
+        ],
+        &[],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let arrays: Vec<_> = submitted(&db).into_iter().skip(before).collect();
+    assert_eq!(arrays.len(), 2, "{}", text(&out));
+    assert_eq!((arrays[0].2, arrays[1].2), (1, 2));
+    let log = std::fs::read_to_string(fake.dir.join("sbatch.log")).unwrap();
+    assert!(
+        log.contains(&format!("--dependency=afterok:{}", arrays[0].1)),
+        "{log}"
+    );
+    let out = run_task(&db, &arrays[0].0, 0, &[]);
+    assert!(out.status.success(), "{}", text(&out));
+    for task in 0..2 {
+        let out = run_task(&db, &arrays[1].0, task, &[]);
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    let out = kphi(&db, &["slurm", "collect"], &[]);
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(
+        count(&db, "SELECT count(*) FROM jobs j JOIN campaign_jobs c USING (job_key) WHERE c.campaign = 'crash-speeds' AND j.state = 'done'"),
+        3
+    );
+
     // A task that vanishes without a record: its job is lost and queued again; run here
     // meanwhile, the late result is a bitwise duplicate.
     let single = crate_root().join("tests/data/sweeps/crash.toml");
