@@ -7,6 +7,9 @@ use super::super::measure::{check_immersion, measure_bed, BedMeasurement};
 use super::super::scene::{Protocol, SceneDescription};
 use super::*;
 
+/// How a settling stage that hit its time cap is reported (and recognised).
+const SETTLE_CAPPED: &str = "settling stopped at the";
+
 impl SceneRun {
     pub(super) fn measure(&self) -> BedMeasurement {
         let scale = self.sim.volume_scale();
@@ -91,7 +94,7 @@ impl SceneRun {
                         self.settle_converged = converged;
                         if capped && !converged {
                             self.warnings.push(format!(
-                                "settling stopped at the {:.2} s cap with kinetic energy {:.2e} of its post-pour value (criterion {:.0e})",
+                                "{SETTLE_CAPPED} {:.2} s cap with kinetic energy {:.2e} of its post-pour value (criterion {:.0e})",
                                 self.scene.settle_time_cap,
                                 kinetic / self.kinetic_reference,
                                 self.scene.settle_energy_ratio
@@ -347,7 +350,10 @@ impl SceneRun {
             immersion,
             kinetic_reference: self.kinetic_reference,
             kinetic_final: kinetic,
-            settle_converged: self.settle_converged,
+            // Every stage (the first settling, and each after an immersion adjustment or a
+            // packing try) must have met the criterion, not only the last.
+            settle_converged: self.settle_converged
+                && !self.warnings.iter().any(|w| w.starts_with(SETTLE_CAPPED)),
             adjustments: self.adjustments,
             packing_tries: self.packing.tries.clone(),
         }
