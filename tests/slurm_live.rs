@@ -76,16 +76,6 @@ fn start(state: &Path) -> Option<Cluster> {
     }
 }
 
-fn count(db: &Path, sql: &str) -> i64 {
-    query(db, sql)
-        .lines()
-        .nth(1)
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap()
-}
-
 #[test]
 fn campaigns_run_on_a_live_slurm_cluster() {
     let root = tempfile::tempdir().unwrap();

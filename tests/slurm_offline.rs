@@ -97,16 +97,6 @@ fn run_task(db: &Path, manifest: &Path, task: usize, env: &[(&str, &str)]) -> st
     )
 }
 
-fn count(db: &Path, sql: &str) -> i64 {
-    query(db, sql)
-        .lines()
-        .nth(1)
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap()
-}
-
 #[test]
 fn slurm_dispatch_collect_and_recovery_with_fake_slurm_commands() {
     let root = tempfile::tempdir().unwrap();

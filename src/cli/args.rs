@@ -427,6 +427,17 @@ pub(super) struct SlurmSubmitArgs {
     pub(super) dry_run: bool,
 }
 
+/// Which campaign a Slurm command looks at, and where the Slurm commands are named.
+#[derive(clap::Args, Clone)]
+pub(super) struct SlurmTarget {
+    /// Only this campaign (default: every campaign).
+    #[arg(long)]
+    pub(super) campaign: Option<String>,
+    /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
+    #[arg(long)]
+    pub(super) site: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 pub(super) enum SlurmCommand {
     /// Hand the queued jobs of a campaign to Slurm job arrays.
@@ -436,30 +447,18 @@ pub(super) enum SlurmCommand {
     },
     /// Collect what came home, reconcile with Slurm, and count the jobs by state.
     Status {
-        /// Only this campaign (default: every campaign).
-        #[arg(long)]
-        campaign: Option<String>,
-        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
-        #[arg(long)]
-        site: Option<PathBuf>,
+        #[command(flatten)]
+        target: SlurmTarget,
     },
     /// Validate and ingest the result files of finished tasks (idempotent).
     Collect {
-        /// Only this campaign (default: every campaign).
-        #[arg(long)]
-        campaign: Option<String>,
-        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
-        #[arg(long)]
-        site: Option<PathBuf>,
+        #[command(flatten)]
+        target: SlurmTarget,
     },
     /// Poll, collect and reconcile until no dispatched job is left out.
     Wait {
-        /// Only this campaign (default: every campaign).
-        #[arg(long)]
-        campaign: Option<String>,
-        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
-        #[arg(long)]
-        site: Option<PathBuf>,
+        #[command(flatten)]
+        target: SlurmTarget,
         /// Seconds between polls.
         #[arg(long, default_value_t = 10.0)]
         interval: f64,
@@ -486,11 +485,7 @@ pub(super) enum SlurmCommand {
     },
     /// scancel the campaign's arrays; their running jobs checkpoint and go back to the queue.
     Cancel {
-        /// Only this campaign (default: every campaign).
-        #[arg(long)]
-        campaign: Option<String>,
-        /// Site defaults (for the Slurm commands); default `kphi-slurm.toml` beside the database.
-        #[arg(long)]
-        site: Option<PathBuf>,
+        #[command(flatten)]
+        target: SlurmTarget,
     },
 }

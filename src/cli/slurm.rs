@@ -2,7 +2,7 @@
 //! file, what was submitted, collected and reconciled, printed for the person at the terminal
 //! (or, for `run-task`, into the task's Slurm log).
 
-use super::args::{SlurmCommand, SlurmSubmitArgs};
+use super::args::{SlurmCommand, SlurmSubmitArgs, SlurmTarget};
 use super::*;
 use crate::slurm::collect::{collect, CollectReport};
 use crate::slurm::site::{
@@ -482,13 +482,14 @@ pub(super) fn slurm(db_path: &Path, command: SlurmCommand) -> anyhow::Result<i32
         SlurmCommand::Submit { args } => {
             submit_cmd(db_path, &args, None, HashMap::new(), HashMap::new())
         }
-        SlurmCommand::Collect { campaign, site } => {
-            Ok(collect_cmd(db_path, campaign.as_deref(), site.as_deref(), false)?.0)
-        }
-        SlurmCommand::Status { campaign, site } => status_cmd(db_path, campaign, site),
+        SlurmCommand::Collect {
+            target: SlurmTarget { campaign, site },
+        } => Ok(collect_cmd(db_path, campaign.as_deref(), site.as_deref(), false)?.0),
+        SlurmCommand::Status {
+            target: SlurmTarget { campaign, site },
+        } => status_cmd(db_path, campaign, site),
         SlurmCommand::Wait {
-            campaign,
-            site,
+            target: SlurmTarget { campaign, site },
             interval,
             timeout,
             no_collect,
@@ -499,7 +500,9 @@ pub(super) fn slurm(db_path: &Path, command: SlurmCommand) -> anyhow::Result<i32
             interrupted,
             args,
         } => resubmit_cmd(db_path, failed, lost, interrupted, args),
-        SlurmCommand::Cancel { campaign, site } => cancel_cmd(db_path, campaign, site),
+        SlurmCommand::Cancel {
+            target: SlurmTarget { campaign, site },
+        } => cancel_cmd(db_path, campaign, site),
     }
 }
 

@@ -37,6 +37,17 @@ pub fn query(db: &Path, sql: &str) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// The single number a `SELECT count(*) …` answers.
+pub fn count(db: &Path, sql: &str) -> i64 {
+    query(db, sql)
+        .lines()
+        .nth(1)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
+}
+
 /// What the physics of a campaign produced, at full precision: beds, FDR samples, fits.
 pub fn physics(db: &Path) -> String {
     [
