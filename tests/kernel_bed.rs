@@ -50,8 +50,15 @@ fn prepared_smoke_bed() -> PathBuf {
     .clone()
 }
 
+/// The kernel state and the energy books (open during penetration), bit for bit.
 fn state_bytes(sim: &Simulation) -> Vec<u8> {
-    sim.encode_state()
+    let account = sim
+        .energy_account()
+        .expect("the penetration keeps energy books");
+    assert!(account.start.is_some());
+    let mut bytes = sim.encode_state();
+    bytes.extend_from_slice(&kphi::dem::checkpoint::encode(account));
+    bytes
 }
 
 #[test]

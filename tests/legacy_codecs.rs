@@ -91,7 +91,7 @@ fn format_3_checkpoints_load_and_continue_as_the_build_that_wrote_them() {
 }
 
 #[test]
-fn a_format_3_run_resaved_as_format_4_is_the_same_run() {
+fn a_format_3_run_resaved_in_the_current_format_is_the_same_run() {
     let dir = tempfile::tempdir().unwrap();
     for (name, state, after) in CASES {
         let old = SceneRun::load(&fixture(name)).unwrap();
@@ -106,7 +106,11 @@ fn a_format_3_run_resaved_as_format_4_is_the_same_run() {
         assert_eq!(new.field_frames, old.field_frames);
         assert_eq!(digest(&new), state);
         continue_500_steps(&mut new);
-        assert_eq!(digest(&new), after, "{name} after 500 steps from format 4");
+        assert_eq!(
+            digest(&new),
+            after,
+            "{name} after 500 steps from the current format"
+        );
     }
 }
 
@@ -190,24 +194,60 @@ fn the_comoving_blob_of_format_cm02_decodes_and_round_trips_in_cm03() {
 
 /// postcard is not self-describing: a field added to, removed from or reordered in any struct
 /// of a checkpoint changes the layout, and a file of the old layout would then fail to decode
-/// (or worse, decode wrongly). This pins the layout of format 4 through a fresh run's payload
-/// (its arrays are empty, so only the field structure and the preset's values are in it).
+/// (or worse, decode wrongly). This pins the layout of format 5 through a fresh run's payload
+/// (its arrays are empty, so only the field structure and the preset's values are in it), and
+/// that format 5 is format 4's layout followed by the energy books (one byte when there are
+/// none), so format 4's pinned digest still holds for that prefix.
 /// When it fails: bump `checkpoint::FORMAT_VERSION`, keep a reader for the old layout, and
 /// update the digest.
 #[test]
-fn the_layout_of_format_4_is_pinned() {
+fn the_layout_of_format_5_is_pinned_and_extends_format_4() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("fresh.ckpt");
     let mut fresh = SceneRun::new(kphi::dem::scene::preset("crash").unwrap());
     // A limit this build chooses, not part of the layout: held at the value the digest saw.
     fresh.sim.numerics_mut().max_overlap_fraction = 0.5;
     fresh.save(&path).unwrap();
-    let (_, payload, format) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
-    assert_eq!(format, 4, "the digest below is format 4's");
-    let digest = blake3::hash(&payload).to_hex()[..16].to_string();
+    let (kind, payload, format) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
+    assert_eq!(format, 5, "the digest below is format 5's");
+    let digest = |bytes: &[u8]| blake3::hash(bytes).to_hex()[..16].to_string();
     assert_eq!(
-        (payload.len(), digest.as_str()),
-        (1042, "27149c874d3623e3"),
+        (payload.len(), digest(&payload).as_str()),
+        (1043, "cbd3f053c14b717b"),
         "checkpoint layout changed: bump FORMAT_VERSION (see this test's comment)"
     );
+    let format_4 = &payload[..payload.len() - 1];
+    assert_eq!(
+        (format_4.len(), digest(format_4).as_str()),
+        (1042, "27149c874d3623e3"),
+        "format 4's layout (pinned when it was current) is no longer the prefix"
+    );
+    // A format-4 file of the same run loads as the same run, without books.
+    let old = dir.path().join("format4.ckpt");
+    std::fs::write(
+        &old,
+        checkpoint::framed(4, &kind, kphi::dem::MODEL_VERSION, format_4),
+    )
+    .unwrap();
+    let mut loaded = SceneRun::load(&old).unwrap();
+    // Loading applies this build's overlap limit; the state is otherwise the file's.
+    loaded.sim.numerics_mut().max_overlap_fraction = 0.5;
+    assert_eq!(loaded.sim.encode_state(), fresh.sim.encode_state());
+    assert_eq!(loaded.scene, fresh.scene);
+    assert!(loaded.sim.energy_account().is_none());
+}
+
+#[test]
+fn the_energy_books_survive_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("books.ckpt");
+    let mut run = SceneRun::load(&fixture("sphere-run-format3.ckpt")).unwrap();
+    run.sim.start_energy_accounting();
+    for _ in 0..50 {
+        run.sim.step().unwrap();
+    }
+    run.save(&path).unwrap();
+    let again = SceneRun::load(&path).unwrap();
+    assert!(run.sim.energy_account().unwrap().start.is_some());
+    assert_eq!(again.sim.energy_account(), run.sim.energy_account());
 }

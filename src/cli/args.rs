@@ -251,6 +251,10 @@ pub(super) enum Command {
         /// Spheres of Gaussian diameters (sd 0.1 d, ±2σ): the kernel's per-grain-size path.
         #[arg(long)]
         polydisperse: bool,
+        /// Keep the energy books (as every penetration does) during the timed steps: their cost,
+        /// and the balance's residual over the steps.
+        #[arg(long)]
+        energy: bool,
     },
 }
 

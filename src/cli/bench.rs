@@ -221,20 +221,35 @@ fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()>
     Ok(())
 }
 
-pub fn run(
-    grains: usize,
-    steps: u64,
-    threads: usize,
-    model: RollingModel,
-    shape: GrainShape,
-    polydisperse: bool,
-    export: Option<&std::path::Path>,
-) -> anyhow::Result<i32> {
+/// What `kphi bench` steps and how.
+pub struct BenchOptions<'a> {
+    pub grains: usize,
+    pub steps: u64,
+    pub threads: usize,
+    pub model: RollingModel,
+    pub shape: GrainShape,
+    pub polydisperse: bool,
+    /// Keep the energy books during the timed steps.
+    pub energy: bool,
+    pub export: Option<&'a std::path::Path>,
+}
+
+pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
+    let BenchOptions {
+        grains,
+        steps,
+        threads,
+        model,
+        shape,
+        polydisperse,
+        energy,
+        export,
+    } = options;
     let rolling = match model {
         RollingModel::OwnSpin => "own-spin",
         RollingModel::RelativeCdt => "relative-cdt",
     };
-    println!("bench: {grains} spheres ({}{}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s", shape.name(), if polydisperse { ", Gaussian diameters sd 0.1 d" } else { "" });
+    println!("bench: {grains} spheres ({}{}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s{}", shape.name(), if polydisperse { ", Gaussian diameters sd 0.1 d" } else { "" }, if energy { ", energy books kept" } else { "" });
     let build = Instant::now();
     if polydisperse && shape != GrainShape::Sphere {
         eprintln!("error: --polydisperse is for spheres");
@@ -262,6 +277,9 @@ pub fn run(
     // Warm-up: fill the caches and the neighbour list.
     for _ in 0..20 {
         sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    if energy {
+        sim.start_energy_accounting();
     }
     let builds_before = sim.neighbours().builds;
     let start = Instant::now();
@@ -291,5 +309,12 @@ pub fn run(
         "particle_steps_per_s={:.0}",
         n as f64 * steps as f64 / seconds
     );
+    if let Some(b) = sim.energy_balance() {
+        println!(
+            "energy_residual_j={:.3e} (of largest term {:.2e})",
+            b.residual,
+            b.residual_fraction_of_largest_term()
+        );
+    }
     Ok(0)
 }

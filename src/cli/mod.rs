@@ -404,22 +404,24 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             export_lammps,
             shape,
             polydisperse,
-        } => bench::run(
-            grains as usize,
+            energy,
+        } => bench::run(bench::BenchOptions {
+            grains: grains as usize,
             steps,
-            threads as usize,
-            match rolling {
+            threads: threads as usize,
+            model: match rolling {
                 RollingArg::OwnSpin => crate::dem::params::RollingModel::OwnSpin,
                 RollingArg::RelativeCdt => crate::dem::params::RollingModel::RelativeCdt,
             },
-            match shape {
+            shape: match shape {
                 ShapeArg::Sphere => crate::dem::shapes::GrainShape::Sphere,
                 ShapeArg::Dimer => crate::dem::shapes::GrainShape::Dimer,
                 ShapeArg::Trimer => crate::dem::shapes::GrainShape::Trimer,
             },
             polydisperse,
-            export_lammps.as_deref(),
-        ),
+            energy,
+            export: export_lammps.as_deref(),
+        }),
     }
 }
 

@@ -99,6 +99,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
         "0016_derived_jobs.sql",
         include_str!("../../migrations/0016_derived_jobs.sql"),
     ),
+    (
+        "0017_energy_balance.sql",
+        include_str!("../../migrations/0017_energy_balance.sql"),
+    ),
 ];
 
 #[derive(Debug, thiserror::Error)]

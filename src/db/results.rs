@@ -27,8 +27,33 @@ impl Db {
                 "phi_estimates",
                 "slope_profiles",
                 "comoving_fields",
+                "job_energy",
             ] {
                 tx.execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])?;
+            }
+            if let Some(e) = &record.energy {
+                tx.execute(
+                    "INSERT INTO job_energy (job_key, steps, intruder_work_j, wall_work_j, gravity_work_j, kinetic_change_j,
+                        elastic_change_j, normal_damping_j, tangential_damping_j, sliding_j, rolling_j, stiffness_change_j,
+                        residual_j, relative_residual)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+                    params![
+                        key,
+                        e.steps,
+                        e.intruder_work_j,
+                        e.wall_work_j,
+                        e.gravity_work_j,
+                        e.kinetic_change_j,
+                        e.elastic_change_j,
+                        e.normal_damping_j,
+                        e.tangential_damping_j,
+                        e.sliding_j,
+                        e.rolling_j,
+                        e.stiffness_change_j,
+                        e.residual_j,
+                        e.relative_residual
+                    ],
+                )?;
             }
             super::measurements::insert_job_measurements(tx, key, record)?;
             tx.execute(

@@ -213,6 +213,25 @@ pub struct ResultRecord {
     pub phi_readings: Vec<PhiReadingRow>,
     /// (estimator label, encoded co-moving configurations).
     pub comoving: Vec<(String, Vec<u8>)>,
+    pub energy: Option<EnergyRow>,
+}
+
+/// The penetration's energy balance \[J\] (`job_energy`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EnergyRow {
+    pub steps: i64,
+    pub intruder_work_j: f64,
+    pub wall_work_j: f64,
+    pub gravity_work_j: f64,
+    pub kinetic_change_j: f64,
+    pub elastic_change_j: f64,
+    pub normal_damping_j: f64,
+    pub tangential_damping_j: f64,
+    pub sliding_j: f64,
+    pub rolling_j: f64,
+    pub stiffness_change_j: f64,
+    pub residual_j: f64,
+    pub relative_residual: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq)]

@@ -26,7 +26,9 @@ pub mod vec3;
 pub use boundaries::{Intruder, IntruderLoad, IntruderPart, Wall, WallMaterial, WallShape};
 pub use params::{ContactParams, GrainMaterial, NumericsParams, RollingModel, SurfaceFriction};
 pub use particles::Particles;
-pub use simulation::{Diagnostics, KernelAbort, Simulation};
+pub use simulation::{
+    Diagnostics, EnergyAccount, EnergyBalance, EnergySnapshot, EnergyTerms, KernelAbort, Simulation,
+};
 
 /// Version of the physics model; part of every job key and checkpoint. Bump it whenever a change
 /// can alter any result bit.

@@ -18,7 +18,7 @@ pub use fields::{
 
 use crate::analysis::fdr_fit::fit_steady_state;
 use crate::analysis::field_frame::FieldFrame;
-use crate::db::{FdrRow, FitRow, ResultRecord};
+use crate::db::{EnergyRow, FdrRow, FitRow, ResultRecord};
 use crate::dem::penetration::{JobResult, Phase};
 use crate::dem::scene::{SceneDescription, GRAVITY};
 use crate::sched::{ExecContext, ExecFuture, ExecOutcome, Executor, JobTicket};
@@ -141,7 +141,23 @@ pub fn record_from_result(
             .map(|(_, t)| t.wall_seconds)
             .sum::<f64>()
     };
+    let energy = result.energy.map(|b| EnergyRow {
+        steps: b.steps as i64,
+        intruder_work_j: b.terms.intruder_work,
+        wall_work_j: b.terms.wall_work,
+        gravity_work_j: b.gravity_work,
+        kinetic_change_j: b.kinetic_change,
+        elastic_change_j: b.elastic_change,
+        normal_damping_j: b.terms.normal_damping,
+        tangential_damping_j: b.terms.tangential_damping,
+        sliding_j: b.terms.sliding,
+        rolling_j: b.terms.rolling,
+        stiffness_change_j: b.terms.stiffness_change,
+        residual_j: b.residual,
+        relative_residual: Some(b.relative_residual()).filter(|r| r.is_finite()),
+    });
     ResultRecord {
+        energy,
         grains: result.bed.measurement.grains as i64,
         surface_height_m: result.bed.measurement.surface_height,
         surface_footprint_m: result.bed.measurement.surface_height_footprint,

@@ -31,6 +31,7 @@ const JOB_TABLES: &[&str] = &[
     "element_tests",
     "element_samples",
     "element_stress_checks",
+    "job_energy",
 ];
 /// Tables keyed by (job_key, attempt): what the attempt cost, whatever its outcome.
 const ATTEMPT_TABLES: &[&str] = &["attempt_costs", "attempt_overlaps"];

@@ -11,7 +11,7 @@ use super::checkpoint::CheckpointError;
 use super::measure::BedMeasurement;
 use super::params::{ContactParams, NumericsParams, SurfaceFriction};
 use super::scene::{Protocol, SceneDescription, GRAVITY};
-use super::simulation::{thread_cpu_seconds, KernelAbort, Simulation};
+use super::simulation::{thread_cpu_seconds, EnergyBalance, KernelAbort, Simulation};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -137,7 +137,13 @@ pub struct JobResult {
     pub steps: u64,
     pub max_overlap_fraction: f64,
     pub max_stiffness_number: f64,
+    /// The energy balance of the penetration (None when it resumed from a checkpoint written
+    /// before the books existed).
+    pub energy: Option<EnergyBalance>,
 }
+
+/// A run whose energy residual |R| exceeds this fraction of the intruder's work is flagged.
+pub const ENERGY_RESIDUAL_WARNING: f64 = 0.01;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunFailure {
@@ -619,11 +625,23 @@ impl SceneRun {
                 self.scene.material.restitution
             ));
         }
+        let energy = self.sim.energy_balance();
+        if let Some(b) = energy.filter(|b| b.relative_residual() > ENERGY_RESIDUAL_WARNING) {
+            self.warnings.push(format!(
+                "energy balance residual |R| = {:.2} % of the intruder's work (flagged above {} %): \
+                 the integration lost track of {:.3e} J over the penetration; halve \
+                 numerics.penetration_dt_fraction and compare",
+                100.0 * b.relative_residual(),
+                100.0 * ENERGY_RESIDUAL_WARNING,
+                b.residual
+            ));
+        }
         let bed = self
             .bed
             .clone()
             .ok_or_else(|| RunFailure::Preparation("no bed summary".into()))?;
         Ok(RunStatus::Finished(Box::new(JobResult {
+            energy,
             fdr: self.fdr.clone(),
             field_frames: self.field_frames.clone(),
             bed,

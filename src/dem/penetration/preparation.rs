@@ -373,6 +373,7 @@ impl SceneRun {
             self.intruder_start = body.bottom_centre[2];
         }
         self.sim.start_intruder_motion();
+        self.sim.start_energy_accounting();
         self.penetration_start_step = self.sim.step_count;
         self.phase = Phase::Penetrate;
     }

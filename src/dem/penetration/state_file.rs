@@ -1,9 +1,10 @@
 //! The run's checkpoint: kernel state plus every field of the state machine, so a run restored
 //! in a new process continues bitwise identically. Format 4 is the serde form of [`RunState`]
-//! (postcard); formats 1–3 are read by [`super::legacy_state`].
+//! (postcard), format 5 the same followed by [`AddedInFormat5`]; formats 1–3 are read by
+//! [`super::legacy_state`].
 
 use super::super::checkpoint::{self, KernelState, FIRST_SERDE_FORMAT};
-use super::super::simulation::Simulation;
+use super::super::simulation::{EnergyAccount, Simulation};
 use super::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -40,6 +41,12 @@ struct RunState<'a> {
     field_frames: Cow<'a, [Vec<u8>]>,
 }
 
+/// What format 5 appended to the format-4 state: the energy books of the penetration.
+#[derive(Serialize, Deserialize, Default)]
+struct AddedInFormat5<'a> {
+    energy: Cow<'a, Option<EnergyAccount>>,
+}
+
 impl SceneRun {
     /// Writes the whole run state atomically.
     pub fn save(&self, path: &Path) -> Result<(), RunFailure> {
@@ -68,7 +75,10 @@ impl SceneRun {
             packing: Cow::Borrowed(&self.packing),
             field_frames: Cow::Borrowed(&self.field_frames),
         };
-        let payload = checkpoint::encode(&state);
+        let added = AddedInFormat5 {
+            energy: Cow::Owned(self.sim.energy_account().cloned()),
+        };
+        let payload = checkpoint::encode(&(state, added));
         checkpoint::write_file(path, "scene-run", super::super::MODEL_VERSION, &payload)?;
         Ok(())
     }
@@ -77,7 +87,14 @@ impl SceneRun {
     /// of another kernel model.
     pub fn load(path: &Path) -> Result<SceneRun, RunFailure> {
         let (_, payload, format) = checkpoint::read_file(path, super::super::MODEL_VERSION)?;
-        let mut run = if format >= FIRST_SERDE_FORMAT {
+        let mut run = if format >= 5 {
+            let (state, added): (RunState, AddedInFormat5) = checkpoint::decode(&payload)?;
+            let mut run = SceneRun::from_state(state);
+            run.sim.set_energy_account(added.energy.into_owned());
+            run
+        } else if format >= FIRST_SERDE_FORMAT {
+            // Written before the energy books existed: a penetration resumed from it keeps no
+            // books (its balance would miss the steps before the checkpoint).
             SceneRun::from_state(checkpoint::decode(&payload)?)
         } else {
             SceneRun::load_legacy(&payload, format)?

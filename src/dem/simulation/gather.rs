@@ -17,7 +17,7 @@ const FRICTIONLESS: SurfaceFriction = SurfaceFriction {
 impl Simulation {
     /// Per grain: its pair forces in CSR then transposed order, walls, intruder, rolling torque,
     /// second half kick. Returns chunk-ordered boundary sums and diagnostics.
-    pub(super) fn gather<const DIAGNOSE: bool, const CLUMPS: bool>(
+    pub(super) fn gather<const DIAGNOSE: bool, const CLUMPS: bool, const ENERGY: bool>(
         &mut self,
         k: &Precomputed,
     ) -> GatherSums {
@@ -51,6 +51,7 @@ impl Simulation {
         let intruder = self.intruder.as_ref();
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let record = self.record_boundary_contacts;
+        let (full_velocity, full_spin) = (&self.full_step_velocity, &self.full_step_spin);
         let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
             let mut sums = GatherSums::default();
             let mut records = Vec::new();
@@ -110,7 +111,8 @@ impl Simulation {
                                     surface_velocity: Vec3,
                                     surface: SurfaceFriction,
                                     history: &mut Vec3,
-                                    stats: &mut PassStats|
+                                    stats: &mut PassStats,
+                                    is_intruder: bool|
                  -> Vec3 {
                     let lever = r - overlap;
                     let contact_velocity = vec3::sub(
@@ -118,6 +120,7 @@ impl Simulation {
                         surface_velocity,
                     );
                     rotate_history(history, normal, 0.5 * vec3::dot(*w, normal) * dt);
+                    let spring_before2 = if ENERGY { vec3::norm2(*history) } else { 0.0 };
                     let props = ContactProperties {
                         effective_radius: r,
                         effective_mass: mass[i],
@@ -129,6 +132,36 @@ impl Simulation {
                     };
                     let cf = hertz_mindlin(&props, normal, overlap, contact_velocity, history, dt);
                     let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
+                    if ENERGY {
+                        let full_contact_velocity = vec3::sub(
+                            vec3::sub(
+                                full_velocity[i],
+                                vec3::scale(vec3::cross(full_spin[i], normal), lever),
+                            ),
+                            surface_velocity,
+                        );
+                        // The centre drifted by dt·v against a surface moving at its velocity
+                        // (exact for planes, to O(dt²) on curved parts).
+                        let previous_overlap =
+                            overlap + dt * vec3::dot(vec3::sub(*v, surface_velocity), normal);
+                        stats.energy.contact(
+                            &cf,
+                            normal,
+                            overlap,
+                            previous_overlap,
+                            full_contact_velocity,
+                            spring_before2,
+                            *history,
+                            dt,
+                        );
+                        // The moving surface's work on the grain.
+                        let work = vec3::dot(f, surface_velocity) * dt;
+                        if is_intruder {
+                            stats.energy.terms.intruder_work += work;
+                        } else {
+                            stats.energy.terms.wall_work += work;
+                        }
+                    }
                     torque = vec3::axpy(torque, -lever, vec3::cross(normal, cf.tangential_force));
                     let rolling_lever = if member {
                         member_lever(vec3::scale(normal, -lever))
@@ -173,6 +206,7 @@ impl Simulation {
                                 surface,
                                 history,
                                 &mut sums.stats,
+                                false,
                             );
                             vec3::add_assign(&mut sums.walls[wi], f);
                             if record {
@@ -198,6 +232,7 @@ impl Simulation {
                                 k.grain_intruder,
                                 history,
                                 &mut sums.stats,
+                                true,
                             );
                             let contact_point =
                                 vec3::axpy(x, -(r - contact.overlap), contact.normal);
@@ -227,6 +262,7 @@ impl Simulation {
                 }
                 // Rolling resistance.
                 let inertia_over_dt = inertia[i] / dt;
+                let mut rolling_applied = vec3::ZERO;
                 match k.rolling_model {
                     _ if !movable => {}
                     // A member hands its capacity to its body (see `kick_bodies`).
@@ -242,15 +278,24 @@ impl Simulation {
                                 rolling_capacity,
                             );
                             vec3::add_assign(&mut torque, rolling_torque);
+                            rolling_applied = rolling_torque;
                         }
                     }
-                    RollingModel::RelativeCdt => vec3::add_assign(&mut torque, cdt_torque),
+                    RollingModel::RelativeCdt => {
+                        vec3::add_assign(&mut torque, cdt_torque);
+                        rolling_applied = cdt_torque;
+                    }
                 }
                 unsafe {
                     *forces.get(i) = force;
                     *torques.get(i) = torque;
                 }
                 if member {
+                    // A member's spin at the end of the step is its body's, not known here.
+                    if ENERGY {
+                        sums.stats.energy.terms.rolling -=
+                            vec3::dot(rolling_applied, full_spin[i]) * dt;
+                    }
                     continue;
                 }
                 let half_dt_over_m = 0.5 * dt / mass[i];
@@ -259,6 +304,11 @@ impl Simulation {
                 for a in 0..3 {
                     v[a] += half_dt_over_m * force[a] + half_dt_gravity * k.gravity[a];
                     w[a] += half_dt_over_i * torque[a];
+                }
+                // The rolling torque (a static hold included) is weighted by the spin it leaves
+                // at the end of the step: exact, where an estimate would book the hold's jumps.
+                if ENERGY {
+                    sums.stats.energy.terms.rolling -= vec3::dot(rolling_applied, *w) * dt;
                 }
             }
             (sums, records)

@@ -135,11 +135,12 @@ impl Simulation {
 
     /// Sums the members' forces and torques onto each clump (about its centre of mass), adds
     /// the rolling resistance, and applies the second half kick; members follow rigidly.
-    pub(super) fn kick_bodies(&mut self, k: &Precomputed) {
+    /// Returns the energy the rolling resistance took from the clumps this step (−M · Ω dt).
+    pub(super) fn kick_bodies(&mut self, k: &Precomputed) -> f64 {
         let dt = k.dt;
         let gravity = k.gravity;
         let Some(c) = self.clumps.as_mut() else {
-            return;
+            return 0.0;
         };
         let p = &mut self.particles;
         let velocities = DisjointSlice::new(&mut p.velocity);
@@ -158,7 +159,8 @@ impl Simulation {
         let body_f = DisjointSlice::new(&mut c.force);
         let body_t = DisjointSlice::new(&mut c.torque);
         let own_spin = k.rolling_model == RollingModel::OwnSpin;
-        map_chunks(bodies, |range| {
+        let dissipated: Vec<f64> = map_chunks(bodies, |range| {
+            let mut dissipated = 0.0;
             for b in range {
                 // SAFETY: body b and its members belong to this chunk only.
                 let (v, l, f, t) =
@@ -168,6 +170,7 @@ impl Simulation {
                 let mut total_force = vec3::ZERO;
                 let mut total_torque = vec3::ZERO;
                 let mut rolling = 0.0;
+                let mut body_rolling = vec3::ZERO;
                 for m in members.clone() {
                     vec3::add_assign(&mut total_force, member_force[m]);
                     vec3::add_assign(&mut total_torque, member_torque[m]);
@@ -185,6 +188,7 @@ impl Simulation {
                         dt,
                     );
                     vec3::add_assign(&mut total_torque, resist);
+                    body_rolling = resist;
                 }
                 *f = total_force;
                 *t = total_torque;
@@ -193,6 +197,8 @@ impl Simulation {
                     l[a] += 0.5 * dt * total_torque[a];
                 }
                 let omega = angular_velocity(orientation[b], *l, inertia[b]);
+                // Weighted by the spin the kick leaves (see `energy.rs`).
+                dissipated -= vec3::dot(body_rolling, omega) * dt;
                 for m in members {
                     unsafe {
                         *velocities.get(m) = vec3::add(*v, vec3::cross(omega, arm[m]));
@@ -200,6 +206,8 @@ impl Simulation {
                     }
                 }
             }
+            dissipated
         });
+        dissipated.iter().sum()
     }
 }

@@ -21,10 +21,12 @@ use super::params::{ContactParams, NumericsParams, RollingModel, SurfaceFriction
 use super::particles::Particles;
 use super::vec3::{self, Vec3};
 pub use cost::{thread_cpu_seconds, SectionSeconds};
+pub use energy::{EnergyAccount, EnergyBalance, EnergySnapshot, EnergyTerms};
 pub use overlaps::{OverlapHistogram, OverlapSummary, CONTACT_CLASSES};
 use std::time::Instant;
 
 mod cost;
+mod energy;
 mod gather;
 mod grain_set;
 mod integrator;
@@ -153,6 +155,11 @@ pub struct Simulation {
     section_seconds: SectionSeconds,
     retired_pool_cpu_seconds: f64,
     overlap_histogram: OverlapHistogram,
+    /// The energy books, when a run has opened them (see `energy.rs`).
+    energy: Option<EnergyAccount>,
+    /// Velocities and spins at the end of the coming step, estimated while the books are open.
+    full_step_velocity: Vec<Vec3>,
+    full_step_spin: Vec<Vec3>,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -230,6 +237,9 @@ impl Simulation {
             section_seconds: SectionSeconds::default(),
             retired_pool_cpu_seconds: 0.0,
             overlap_histogram: OverlapHistogram::default(),
+            energy: None,
+            full_step_velocity: Vec::new(),
+            full_step_spin: Vec::new(),
         }
     }
 
@@ -406,7 +416,7 @@ impl Simulation {
         let t2 = Instant::now();
         self.section_seconds.neighbours += (t2 - t1).as_secs_f64();
 
-        // 4. Pair pass.
+        // 4–5. Pair pass, gather (boundaries, rolling, second half kick).
         let n_pairs = self.neighbours.len();
         self.pair_output.resize(n_pairs, PairOutput::default());
         self.pair_overlap.resize(n_pairs, 0.0);
@@ -420,36 +430,13 @@ impl Simulation {
             self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
         }
         let diagnose = step.is_multiple_of(DIAGNOSTIC_INTERVAL);
-        let pair_stats = match (self.uniform_grains, diagnose, cdt) {
-            (Some(u), false, false) => self.pair_pass::<true, false, false>(&k, Some(u)),
-            (Some(u), true, false) => self.pair_pass::<true, true, false>(&k, Some(u)),
-            (None, false, false) => self.pair_pass::<false, false, false>(&k, None),
-            (None, true, false) => self.pair_pass::<false, true, false>(&k, None),
-            (u, d, true) => {
-                if d {
-                    self.pair_pass::<false, true, true>(&k, u)
-                } else {
-                    self.pair_pass::<false, false, true>(&k, u)
-                }
-            }
+        let (pair_stats, sums, body_rolling) = if self.energy.is_some() {
+            self.estimate_full_step_velocities(dt, k.gravity);
+            self.force_passes::<true>(&k, diagnose, cdt, t2)
+        } else {
+            self.force_passes::<false>(&k, diagnose, cdt, t2)
         };
-
-        let t3 = Instant::now();
-        self.section_seconds.pairs += (t3 - t2).as_secs_f64();
-
-        // 5. Gather, boundaries, rolling, second half kick.
-        let sums = match (diagnose, self.clumps.is_some()) {
-            (true, false) => self.gather::<true, false>(&k),
-            (false, false) => self.gather::<false, false>(&k),
-            (true, true) => self.gather::<true, true>(&k),
-            (false, true) => self.gather::<false, true>(&k),
-        };
-        if self.clumps.is_some() {
-            self.kick_bodies(&k);
-        }
-
         let t4 = Instant::now();
-        self.section_seconds.gather += (t4 - t3).as_secs_f64();
         if diagnose {
             self.sample_overlaps();
         }
@@ -480,6 +467,11 @@ impl Simulation {
             .max_overlap_fraction
             .max(stats.max_overlap_fraction);
         self.step_count += 1;
+        if self.energy.is_some() {
+            let mut booked = stats.energy;
+            booked.terms.rolling += body_rolling;
+            self.book_step(booked);
+        }
         if stats.max_overlap_fraction > self.numerics.max_overlap_fraction {
             return Err(KernelAbort::Overlap {
                 step: self.step_count,
@@ -504,6 +496,43 @@ impl Simulation {
     }
 }
 
+impl Simulation {
+    /// Pair pass, gather and the clumps' kick, specialised for the scene's needs; records their
+    /// section times from `started`. Returns the pair statistics, the gather sums and the
+    /// clumps' rolling dissipation (booked only when `ENERGY`).
+    fn force_passes<const ENERGY: bool>(
+        &mut self,
+        k: &Precomputed,
+        diagnose: bool,
+        cdt: bool,
+        started: Instant,
+    ) -> (PassStats, GatherSums, f64) {
+        let pair_stats = match (self.uniform_grains, diagnose, cdt) {
+            (Some(u), false, false) => self.pair_pass::<true, false, false, ENERGY>(k, Some(u)),
+            (Some(u), true, false) => self.pair_pass::<true, true, false, ENERGY>(k, Some(u)),
+            (None, false, false) => self.pair_pass::<false, false, false, ENERGY>(k, None),
+            (None, true, false) => self.pair_pass::<false, true, false, ENERGY>(k, None),
+            (u, true, true) => self.pair_pass::<false, true, true, ENERGY>(k, u),
+            (u, false, true) => self.pair_pass::<false, false, true, ENERGY>(k, u),
+        };
+        let pairs_done = Instant::now();
+        self.section_seconds.pairs += (pairs_done - started).as_secs_f64();
+        let sums = match (diagnose, self.clumps.is_some()) {
+            (true, false) => self.gather::<true, false, ENERGY>(k),
+            (false, false) => self.gather::<false, false, ENERGY>(k),
+            (true, true) => self.gather::<true, true, ENERGY>(k),
+            (false, true) => self.gather::<false, true, ENERGY>(k),
+        };
+        let body_rolling = if self.clumps.is_some() {
+            self.kick_bodies(k)
+        } else {
+            0.0
+        };
+        self.section_seconds.gather += pairs_done.elapsed().as_secs_f64();
+        (pair_stats, sums, body_rolling)
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct PassStats {
     max_overlap_fraction: f64,
@@ -511,6 +540,7 @@ struct PassStats {
     max_stiffness2: f64,
     contacts: u64,
     sliding: u64,
+    energy: energy::StepEnergy,
 }
 
 impl Default for PassStats {
@@ -521,6 +551,7 @@ impl Default for PassStats {
             max_stiffness2: 0.0,
             contacts: 0,
             sliding: 0,
+            energy: energy::StepEnergy::default(),
         }
     }
 }
@@ -549,6 +580,7 @@ impl PassStats {
             total.max_stiffness2 = total.max_stiffness2.max(p.max_stiffness2);
             total.contacts += p.contacts;
             total.sliding += p.sliding;
+            total.energy.add(&p.energy);
         }
         total
     }

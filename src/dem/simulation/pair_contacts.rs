@@ -8,7 +8,12 @@ use super::*;
 
 impl Simulation {
     /// Contact force and history of every listed pair, one writer per pair.
-    pub(super) fn pair_pass<const UNIFORM: bool, const DIAGNOSE: bool, const CDT: bool>(
+    pub(super) fn pair_pass<
+        const UNIFORM: bool,
+        const DIAGNOSE: bool,
+        const CDT: bool,
+        const ENERGY: bool,
+    >(
         &mut self,
         k: &Precomputed,
         uniform: Option<UniformGrain>,
@@ -22,6 +27,7 @@ impl Simulation {
         let outputs = DisjointSlice::new(&mut self.pair_output);
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
+        let (full_velocity, full_spin) = (&self.full_step_velocity, &self.full_step_spin);
         let u = uniform.unwrap_or(UniformGrain {
             radius: 0.0,
             mass: 0.0,
@@ -79,6 +85,7 @@ impl Simulation {
                 );
                 let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
                 rotate_history(history, normal, twist);
+                let spring_before2 = if ENERGY { vec3::norm2(*history) } else { 0.0 };
                 let props = if UNIFORM {
                     uniform_props
                 } else {
@@ -93,6 +100,33 @@ impl Simulation {
                 out.moment = vec3::cross(normal, cf.tangential_force);
                 out.elastic_normal_force = cf.elastic_normal_force;
                 *pair_overlap = overlap;
+                let (full_wi, full_wj) = if ENERGY {
+                    (full_spin[i], full_spin[j])
+                } else {
+                    (wi, wj)
+                };
+                if ENERGY {
+                    let full_relative = vec3::sub(
+                        vec3::sub(full_velocity[i], full_velocity[j]),
+                        vec3::cross(
+                            vec3::add(vec3::scale(full_wi, lever_i), vec3::scale(full_wj, lever_j)),
+                            normal,
+                        ),
+                    );
+                    // The centres drifted by dt·v (half-step velocities) into this step: the
+                    // overlap before, to first order in dt·v_t/d (≈ 10⁻⁶ here).
+                    let approach = vec3::dot(vec3::sub(p.velocity[i], p.velocity[j]), normal);
+                    stats.energy.contact(
+                        &cf,
+                        normal,
+                        overlap,
+                        overlap + dt * approach,
+                        full_relative,
+                        spring_before2,
+                        *history,
+                        dt,
+                    );
+                }
                 if CDT {
                     let w_rel = vec3::sub(wi, wj);
                     let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);

@@ -1,0 +1,248 @@
+//! The energy ledger against hand-derived numbers: a normal collision dissipates
+//! (1 − e²)·½ m* v² with the realised e; an elastic frictionless one dissipates nothing; the
+//! residual R of a frictional, rolling, intruder-driven pack is a small fraction of the
+//! intruder's work and shrinks when dt is halved (it is integration error, not bookkeeping).
+
+mod common;
+use common::*;
+use kphi::dem::timestep::hertz_collision_time;
+use kphi::dem::*;
+
+const RADIUS: f64 = 0.5e-3;
+
+fn sphere_mass() -> f64 {
+    2500.0 * 4.0 / 3.0 * std::f64::consts::PI * RADIUS.powi(3)
+}
+
+/// A head-on sphere–sphere collision at `speed`; returns (balance, realised restitution).
+fn head_on(restitution: f64, friction: f64, steps_per_contact: f64) -> (EnergyBalance, f64) {
+    let speed = 0.1;
+    let mat = material(1.0e6, restitution);
+    let t_c = hertz_collision_time(
+        sphere_mass() / 2.0,
+        RADIUS / 2.0,
+        mat.effective_youngs_grain_grain(),
+        speed,
+    );
+    let dt = t_c / steps_per_contact;
+    let mut sim = simulation(contact(mat, friction, 0.0), dt, [0.0; 3], 0.2 * RADIUS);
+    let gap = 2.0 * speed * dt;
+    sim.add_sphere([-RADIUS - gap, 0.0, 0.0], [0.5 * speed, 0.0, 0.0], RADIUS);
+    sim.add_sphere([RADIUS + gap, 0.0, 0.0], [-0.5 * speed, 0.0, 0.0], RADIUS);
+    sim.start_energy_accounting();
+    for _ in 0..(4.0 * steps_per_contact) as usize {
+        sim.step().unwrap();
+    }
+    let v = sim.particles().velocity();
+    let e = (v[1][0] - v[0][0]) / speed;
+    (sim.energy_balance().unwrap(), e)
+}
+
+#[test]
+fn a_normal_collision_dissipates_one_minus_e_squared_of_its_relative_kinetic_energy() {
+    let m_star = sphere_mass() / 2.0;
+    let incoming = 0.5 * m_star * 0.1f64.powi(2);
+    for restitution in [0.3, 0.8] {
+        let (balance, e) = head_on(restitution, 0.0, 200.0);
+        assert!(e > 0.2 && e < 1.0, "realised e {e}");
+        let expected = (1.0 - e * e) * incoming;
+        let booked = balance.terms.normal_damping;
+        assert!(
+            relative_error(booked, expected) < 2e-3,
+            "e_in {restitution}: booked {booked:e} J, (1 − e²)·½m*v² = {expected:e} J"
+        );
+        assert!(relative_error(-balance.kinetic_change, expected) < 2e-3);
+        assert_eq!(balance.terms.sliding, 0.0);
+        assert_eq!(balance.terms.tangential_damping, 0.0);
+        assert!(
+            balance.residual.abs() < 2e-3 * expected,
+            "R = {:e}",
+            balance.residual
+        );
+    }
+}
+
+#[test]
+fn an_elastic_frictionless_collision_dissipates_nothing() {
+    let (balance, e) = head_on(1.0, 0.0, 200.0);
+    assert!(relative_error(e, 1.0) < 1e-3, "e = {e}");
+    assert_eq!(balance.terms.dissipated(), 0.0, "{balance:?}");
+    let incoming = 0.5 * sphere_mass() / 2.0 * 0.1f64.powi(2);
+    assert!(balance.kinetic_change.abs() < 1e-3 * incoming);
+    assert!(balance.residual.abs() < 1e-3 * incoming);
+}
+
+/// A small box of spheres settled under gravity, then pushed 0.6 d by the intruder at 2 cm/s; the
+/// balance over the push. Friction, tangential damping, sliding, rolling resistance and the
+/// stiffness term all take part.
+fn pushed_pack(dt_scale: f64, rolling_model: RollingModel) -> EnergyBalance {
+    let mat = material(1.0e6, 0.6);
+    let mut c = contact(mat, 0.5, 0.1);
+    c.rolling_model = rolling_model;
+    let d = 2.0 * RADIUS;
+    let t_r = kphi::dem::timestep::rayleigh_time(RADIUS, 2500.0, 1.0e6, 0.3);
+    let dt = 0.2 * t_r * dt_scale;
+    let mut sim = simulation(c, dt, [0.0, 0.0, -9.81], 0.3 * RADIUS);
+    let half = 3.0 * d;
+    sim.add_wall(floor());
+    for (normal, at) in [
+        ([1.0, 0.0, 0.0], [-half, 0.0, 0.0]),
+        ([-1.0, 0.0, 0.0], [half, 0.0, 0.0]),
+        ([0.0, 1.0, 0.0], [0.0, -half, 0.0]),
+        ([0.0, -1.0, 0.0], [0.0, half, 0.0]),
+    ] {
+        sim.add_wall(Wall::plane(at, normal, WallMaterial::Container));
+    }
+    let mut k = 0u64;
+    for layer in 0..5 {
+        for ix in 0..5 {
+            for iy in 0..5 {
+                // A fixed pseudo-random offset so the pack is not a crystal.
+                k = k
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let jitter = ((k >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.1 * d;
+                sim.add_sphere(
+                    [
+                        -half + (ix as f64 + 0.6) * 1.15 * d + jitter,
+                        -half + (iy as f64 + 0.6) * 1.15 * d - jitter,
+                        (layer as f64 + 0.6) * 1.1 * d,
+                    ],
+                    [0.0; 3],
+                    RADIUS * (1.0 + 0.1 * jitter / d),
+                );
+            }
+        }
+    }
+    let settle = (0.08 / dt) as usize;
+    for _ in 0..settle {
+        sim.step().unwrap();
+    }
+    let top = sim
+        .particles()
+        .position()
+        .iter()
+        .map(|x| x[2])
+        .fold(0.0f64, f64::max);
+    sim.set_intruder(Intruder {
+        bottom_centre: [0.0, 0.0, top + RADIUS],
+        radius: 1.5 * d,
+        length: 4.0 * d,
+        velocity: [0.0, 0.0, -0.02],
+    });
+    sim.start_intruder_motion();
+    sim.start_energy_accounting();
+    for _ in 0..(0.03 / dt) as usize {
+        sim.step().unwrap();
+    }
+    sim.energy_balance().unwrap()
+}
+
+#[test]
+fn the_residual_of_a_pushed_pack_is_a_small_fraction_of_the_intruders_work() {
+    for model in [RollingModel::OwnSpin, RollingModel::RelativeCdt] {
+        // The pack is chaotic: two step sizes give two trajectories, so each is judged on its own.
+        for dt_scale in [1.0, 0.5] {
+            let b = pushed_pack(dt_scale, model);
+            let t = &b.terms;
+            assert!(
+                t.intruder_work > 0.0,
+                "{model:?}: the intruder pushes: {b:?}"
+            );
+            assert!(t.sliding > 0.0 && t.tangential_damping > 0.0 && t.normal_damping > 0.0);
+            assert!(
+                t.rolling > 0.0,
+                "{model:?}: rolling resistance dissipates: {b:?}"
+            );
+            assert!(
+                b.relative_residual() < 0.005,
+                "{model:?} at {dt_scale} × 0.2 T_R: |R| / W_int = {:.2e} ({b:?})",
+                b.relative_residual()
+            );
+        }
+    }
+}
+
+/// An oblique frictional impact of a spinning sphere on a resting one, with rolling
+/// resistance: sliding, sticking, damping and rolling in one deterministic event.
+fn oblique_impact(steps_per_contact: f64, model: RollingModel) -> EnergyBalance {
+    let speed = 0.1;
+    let mat = material(1.0e6, 0.5);
+    let mut c = contact(mat.clone(), 0.3, 0.2);
+    c.rolling_model = model;
+    let t_c = hertz_collision_time(
+        sphere_mass() / 2.0,
+        RADIUS / 2.0,
+        mat.effective_youngs_grain_grain(),
+        speed,
+    );
+    let dt = t_c / steps_per_contact;
+    let mut sim = simulation(c, dt, [0.0; 3], 0.2 * RADIUS);
+    let gap = 2.0 * speed * dt;
+    let a = sim.add_sphere(
+        [-2.0 * RADIUS - gap, 0.3 * RADIUS, 0.0],
+        [speed, 0.0, 0.0],
+        RADIUS,
+    );
+    sim.add_sphere([0.0; 3], [0.0; 3], RADIUS);
+    sim.set_angular_velocity(a, [30.0, 0.0, 200.0]);
+    sim.start_energy_accounting();
+    for _ in 0..(3.0 * steps_per_contact) as usize {
+        sim.step().unwrap();
+    }
+    sim.energy_balance().unwrap()
+}
+
+#[test]
+fn the_residual_of_a_frictional_rolling_impact_shrinks_faster_than_dt() {
+    for model in [RollingModel::OwnSpin, RollingModel::RelativeCdt] {
+        let coarse = oblique_impact(50.0, model);
+        let fine = oblique_impact(100.0, model);
+        let t = &fine.terms;
+        assert!(
+            t.sliding > 0.0 && t.normal_damping > 0.0 && t.rolling > 0.0,
+            "{fine:?}"
+        );
+        let loss = -fine.kinetic_change;
+        assert!(
+            fine.residual.abs() < 1e-3 * loss,
+            "{model:?}: R = {:e} of a loss {loss:e}",
+            fine.residual
+        );
+        let ratio = coarse.residual.abs() / fine.residual.abs();
+        eprintln!(
+            "{model:?}: R {:e} / {:e}, ratio {ratio:.2}, loss {loss:e}",
+            coarse.residual, fine.residual
+        );
+        assert!(
+            ratio > 2.5,
+            "{model:?}: R {:e} J at 50 steps per contact, {:e} J at 100 (ratio {ratio:.2})",
+            coarse.residual,
+            fine.residual
+        );
+    }
+}
+
+#[test]
+fn keeping_the_books_does_not_change_a_bit_of_the_trajectory() {
+    let run = |books: bool| {
+        let mat = material(1.0e6, 0.6);
+        let dt = 0.2 * kphi::dem::timestep::rayleigh_time(RADIUS, 2500.0, 1.0e6, 0.3);
+        let mut sim = simulation(contact(mat, 0.5, 0.1), dt, [0.0, 0.0, -9.81], 0.3 * RADIUS);
+        sim.add_wall(floor());
+        for k in 0..40 {
+            let x = (k % 5) as f64 * 2.05 * RADIUS;
+            let y = (k / 5 % 2) as f64 * 2.05 * RADIUS + 0.1 * RADIUS * (k % 3) as f64;
+            let z = RADIUS * (1.2 + 2.1 * (k / 10) as f64);
+            sim.add_sphere([x, y, z], [0.0; 3], RADIUS);
+        }
+        if books {
+            sim.start_energy_accounting();
+        }
+        for _ in 0..3000 {
+            sim.step().unwrap();
+        }
+        sim.encode_state()
+    };
+    assert!(run(true) == run(false));
+}
