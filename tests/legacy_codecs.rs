@@ -194,47 +194,60 @@ fn the_comoving_blob_of_format_cm02_decodes_and_round_trips_in_cm03() {
 
 /// postcard is not self-describing: a field added to, removed from or reordered in any struct
 /// of a checkpoint changes the layout, and a file of the old layout would then fail to decode
-/// (or worse, decode wrongly). This pins the layout of format 5 through a fresh run's payload
+/// (or worse, decode wrongly). This pins the layout of format 6 through a fresh run's payload
 /// (its arrays are empty, so only the field structure and the preset's values are in it), and
-/// that format 5 is format 4's layout followed by the energy books (one byte when there are
-/// none), so format 4's pinned digest still holds for that prefix.
+/// that each newer format is the older layout followed by what it added (the energy books, one
+/// byte when there are none; the settle criterion, one byte), so format 4's digest, pinned when
+/// it was current, still holds for the prefix.
 /// When it fails: bump `checkpoint::FORMAT_VERSION`, keep a reader for the old layout, and
 /// update the digest.
 #[test]
-fn the_layout_of_format_5_is_pinned_and_extends_format_4() {
+fn the_layout_of_format_6_is_pinned_and_extends_formats_4_and_5() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("fresh.ckpt");
     let mut fresh = SceneRun::new(kphi::dem::scene::preset("crash").unwrap());
     // A limit this build chooses, not part of the layout: held at the value the digest saw.
     fresh.sim.numerics_mut().max_overlap_fraction = 0.5;
+    fresh.scene.settle_energy = kphi::dem::scene::SettleEnergy::Translational;
     fresh.save(&path).unwrap();
     let (kind, payload, format) = checkpoint::read_file(&path, kphi::dem::MODEL_VERSION).unwrap();
-    assert_eq!(format, 5, "the digest below is format 5's");
+    assert_eq!(format, 6, "the digest below is format 6's");
     let digest = |bytes: &[u8]| blake3::hash(bytes).to_hex()[..16].to_string();
     assert_eq!(
         (payload.len(), digest(&payload).as_str()),
-        (1043, "cbd3f053c14b717b"),
+        (1044, "eb0912c2008c24e2"),
         "checkpoint layout changed: bump FORMAT_VERSION (see this test's comment)"
     );
-    let format_4 = &payload[..payload.len() - 1];
+    assert_eq!(payload[1043], 1, "the settle criterion is the last byte");
+    let format_4 = &payload[..1042];
     assert_eq!(
-        (format_4.len(), digest(format_4).as_str()),
-        (1042, "27149c874d3623e3"),
-        "format 4's layout (pinned when it was current) is no longer the prefix"
+        digest(format_4).as_str(),
+        "27149c874d3623e3",
+        "format 4's layout is no longer the prefix"
     );
-    // A format-4 file of the same run loads as the same run, without books.
-    let old = dir.path().join("format4.ckpt");
-    std::fs::write(
-        &old,
-        checkpoint::framed(4, &kind, kphi::dem::MODEL_VERSION, format_4),
-    )
-    .unwrap();
-    let mut loaded = SceneRun::load(&old).unwrap();
-    // Loading applies this build's overlap limit; the state is otherwise the file's.
-    loaded.sim.numerics_mut().max_overlap_fraction = 0.5;
-    assert_eq!(loaded.sim.encode_state(), fresh.sim.encode_state());
-    assert_eq!(loaded.scene, fresh.scene);
-    assert!(loaded.sim.energy_account().is_none());
+    // Files of formats 4 and 5 of the same run load as the same run, without books and with the
+    // total-energy settle criterion (the only one before format 6).
+    for (old_format, bytes) in [(4, format_4), (5, &payload[..1043])] {
+        let old = dir.path().join(format!("format{old_format}.ckpt"));
+        std::fs::write(
+            &old,
+            checkpoint::framed(old_format, &kind, kphi::dem::MODEL_VERSION, bytes),
+        )
+        .unwrap();
+        let mut loaded = SceneRun::load(&old).unwrap();
+        // Loading applies this build's overlap limit; the state is otherwise the file's.
+        loaded.sim.numerics_mut().max_overlap_fraction = 0.5;
+        assert_eq!(loaded.sim.encode_state(), fresh.sim.encode_state());
+        assert_eq!(
+            loaded.scene.settle_energy,
+            kphi::dem::scene::SettleEnergy::Total
+        );
+        loaded.scene.settle_energy = fresh.scene.settle_energy;
+        assert_eq!(loaded.scene, fresh.scene);
+        assert!(loaded.sim.energy_account().is_none());
+    }
+    let again = SceneRun::load(&path).unwrap();
+    assert_eq!(again.scene, fresh.scene);
 }
 
 #[test]

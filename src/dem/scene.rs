@@ -30,6 +30,27 @@ impl Protocol {
     }
 }
 
+/// Which kinetic energy the settle criterion compares with its post-pour value.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum SettleEnergy {
+    /// Translational plus rotational (the criterion before the choice existed).
+    #[default]
+    Total,
+    /// Translational only: a bed is settled when its grains stop moving, even if a few keep
+    /// spinning in place (a spin about a contact normal meets no friction and no `relative-cdt`
+    /// rolling torque, and would hold the total criterion at its cap forever).
+    Translational,
+}
+
+impl SettleEnergy {
+    pub fn name(&self) -> &'static str {
+        match self {
+            SettleEnergy::Total => "total",
+            SettleEnergy::Translational => "translational",
+        }
+    }
+}
+
 /// Everything that defines one penetration job, in SI units.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SceneDescription {
@@ -61,6 +82,10 @@ pub struct SceneDescription {
     pub settle_energy_ratio: f64,
     /// Simulated-time cap of each settling stage \[s\]; hitting it is a warning, not a pass.
     pub settle_time_cap: f64,
+    /// The kinetic energy the settle criterion reads. Not in the format-4 layout of this type:
+    /// run checkpoints carry it after the state (format 6).
+    #[serde(skip)]
+    pub settle_energy: SettleEnergy,
     /// Verlet skin as a fraction of the grain diameter.
     pub skin_fraction: f64,
     /// Target ψ_core of the bed (0 = not controlled): the pour friction μ_prep is searched
@@ -213,6 +238,7 @@ pub fn preset(name: &str) -> Option<SceneDescription> {
         fdr_interval: 1.0e-4,
         settle_energy_ratio: 1e-7,
         settle_time_cap: 2.0,
+        settle_energy: SettleEnergy::Total,
         skin_fraction: 0.15,
         packing_fraction_target: 0.0,
         packing_tolerance: PACKING_TOLERANCE,

@@ -94,12 +94,14 @@ pub fn point_identity(params: &Params) -> (String, String) {
 }
 
 /// The parameters that shape a job's bed ([`BedRole`]): jobs that differ only in the others
-/// share one bed.
+/// share one bed. A key at the value that reproduces the behaviour from before it existed is
+/// left out, as from a job's identity.
 pub fn bed_params(params: &Params) -> Params {
     let insert =
         matches!(params.get("preparation.protocol"), Some(Value::Text(p)) if p == "insert");
     params
         .iter()
+        .filter(|(k, _)| !omitted_at_default(params, k))
         .filter(|(k, _)| match spec_of(k).bed {
             BedRole::Shapes => true,
             BedRole::Not => false,

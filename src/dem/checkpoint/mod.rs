@@ -30,8 +30,9 @@ const MAGIC: &[u8; 8] = b"KPHICKPT";
 /// Version 2 added the clump section of the kernel state (and the scene's shape and size
 /// distribution), version 3 the scene's penetration time step, version 4 moved the payload to
 /// serde + postcard, version 5 appended the run's energy books to a run checkpoint (a kernel
-/// state is laid out as in 4); versions 1–4 are still read.
-pub const FORMAT_VERSION: u32 = 5;
+/// state is laid out as in 4), version 6 the scene's settle criterion after them; versions 1–5
+/// are still read.
+pub const FORMAT_VERSION: u32 = 6;
 const OLDEST_READABLE_FORMAT: u32 = 1;
 /// The first format whose payload is postcard.
 pub const FIRST_SERDE_FORMAT: u32 = 4;

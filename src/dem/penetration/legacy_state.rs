@@ -182,6 +182,7 @@ fn read_scene(r: &mut StateReader) -> Result<SceneDescription, CheckpointError> 
         fdr_interval: v[19],
         settle_energy_ratio: v[20],
         settle_time_cap: v[21],
+        settle_energy: super::super::scene::SettleEnergy::Total,
         skin_fraction: v[22],
         packing_fraction_target: v[23],
         packing_tolerance: v[24],

@@ -460,8 +460,7 @@ impl SceneRun {
         let phase_fraction = match self.phase {
             Phase::Pour => self.sim.particles.len() as f64 / self.grains_target.max(1) as f64,
             Phase::Settle => {
-                let ratio =
-                    self.sim.kinetic_energy() / self.kinetic_reference.max(f64::MIN_POSITIVE);
+                let ratio = self.settle_kinetic() / self.kinetic_reference.max(f64::MIN_POSITIVE);
                 (ratio.max(1e-300).log10() / self.scene.settle_energy_ratio.log10()).clamp(0.0, 1.0)
             }
             Phase::Lower => 0.0,

@@ -4,7 +4,7 @@
 
 use super::super::boundaries::Intruder;
 use super::super::measure::{check_immersion, measure_bed, BedMeasurement};
-use super::super::scene::{Protocol, SceneDescription};
+use super::super::scene::{Protocol, SceneDescription, SettleEnergy};
 use super::*;
 
 /// How a settling stage that hit its time cap is reported (and recognised).
@@ -74,8 +74,7 @@ impl SceneRun {
                         }
                     } else {
                         if self.kinetic_reference == 0.0 {
-                            self.kinetic_reference =
-                                self.sim.kinetic_energy().max(f64::MIN_POSITIVE);
+                            self.kinetic_reference = self.settle_kinetic().max(f64::MIN_POSITIVE);
                         }
                         self.settle_start_step = self.sim.step_count;
                         self.phase = Phase::Settle;
@@ -85,7 +84,7 @@ impl SceneRun {
             Phase::Settle => {
                 let elapsed = self.sim.step_count - self.settle_start_step;
                 if elapsed.is_multiple_of(SETTLE_CHECK_INTERVAL) && elapsed > 0 {
-                    let kinetic = self.sim.kinetic_energy();
+                    let kinetic = self.settle_kinetic();
                     let converged =
                         kinetic < self.scene.settle_energy_ratio * self.kinetic_reference;
                     let capped =
@@ -115,6 +114,14 @@ impl SceneRun {
             Phase::Penetrate | Phase::Done => {}
         }
         Ok(())
+    }
+
+    /// The kinetic energy the settle criterion reads (and the post-pour reference is of).
+    pub(super) fn settle_kinetic(&self) -> f64 {
+        match self.scene.settle_energy {
+            SettleEnergy::Total => self.sim.kinetic_energy(),
+            SettleEnergy::Translational => self.sim.translational_kinetic_energy(),
+        }
     }
 
     /// The next μ_prep, or an error when the target cannot be reached.

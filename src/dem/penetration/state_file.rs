@@ -1,9 +1,12 @@
 //! The run's checkpoint: kernel state plus every field of the state machine, so a run restored
 //! in a new process continues bitwise identically. Format 4 is the serde form of [`RunState`]
-//! (postcard), format 5 the same followed by [`AddedInFormat5`]; formats 1–3 are read by
+//! (postcard), format 5 the same followed by [`AddedInFormat5`], format 6 followed by that and
+//! [`AddedInFormat6`] (older files read as the total-energy settle criterion, the only one
+//! there was); formats 1–3 are read by
 //! [`super::legacy_state`].
 
 use super::super::checkpoint::{self, KernelState, FIRST_SERDE_FORMAT};
+use super::super::scene::SettleEnergy;
 use super::super::simulation::{EnergyAccount, Simulation};
 use super::*;
 use rand::SeedableRng;
@@ -47,6 +50,12 @@ struct AddedInFormat5<'a> {
     energy: Cow<'a, Option<EnergyAccount>>,
 }
 
+/// What format 6 appended after format 5's additions: the scene's settle criterion.
+#[derive(Serialize, Deserialize, Default)]
+struct AddedInFormat6 {
+    settle_energy: SettleEnergy,
+}
+
 impl SceneRun {
     /// Writes the whole run state atomically.
     pub fn save(&self, path: &Path) -> Result<(), RunFailure> {
@@ -78,7 +87,10 @@ impl SceneRun {
         let added = AddedInFormat5 {
             energy: Cow::Owned(self.sim.energy_account().cloned()),
         };
-        let payload = checkpoint::encode(&(state, added));
+        let added_6 = AddedInFormat6 {
+            settle_energy: self.scene.settle_energy,
+        };
+        let payload = checkpoint::encode(&(state, added, added_6));
         checkpoint::write_file(path, "scene-run", super::super::MODEL_VERSION, &payload)?;
         Ok(())
     }
@@ -87,7 +99,14 @@ impl SceneRun {
     /// of another kernel model.
     pub fn load(path: &Path) -> Result<SceneRun, RunFailure> {
         let (_, payload, format) = checkpoint::read_file(path, super::super::MODEL_VERSION)?;
-        let mut run = if format >= 5 {
+        let mut run = if format >= 6 {
+            let (state, added, added_6): (RunState, AddedInFormat5, AddedInFormat6) =
+                checkpoint::decode(&payload)?;
+            let mut run = SceneRun::from_state(state);
+            run.sim.set_energy_account(added.energy.into_owned());
+            run.scene.settle_energy = added_6.settle_energy;
+            run
+        } else if format == 5 {
             let (state, added): (RunState, AddedInFormat5) = checkpoint::decode(&payload)?;
             let mut run = SceneRun::from_state(state);
             run.sim.set_energy_account(added.energy.into_owned());

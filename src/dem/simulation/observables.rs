@@ -36,6 +36,24 @@ impl Simulation {
         }
     }
 
+    /// Kinetic energy of the grains' centres of mass only (clumps as rigid bodies), without
+    /// their spins.
+    pub fn translational_kinetic_energy(&self) -> f64 {
+        let p = &self.particles;
+        let body_of = self.clumps.as_ref().map(|c| &c.body_of[..]);
+        let free: f64 = (0..p.len())
+            .filter(|&i| p.mass[i].is_finite())
+            .filter(|&i| body_of.and_then(|b| b.get(i)).is_none_or(|&b| b == NO_BODY))
+            .map(|i| 0.5 * p.mass[i] * vec3::norm2(p.velocity[i]))
+            .sum();
+        let bodies: f64 = self.clumps.as_ref().map_or(0.0, |c| {
+            (0..c.bodies())
+                .map(|b| 0.5 * c.mass[b] * vec3::norm2(c.velocity[b]))
+                .sum()
+        });
+        free + bodies
+    }
+
     /// Per particle: the share of its grain's volume it stands for (1 for a sphere; for a clump
     /// member V_clump / (members · V_sphere), so overlaps are not counted twice).
     pub fn volume_scale(&self) -> Option<Vec<f64>> {

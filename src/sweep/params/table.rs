@@ -7,7 +7,7 @@
 use super::super::units::Dimension::{self, *};
 use super::{penetration_dt_of, BedRole, Fixed, Home, InIdentity, Kind, ParamSpec, Value};
 use crate::dem::params::RollingModel;
-use crate::dem::scene::{Protocol, SceneDescription};
+use crate::dem::scene::{Protocol, SceneDescription, SettleEnergy};
 use crate::dem::shapes::GrainShape;
 use crate::dem::size_distribution::SizeDistribution;
 
@@ -327,6 +327,17 @@ pub const PARAMS: &[ParamSpec] = &[
         "settled when KE < ratio × KE after pouring",
         number_at!(settle_energy_ratio),
     ),
+    ParamSpec::scene(
+        "preparation.settle_energy",
+        Kind::Choice(&["total", "translational"]),
+        "the kinetic energy the settle criterion reads: total, or translational only (grains still spinning in place do not hold settling at its cap)",
+        Home::Scene {
+            get: |s| Value::Text(s.settle_energy.name().into()),
+            set: |s, v| s.settle_energy = if v.display() == "translational" { SettleEnergy::Translational } else { SettleEnergy::Total },
+        },
+    )
+        .since(Fixed::Text("total"))
+        .identity(InIdentity::OmittedWhen(|p| p.get("preparation.settle_energy").is_none_or(|v| v.display() == "total"))),
     ParamSpec::scene(
         "preparation.packing_fraction",
         number(Dimensionless, 0.0, 0.66, false, false),
