@@ -23,13 +23,13 @@ fn total_keeps_every_key_and_translational_makes_its_own_bed() {
     let translational = keys("preparation.settle_energy = \"translational\"");
     assert_ne!(translational.0, base.0);
     assert_ne!(translational.1, base.1, "the criterion shapes the bed");
-    let error = parse(
+    let Err(error) = parse(
         "x.toml",
         "name = \"x\"\n[base]\npreset = \"smoke\"\npreparation.settle_energy = \"rotational\"\n",
         ExpandOptions::default(),
-    )
-    .err()
-    .expect("an unknown criterion is refused");
+    ) else {
+        panic!("an unknown criterion is refused");
+    };
     let text = error.to_string();
     assert!(
         text.contains("preparation.settle_energy") && text.contains("translational"),
