@@ -144,6 +144,10 @@ fn the_residual_of_a_pushed_pack_is_a_small_fraction_of_the_intruders_work() {
         // The pack is chaotic: two step sizes give two trajectories, so each is judged on its own.
         for dt_scale in [1.0, 0.5] {
             let b = pushed_pack(dt_scale, model);
+            eprintln!(
+                "{model:?} at {dt_scale} × 0.2 T_R: |R| / W_int = {:.2e}",
+                b.relative_residual()
+            );
             let t = &b.terms;
             assert!(
                 t.intruder_work > 0.0,
