@@ -27,6 +27,20 @@ pub struct AttemptCost {
     pub phases: Vec<CostItem>,
     pub sections: Vec<CostItem>,
     pub overlaps: Vec<OverlapRow>,
+    pub stiffness: Vec<StiffnessRow>,
+}
+
+/// The sampled dt·ω distribution of one contact class and component in one attempt.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StiffnessRow {
+    pub class: String,
+    /// `normal` or `tangential`.
+    pub component: String,
+    pub samples: i64,
+    pub median: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub above_warning: f64,
 }
 
 /// The sampled overlap distribution of one contact class in one attempt (δ/r).
@@ -106,6 +120,23 @@ impl Db {
                     o.p99,
                     o.p999,
                     o.stretched
+                ])?;
+            }
+            let mut stiffness = tx.prepare(
+                "INSERT OR REPLACE INTO attempt_stiffness (job_key, attempt, class, component, samples, median, p99, p999, above_warning)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+            )?;
+            for s in &cost.stiffness {
+                stiffness.execute(params![
+                    job_key,
+                    attempt,
+                    s.class,
+                    s.component,
+                    s.samples,
+                    s.median,
+                    s.p99,
+                    s.p999,
+                    s.above_warning
                 ])?;
             }
             Ok(())

@@ -20,7 +20,7 @@ mod slurm;
 mod states;
 mod submit;
 
-pub use costs::{AttemptCost, ConvergenceRow, CostItem, CostObservation, OverlapRow};
+pub use costs::{AttemptCost, ConvergenceRow, CostItem, CostObservation, OverlapRow, StiffnessRow};
 pub use elements::StoredElementTest;
 pub use integrity::{damage_report, StoredFile};
 pub use reads::{ExportTables, StoredPhi};
@@ -102,6 +102,10 @@ pub const MIGRATIONS: &[(&str, &str)] = &[
     (
         "0017_energy_balance.sql",
         include_str!("../../migrations/0017_energy_balance.sql"),
+    ),
+    (
+        "0018_stiffness_distribution.sql",
+        include_str!("../../migrations/0018_stiffness_distribution.sql"),
     ),
 ];
 

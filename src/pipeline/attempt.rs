@@ -274,7 +274,13 @@ fn finish(
             wall,
             context.threads.load(Ordering::Relaxed),
             Some(run.sim.tracked_bytes()),
-            Some(run.sim.overlap_histogram()),
+            Some(cost::ContactSamples {
+                overlaps: run.sim.overlap_histogram(),
+                stiffness: run.sim.stiffness_histograms(),
+                stiffness_warning: crate::dem::timestep::stiffness_warning(
+                    scene.material.restitution,
+                ),
+            }),
         );
         let mut db = context.db.lock().unwrap_or_else(|p| p.into_inner());
         let _ = db.record_attempt_cost(&ticket.job_key, ticket.attempt, &cost);

@@ -10,11 +10,11 @@
 //! (a resumed attempt did only part of its job). Thread counts and concurrency are not
 //! modelled: the rates are those the recorded attempts ran at.
 
-use crate::db::{AttemptCost, CostItem, CostObservation, JobEstimate, OverlapRow};
+use crate::db::{AttemptCost, CostItem, CostObservation, JobEstimate, OverlapRow, StiffnessRow};
 use crate::dem::params::HERTZ_STRETCHED_FRACTION;
 use crate::dem::penetration::{Phase, PhaseTiming};
 use crate::dem::simulation::SectionSeconds;
-use crate::dem::simulation::{OverlapHistogram, CONTACT_CLASSES};
+use crate::dem::simulation::{OverlapHistogram, StiffnessHistograms, CONTACT_CLASSES};
 use crate::sweep;
 use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params, Params};
 use std::collections::BTreeMap;
@@ -287,7 +287,7 @@ pub fn attempt_cost(
     wall_seconds: f64,
     threads: usize,
     tracked_memory: Option<usize>,
-    overlaps: Option<&OverlapHistogram>,
+    samples: Option<ContactSamples>,
 ) -> AttemptCost {
     let booked: f64 = phases.iter().map(|p| p.wall_seconds).sum();
     if wall_seconds - booked > 0.05 {
@@ -306,8 +306,45 @@ pub fn attempt_cost(
         peak_rss: peak_rss_bytes(),
         phases,
         sections: section_items(sections),
-        overlaps: overlaps.map(overlap_rows).unwrap_or_default(),
+        overlaps: samples
+            .as_ref()
+            .map(|s| overlap_rows(s.overlaps))
+            .unwrap_or_default(),
+        stiffness: samples.as_ref().map(stiffness_rows).unwrap_or_default(),
     }
+}
+
+/// The contact samples of an attempt: its overlaps and dt·ω, with the scene's dt·ω warning.
+pub struct ContactSamples<'a> {
+    pub overlaps: &'a OverlapHistogram,
+    pub stiffness: &'a StiffnessHistograms,
+    pub stiffness_warning: f64,
+}
+
+fn stiffness_rows(samples: &ContactSamples) -> Vec<StiffnessRow> {
+    let mut rows = Vec::new();
+    for (component, histogram) in [
+        ("normal", &samples.stiffness.normal),
+        ("tangential", &samples.stiffness.tangential),
+    ] {
+        for (class, s) in CONTACT_CLASSES
+            .iter()
+            .zip(histogram.classes(samples.stiffness_warning))
+        {
+            if s.samples > 0 {
+                rows.push(StiffnessRow {
+                    class: class.to_string(),
+                    component: component.into(),
+                    samples: s.samples as i64,
+                    median: s.median,
+                    p99: s.p99,
+                    p999: s.p999,
+                    above_warning: s.above_warning,
+                });
+            }
+        }
+    }
+    rows
 }
 
 fn overlap_rows(histogram: &OverlapHistogram) -> Vec<OverlapRow> {

@@ -34,7 +34,7 @@ const JOB_TABLES: &[&str] = &[
     "job_energy",
 ];
 /// Tables keyed by (job_key, attempt): what the attempt cost, whatever its outcome.
-const ATTEMPT_TABLES: &[&str] = &["attempt_costs", "attempt_overlaps"];
+const ATTEMPT_TABLES: &[&str] = &["attempt_costs", "attempt_overlaps", "attempt_stiffness"];
 /// Tables with a `job_key` that a result file never brings home, and why: identity and
 /// campaign links stay the main database's, a checkpoint stays in the work directory, and the
 /// dispatch record is the main database's own bookkeeping.

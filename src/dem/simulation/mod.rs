@@ -22,7 +22,7 @@ use super::particles::Particles;
 use super::vec3::{self, Vec3};
 pub use cost::{thread_cpu_seconds, SectionSeconds};
 pub use energy::{EnergyAccount, EnergyBalance, EnergySnapshot, EnergyTerms};
-pub use overlaps::{OverlapHistogram, OverlapSummary, CONTACT_CLASSES};
+pub use overlaps::{OverlapHistogram, OverlapSummary, StiffnessHistograms, CONTACT_CLASSES};
 use std::time::Instant;
 
 mod cost;
@@ -155,6 +155,7 @@ pub struct Simulation {
     section_seconds: SectionSeconds,
     retired_pool_cpu_seconds: f64,
     overlap_histogram: OverlapHistogram,
+    stiffness_histograms: StiffnessHistograms,
     /// The energy books, when a run has opened them (see `energy.rs`).
     energy: Option<EnergyAccount>,
     /// Velocities and spins at the end of the coming step, estimated while the books are open.
@@ -237,6 +238,7 @@ impl Simulation {
             section_seconds: SectionSeconds::default(),
             retired_pool_cpu_seconds: 0.0,
             overlap_histogram: OverlapHistogram::default(),
+            stiffness_histograms: StiffnessHistograms::default(),
             energy: None,
             full_step_velocity: Vec::new(),
             full_step_spin: Vec::new(),

@@ -1,6 +1,11 @@
-//! The distribution of contact overlaps δ/r per contact class, sampled on the diagnostic steps:
-//! what the overlap guard and its warning band are set from. Log-binned by the bits of the f64
-//! (64 bins per octave, 1.1 % wide), so a sample costs a shift, not a logarithm.
+//! The distributions of contact overlaps δ/r and of the stiffness numbers dt·ω per contact class,
+//! sampled on the diagnostic steps: what the overlap guard, its warning band and the dt·ω warning
+//! are set from. Log-binned by the bits of the f64 (64 bins per octave, 1.1 % wide), so a sample
+//! costs a shift, not a logarithm.
+//!
+//! dt·ω of a contact (precision-notes §2.1): normal dt √(S_n/m*), S_n = 2E*a; tangential–rotational
+//! dt √(k_t (1/m_i + 1/m_j + l_i²/I_i + l_j²/I_j)), k_t = 8G*a, l the levers (a boundary is
+//! rigid: its terms vanish) — the quantities whose largest value the step loop keeps.
 
 use super::Simulation;
 
@@ -48,6 +53,13 @@ impl Default for OverlapHistogram {
             counts: [vec![0; BINS], vec![0; BINS], vec![0; BINS]],
         }
     }
+}
+
+/// The sampled dt·ω distributions, normal and tangential–rotational, per contact class.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StiffnessHistograms {
+    pub normal: OverlapHistogram,
+    pub tangential: OverlapHistogram,
 }
 
 /// Percentiles of one class's sampled overlaps (upper bin edges: at most 1.1 % high).
@@ -114,33 +126,75 @@ impl Simulation {
         &self.overlap_histogram
     }
 
+    /// dt·ω sampled with the overlaps (same steps, same contacts; not checkpointed).
+    pub fn stiffness_histograms(&self) -> &StiffnessHistograms {
+        &self.stiffness_histograms
+    }
+
     pub fn reset_overlap_histogram(&mut self) {
         self.overlap_histogram = OverlapHistogram::default();
+        self.stiffness_histograms = StiffnessHistograms::default();
     }
 
     /// Adds the current step's contacts to the histogram: pairs from the pair pass's overlaps,
     /// boundary contacts evaluated again (a few per cent of the contacts).
     pub(super) fn sample_overlaps(&mut self) {
-        let radius = &self.particles.radius;
+        let k = self.precomputed();
+        let dt2 = k.dt * k.dt;
+        let p = &self.particles;
+        let radius = &p.radius;
         let nl = &self.neighbours;
         let histogram = &mut self.overlap_histogram;
+        let stiffness = &mut self.stiffness_histograms;
         for (q, &overlap) in self.pair_overlap.iter().enumerate() {
             if overlap > 0.0 {
-                let r = radius[nl.pair_first[q] as usize].min(radius[nl.pair_second[q] as usize]);
-                histogram.add(0, overlap / r);
+                let (i, j) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
+                let (ri, rj) = (radius[i], radius[j]);
+                histogram.add(0, overlap / ri.min(rj));
+                let contact_radius = (ri * rj / (ri + rj) * overlap).sqrt();
+                let inv_m = 1.0 / p.mass[i] + 1.0 / p.mass[j];
+                let (li, lj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
+                stiffness
+                    .normal
+                    .add(0, (dt2 * 2.0 * k.youngs_gg * contact_radius * inv_m).sqrt());
+                stiffness.tangential.add(
+                    0,
+                    (dt2 * 8.0
+                        * k.shear_gg
+                        * contact_radius
+                        * (inv_m + li * li / p.inertia[i] + lj * lj / p.inertia[j]))
+                        .sqrt(),
+                );
             }
         }
-        for (i, (&x, &r)) in self.particles.position.iter().zip(radius).enumerate() {
-            if !self.particles.mass[i].is_finite() {
+        for (i, (&x, &r)) in p.position.iter().zip(radius).enumerate() {
+            if !p.mass[i].is_finite() {
                 continue;
             }
+            let mut sample = |class: usize, overlap: f64| {
+                histogram.add(class, overlap / r);
+                let contact_radius = (r * overlap).sqrt();
+                let lever = r - overlap;
+                stiffness.normal.add(
+                    class,
+                    (dt2 * 2.0 * k.youngs_rigid * contact_radius / p.mass[i]).sqrt(),
+                );
+                stiffness.tangential.add(
+                    class,
+                    (dt2 * 8.0
+                        * k.shear_rigid
+                        * contact_radius
+                        * (1.0 / p.mass[i] + lever * lever / p.inertia[i]))
+                        .sqrt(),
+                );
+            };
             for wall in &self.walls {
                 if let Some(c) = wall.contact(x, r) {
-                    histogram.add(1, c.overlap / r);
+                    sample(1, c.overlap);
                 }
             }
             if let Some((c, _)) = self.intruder.as_ref().and_then(|b| b.contact(x, r)) {
-                histogram.add(2, c.overlap / r);
+                sample(2, c.overlap);
             }
         }
     }
