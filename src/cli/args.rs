@@ -255,6 +255,12 @@ pub(super) enum Command {
         /// and the balance's residual over the steps.
         #[arg(long)]
         energy: bool,
+        /// Time the steps with grain–grain friction μ = 0 (the settled bed keeps its packing).
+        #[arg(long)]
+        frictionless: bool,
+        /// Take the general contact path even where a specialised one applies (to measure it).
+        #[arg(long)]
+        general: bool,
     },
 }
 

@@ -231,6 +231,10 @@ pub struct BenchOptions<'a> {
     pub polydisperse: bool,
     /// Keep the energy books during the timed steps.
     pub energy: bool,
+    /// Grain–grain μ = 0 during the timed steps.
+    pub frictionless: bool,
+    /// Take the general contact path everywhere.
+    pub general: bool,
     pub export: Option<&'a std::path::Path>,
 }
 
@@ -243,6 +247,8 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
         shape,
         polydisperse,
         energy,
+        frictionless,
+        general,
         export,
     } = options;
     let rolling = match model {
@@ -250,6 +256,13 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
         RollingModel::RelativeCdt => "relative-cdt",
     };
     println!("bench: {grains} spheres ({}{}), {steps} steps, {threads} thread(s), rolling {rolling}, dt = {BENCH_DT:e} s{}", shape.name(), if polydisperse { ", Gaussian diameters sd 0.1 d" } else { "" }, if energy { ", energy books kept" } else { "" });
+    if frictionless || general {
+        println!(
+            "grain–grain μ {} during the timed steps, {} contact path",
+            if frictionless { "0" } else { "as prepared" },
+            if general { "general" } else { "specialised" }
+        );
+    }
     let build = Instant::now();
     if polydisperse && shape != GrainShape::Sphere {
         eprintln!("error: --polydisperse is for spheres");
@@ -281,6 +294,10 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
     if energy {
         sim.start_energy_accounting();
     }
+    if frictionless {
+        sim.contact_mut().grain_grain.sliding = 0.0;
+    }
+    sim.set_contact_specialisation(!general);
     let builds_before = sim.neighbours().builds;
     let start = Instant::now();
     for _ in 0..steps {

@@ -405,6 +405,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             shape,
             polydisperse,
             energy,
+            frictionless,
+            general,
         } => bench::run(bench::BenchOptions {
             grains: grains as usize,
             steps,
@@ -420,6 +422,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             },
             polydisperse,
             energy,
+            frictionless,
+            general,
             export: export_lammps.as_deref(),
         }),
     }

@@ -120,6 +120,34 @@ pub fn rotate_history(history: &mut Vec3, normal: Vec3, twist_angle: f64) {
     }
 }
 
+/// The normal half of the law, shared by [`hertz_mindlin`] and [`hertz_frictionless`] so that
+/// both give the normal force bit for bit: (contact radius a, F_el, S_n, k_t, √(m* a), v_n, F_n).
+#[inline(always)]
+fn normal_law(
+    props: &ContactProperties,
+    normal: Vec3,
+    overlap: f64,
+    relative_velocity: Vec3,
+) -> (f64, f64, f64, f64, f64, f64, f64) {
+    let contact_radius = (props.effective_radius * overlap).sqrt();
+    let elastic_normal_force = 4.0 / 3.0 * props.effective_youngs * contact_radius * overlap;
+    let normal_stiffness = 2.0 * props.effective_youngs * contact_radius;
+    let tangential_stiffness = 8.0 * props.effective_shear * contact_radius;
+    let root_mass_radius = (props.effective_mass * contact_radius).sqrt();
+    let gamma_n = props.damping_normal * root_mass_radius;
+    let normal_velocity = vec3::dot(relative_velocity, normal);
+    let normal_force = (elastic_normal_force - gamma_n * normal_velocity).max(0.0);
+    (
+        contact_radius,
+        elastic_normal_force,
+        normal_stiffness,
+        tangential_stiffness,
+        root_mass_radius,
+        normal_velocity,
+        normal_force,
+    )
+}
+
 /// Evaluates the contact law. `relative_velocity` is the velocity of grain i's contact point
 /// minus the partner's; `history` must already be rotated (see [`rotate_history`]).
 #[inline(always)]
@@ -131,16 +159,16 @@ pub fn hertz_mindlin(
     history: &mut Vec3,
     dt: f64,
 ) -> ContactForce {
-    let contact_radius = (props.effective_radius * overlap).sqrt();
-    let elastic_normal_force = 4.0 / 3.0 * props.effective_youngs * contact_radius * overlap;
-    let normal_stiffness = 2.0 * props.effective_youngs * contact_radius;
-    let tangential_stiffness = 8.0 * props.effective_shear * contact_radius;
-    let root_mass_radius = (props.effective_mass * contact_radius).sqrt();
-    let gamma_n = props.damping_normal * root_mass_radius;
+    let (
+        _,
+        elastic_normal_force,
+        normal_stiffness,
+        tangential_stiffness,
+        root_mass_radius,
+        normal_velocity,
+        normal_force,
+    ) = normal_law(props, normal, overlap, relative_velocity);
     let gamma_t = props.damping_tangential * root_mass_radius;
-
-    let normal_velocity = vec3::dot(relative_velocity, normal);
-    let normal_force = (elastic_normal_force - gamma_n * normal_velocity).max(0.0);
     let tangential_velocity = vec3::axpy(relative_velocity, -normal_velocity, normal);
 
     let elastic = vec3::axpy(*history, -tangential_stiffness * dt, tangential_velocity);
@@ -166,5 +194,28 @@ pub fn hertz_mindlin(
         normal_stiffness,
         tangential_stiffness,
         sliding,
+    }
+}
+
+/// The law of a contact class with μ = 0: [`hertz_mindlin`]'s normal force bit for bit and no
+/// tangential force (the general law's is ±0 there, its spring reset to ±0 every step), so the
+/// caller skips the spring, its rotation and the moment. Such a contact counts as sliding, as in
+/// the general law whenever the tangential velocity is not exactly zero.
+#[inline(always)]
+pub fn hertz_frictionless(
+    props: &ContactProperties,
+    normal: Vec3,
+    overlap: f64,
+    relative_velocity: Vec3,
+) -> ContactForce {
+    let (_, elastic_normal_force, normal_stiffness, tangential_stiffness, _, _, normal_force) =
+        normal_law(props, normal, overlap, relative_velocity);
+    ContactForce {
+        normal_force,
+        elastic_normal_force,
+        tangential_force: vec3::ZERO,
+        normal_stiffness,
+        tangential_stiffness,
+        sliding: true,
     }
 }

@@ -161,6 +161,8 @@ pub struct Simulation {
     /// Velocities and spins at the end of the coming step, estimated while the books are open.
     full_step_velocity: Vec<Vec3>,
     full_step_spin: Vec<Vec3>,
+    /// Frictionless contact classes take their own path (see `pair_contacts.rs`).
+    specialise_contacts: bool,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -242,6 +244,7 @@ impl Simulation {
             energy: None,
             full_step_velocity: Vec::new(),
             full_step_spin: Vec::new(),
+            specialise_contacts: true,
         }
     }
 
@@ -509,13 +512,11 @@ impl Simulation {
         cdt: bool,
         started: Instant,
     ) -> (PassStats, GatherSums, f64) {
-        let pair_stats = match (self.uniform_grains, diagnose, cdt) {
-            (Some(u), false, false) => self.pair_pass::<true, false, false, ENERGY>(k, Some(u)),
-            (Some(u), true, false) => self.pair_pass::<true, true, false, ENERGY>(k, Some(u)),
-            (None, false, false) => self.pair_pass::<false, false, false, ENERGY>(k, None),
-            (None, true, false) => self.pair_pass::<false, true, false, ENERGY>(k, None),
-            (u, true, true) => self.pair_pass::<false, true, true, ENERGY>(k, u),
-            (u, false, true) => self.pair_pass::<false, false, true, ENERGY>(k, u),
+        let frictionless = self.specialise_contacts && k.grain_grain.sliding == 0.0;
+        let pair_stats = if frictionless {
+            self.pair_pass_for::<ENERGY, true>(k, diagnose, cdt)
+        } else {
+            self.pair_pass_for::<ENERGY, false>(k, diagnose, cdt)
         };
         let pairs_done = Instant::now();
         self.section_seconds.pairs += (pairs_done - started).as_secs_f64();
@@ -532,6 +533,37 @@ impl Simulation {
         };
         self.section_seconds.gather += pairs_done.elapsed().as_secs_f64();
         (pair_stats, sums, body_rolling)
+    }
+}
+
+impl Simulation {
+    fn pair_pass_for<const ENERGY: bool, const FRICTIONLESS: bool>(
+        &mut self,
+        k: &Precomputed,
+        diagnose: bool,
+        cdt: bool,
+    ) -> PassStats {
+        let u = self.uniform_grains;
+        match (u.is_some(), diagnose, cdt) {
+            (true, false, false) => {
+                self.pair_pass::<true, false, false, ENERGY, FRICTIONLESS>(k, u)
+            }
+            (true, true, false) => self.pair_pass::<true, true, false, ENERGY, FRICTIONLESS>(k, u),
+            (false, false, false) => {
+                self.pair_pass::<false, false, false, ENERGY, FRICTIONLESS>(k, None)
+            }
+            (false, true, false) => {
+                self.pair_pass::<false, true, false, ENERGY, FRICTIONLESS>(k, None)
+            }
+            (_, true, true) => self.pair_pass::<false, true, true, ENERGY, FRICTIONLESS>(k, u),
+            (_, false, true) => self.pair_pass::<false, false, true, ENERGY, FRICTIONLESS>(k, u),
+        }
+    }
+
+    /// Whether a contact class with μ = 0 takes its frictionless path (default; off only to
+    /// compare it with the general path).
+    pub fn set_contact_specialisation(&mut self, on: bool) {
+        self.specialise_contacts = on;
     }
 }
 

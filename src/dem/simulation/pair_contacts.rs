@@ -1,7 +1,11 @@
 //! The pair pass: force, moment and history of every listed grain–grain pair, one writer per
-//! pair, with a constant fast path when all grains are alike.
+//! pair, with a constant fast path when all grains are alike and a frictionless path when the
+//! grain–grain μ is zero (no spring, no rotation of it, no moment; bitwise the general path's
+//! state up to the sign of zeros).
 
-use super::super::hertz_mindlin::{hertz_mindlin, rotate_history, ContactProperties};
+use super::super::hertz_mindlin::{
+    hertz_frictionless, hertz_mindlin, rotate_history, ContactProperties,
+};
 use super::super::parallel::{map_chunks, DisjointSlice};
 use super::super::vec3::{self};
 use super::*;
@@ -13,6 +17,7 @@ impl Simulation {
         const DIAGNOSE: bool,
         const CDT: bool,
         const ENERGY: bool,
+        const FRICTIONLESS: bool,
     >(
         &mut self,
         k: &Precomputed,
@@ -83,8 +88,10 @@ impl Simulation {
                     vec3::sub(p.velocity[i], p.velocity[j]),
                     vec3::cross(spin_sum, normal),
                 );
-                let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
-                rotate_history(history, normal, twist);
+                if !FRICTIONLESS {
+                    let twist = 0.5 * vec3::dot(vec3::add(wi, wj), normal) * dt;
+                    rotate_history(history, normal, twist);
+                }
                 let spring_before2 = if ENERGY { vec3::norm2(*history) } else { 0.0 };
                 let props = if UNIFORM {
                     uniform_props
@@ -95,9 +102,21 @@ impl Simulation {
                         ..uniform_props
                     }
                 };
-                let cf = hertz_mindlin(&props, normal, overlap, relative, history, dt);
+                let cf = if FRICTIONLESS {
+                    // A spring left by a frictional preparation goes, as the general law's would.
+                    if history[0] != 0.0 || history[1] != 0.0 || history[2] != 0.0 {
+                        *history = vec3::ZERO;
+                    }
+                    hertz_frictionless(&props, normal, overlap, relative)
+                } else {
+                    hertz_mindlin(&props, normal, overlap, relative, history, dt)
+                };
                 out.force = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
-                out.moment = vec3::cross(normal, cf.tangential_force);
+                out.moment = if FRICTIONLESS {
+                    vec3::ZERO
+                } else {
+                    vec3::cross(normal, cf.tangential_force)
+                };
                 out.elastic_normal_force = cf.elastic_normal_force;
                 *pair_overlap = overlap;
                 let (full_wi, full_wj) = if ENERGY {

@@ -1,0 +1,77 @@
+//! A contact class with μ = 0 takes its own path through the pair pass (no spring, no rotation
+//! of it, no moment). It must give the general path's positions, velocities and spins bit for
+//! bit (zeros of either sign being equal), on the penetration of a frictionless bed, with the
+//! energy books open, for both rolling models and for equal and unequal grains.
+
+mod common;
+use common::run_scene;
+use kphi::dem::penetration::{Phase, SceneRun};
+use kphi::dem::RollingModel;
+
+fn frictionless_bed(rolling_model: RollingModel, polydisperse: bool) -> std::path::PathBuf {
+    let mut scene = kphi::dem::scene::preset("smoke").unwrap();
+    scene.friction_grain_grain = 0.0;
+    scene.rolling_model = rolling_model;
+    if polydisperse {
+        let d = scene.grain_diameter;
+        scene.size_distribution = Some(
+            kphi::dem::size_distribution::SizeDistribution::TruncatedGaussian {
+                mean: d,
+                sd: 0.1 * d,
+                min: 0.8 * d,
+                max: 1.2 * d,
+            },
+        );
+    }
+    let mut run = SceneRun::new(scene);
+    assert!(run_scene(&mut run, true).is_none());
+    assert_eq!(run.phase, Phase::Penetrate);
+    let dir = std::env::temp_dir().join(format!(
+        "kphi-specialised-{}-{rolling_model:?}-{polydisperse}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bed.ckpt");
+    run.save(&path).unwrap();
+    path
+}
+
+fn state(run: &SceneRun) -> Vec<f64> {
+    let p = run.sim.particles();
+    let mut out = Vec::new();
+    for i in 0..p.len() {
+        out.extend_from_slice(&p.position()[i]);
+        out.extend_from_slice(&p.velocity()[i]);
+        out.extend_from_slice(&p.angular_velocity()[i]);
+    }
+    let e = run.sim.energy_balance().unwrap();
+    out.extend_from_slice(&[e.terms.intruder_work, e.terms.normal_damping, e.residual]);
+    out.extend_from_slice(&run.sim.intruder_load().total_force);
+    out
+}
+
+#[test]
+fn the_frictionless_path_is_bitwise_the_general_path() {
+    for (model, polydisperse) in [
+        (RollingModel::OwnSpin, false),
+        (RollingModel::RelativeCdt, false),
+        (RollingModel::OwnSpin, true),
+    ] {
+        let bed = frictionless_bed(model, polydisperse);
+        let mut results = Vec::new();
+        for specialise in [true, false] {
+            let mut run = SceneRun::load(&bed).unwrap();
+            run.sim.set_contact_specialisation(specialise);
+            run.sim.set_threads(2);
+            for _ in 0..1500 {
+                run.sim.step().unwrap();
+            }
+            results.push(state(&run));
+        }
+        // `==` on f64 treats +0 and −0 as equal, as the issue allows; everything else is bits.
+        assert!(
+            results[0] == results[1],
+            "{model:?}, polydisperse {polydisperse}: the frictionless path differs"
+        );
+    }
+}
