@@ -1,9 +1,10 @@
 //! `kphi report convergence --campaign C`: per varied knob, K_φ and the averaged-field φ at each
 //! value (seed mean ± standard error), their difference Δ from the knob's finest value (paired by
-//! replica where possible) and whether it is resolved (|Δ| > 2σ_Δ), and the wall time per job.
+//! replica where possible) and whether it is resolved (|Δ| > 2σ_Δ), and the wall time per job;
+//! with three or more baseline seeds, whether the single-run error bar describes their scatter.
 
 use super::*;
-use crate::pipeline::convergence::{knob_tables, Difference, Mean};
+use crate::pipeline::convergence::{error_bar_check, knob_tables, Difference, ErrorBarCheck, Mean};
 
 fn mean_text(m: &Option<Mean>, digits: usize) -> String {
     match m {
@@ -51,8 +52,11 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
         return Ok(2);
     }
     let tables = knob_tables(&rows);
-    if tables.is_empty() {
-        eprintln!("error: campaign {campaign:?} varies no single knob one at a time");
+    let checks = baseline_error_bars(&rows);
+    if tables.is_empty() && checks.is_empty() {
+        eprintln!(
+            "error: campaign {campaign:?} varies no single knob one at a time and has fewer than three baseline seeds"
+        );
         return Ok(2);
     }
     for t in &tables {
@@ -86,6 +90,49 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
             );
         }
     }
+    for (name, c) in &checks {
+        println!(
+            "\n{name} of the baseline, {} seeds: mean {:.2}, seed-to-seed sd s = {:.2}, mean single-run σ̂ = {:.2}: σ̂/s = {:.2}, 90 % χ² interval [{:.2}, {:.2}] → {}",
+            c.n,
+            c.mean,
+            c.sample_sd,
+            c.mean_sigma_hat,
+            c.ratio,
+            c.interval.0,
+            c.interval.1,
+            if c.consistent() {
+                "the single-run error bar describes the scatter"
+            } else if c.ratio > c.interval.1 {
+                "σ̂ overstates the scatter (revise the error model)"
+            } else {
+                "σ̂ understates the scatter (revise the error model)"
+            }
+        );
+    }
     println!("\nK_φ: method `auto` (correlation-aware linear fit); φ: averaged-field Mohr–Coulomb reading (`auto-mc`); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ.");
     Ok(0)
+}
+
+/// The error-bar checks of K_φ and φ over the baseline jobs (no knob varied), one per job.
+fn baseline_error_bars(rows: &[crate::db::ConvergenceRow]) -> Vec<(&'static str, ErrorBarCheck)> {
+    let mut seen = std::collections::BTreeSet::new();
+    let baseline: Vec<_> = rows
+        .iter()
+        .filter(|r| r.parameter.is_empty() && seen.insert(r.job_key.clone()))
+        .collect();
+    let k: Vec<(f64, f64)> = baseline
+        .iter()
+        .filter_map(|r| Some((r.k_phi?, r.k_phi_stderr?)))
+        .collect();
+    let phi: Vec<(f64, f64)> = baseline
+        .iter()
+        .filter_map(|r| Some((r.phi_deg?, r.phi_error_deg?)))
+        .collect();
+    [
+        ("K_φ", error_bar_check(&k)),
+        ("φ (°)", error_bar_check(&phi)),
+    ]
+    .into_iter()
+    .filter_map(|(name, c)| Some((name, c?)))
+    .collect()
 }

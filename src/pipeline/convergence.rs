@@ -198,6 +198,87 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
     tables
 }
 
+/// Whether the single-run error bar σ̂ (the fit's correlation-aware standard error) describes
+/// the seed-to-seed scatter: with n seeds of one point and their sample standard deviation s, the
+/// true σ lies in [s √((n−1)/χ²₀.₉₅), s √((n−1)/χ²₀.₀₅)] at 90 % (×[0.65, 2.37] for five seeds);
+/// the error model stands if the mean σ̂ does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ErrorBarCheck {
+    pub n: usize,
+    pub mean: f64,
+    pub sample_sd: f64,
+    pub mean_sigma_hat: f64,
+    /// σ̂ / s and the 90 % interval it must fall in.
+    pub ratio: f64,
+    pub interval: (f64, f64),
+}
+
+impl ErrorBarCheck {
+    pub fn consistent(&self) -> bool {
+        self.ratio >= self.interval.0 && self.ratio <= self.interval.1
+    }
+}
+
+/// The check over (value, σ̂) of the seeds; None below three seeds or without scatter.
+pub fn error_bar_check(seeds: &[(f64, f64)]) -> Option<ErrorBarCheck> {
+    let n = seeds.len();
+    if n < 3 {
+        return None;
+    }
+    let mean = seeds.iter().map(|s| s.0).sum::<f64>() / n as f64;
+    let sample_sd =
+        (seeds.iter().map(|s| (s.0 - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+    if sample_sd == 0.0 {
+        return None;
+    }
+    let mean_sigma_hat = seeds.iter().map(|s| s.1).sum::<f64>() / n as f64;
+    let dof = (n - 1) as f64;
+    Some(ErrorBarCheck {
+        n,
+        mean,
+        sample_sd,
+        mean_sigma_hat,
+        ratio: mean_sigma_hat / sample_sd,
+        interval: (
+            (dof / chi_squared_quantile(0.95, dof)).sqrt(),
+            (dof / chi_squared_quantile(0.05, dof)).sqrt(),
+        ),
+    })
+}
+
+/// P(dof/2, x/2), the χ² distribution function, by the series of the lower incomplete gamma
+/// function (converges for every x; the χ² quantiles needed here are below 60).
+fn chi_squared_cdf(x: f64, dof: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    let (a, y) = (0.5 * dof, 0.5 * x);
+    let mut term = 1.0 / a;
+    let mut sum = term;
+    for n in 1..2000 {
+        term *= y / (a + n as f64);
+        sum += term;
+        if term < sum * 1e-16 {
+            break;
+        }
+    }
+    (sum.ln() + a * y.ln() - y - libm::lgamma(a)).exp().min(1.0)
+}
+
+/// The p-quantile of the χ² distribution with `dof` degrees of freedom (bisection).
+pub fn chi_squared_quantile(p: f64, dof: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0, 10.0 * dof + 100.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if chi_squared_cdf(mid, dof) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -288,5 +369,49 @@ mod tests {
             .k_delta
             .unwrap();
         assert!(!d.paired);
+    }
+
+    #[test]
+    fn chi_squared_quantiles_match_the_tables() {
+        // (p, dof, tabulated quantile)
+        for (p, dof, expected) in [
+            (0.05, 4.0, 0.710723),
+            (0.95, 4.0, 9.487729),
+            (0.05, 2.0, 0.102587),
+            (0.95, 2.0, 5.991465),
+            (0.95, 1.0, 3.841459),
+            (0.05, 9.0, 3.325113),
+        ] {
+            let q = chi_squared_quantile(p, dof);
+            assert!(
+                (q / expected - 1.0).abs() < 1e-5,
+                "χ²({p}, {dof}) = {q}, table {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_error_bar_check_accepts_honest_bars_and_rejects_a_factor_three() {
+        // Five seeds with sample sd exactly 2.
+        let values = [10.0, 12.0, 14.0, 16.0, 18.0];
+        let sd = (values.iter().map(|v: &f64| (v - 14.0).powi(2)).sum::<f64>() / 4.0).sqrt();
+        let with = |sigma: f64| values.map(|v| (v, sigma * sd));
+        let honest = error_bar_check(&with(1.0)).unwrap();
+        assert!(honest.consistent());
+        assert!(
+            (honest.interval.0 - 0.649).abs() < 0.002 && (honest.interval.1 - 2.372).abs() < 0.002
+        );
+        assert!(
+            !error_bar_check(&with(3.0)).unwrap().consistent(),
+            "σ̂ three times too large"
+        );
+        assert!(
+            !error_bar_check(&with(0.5)).unwrap().consistent(),
+            "σ̂ half the scatter"
+        );
+        assert!(
+            error_bar_check(&with(1.0)[..2]).is_none(),
+            "two seeds say nothing"
+        );
     }
 }
