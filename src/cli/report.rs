@@ -65,12 +65,12 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
             t.knob, t.reference
         );
         println!(
-            "{:>10}  {:<20} {:<30} {:<20} {:<30} {:>10}",
-            "value", "K_φ (seeds)", "ΔK_φ", "φ (°)", "Δφ (°)", "wall/job"
+            "{:>10}  {:<20} {:<30} {:<20} {:<30} {:>10} {:>10}",
+            "value", "K_φ (seeds)", "ΔK_φ", "φ (°)", "Δφ (°)", "wall/job", "|R|/W_int"
         );
         for v in &t.values {
             println!(
-                "{:>10}  {:<20} {:<30} {:<20} {:<30} {:>10}",
+                "{:>10}  {:<20} {:<30} {:<20} {:<30} {:>10} {:>10}",
                 v.value,
                 mean_text(&v.k_phi, 1),
                 if v.is_reference {
@@ -86,6 +86,9 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
                 },
                 v.wall_seconds
                     .map(|w| progress::format_seconds(w.mean))
+                    .unwrap_or_else(|| "—".into()),
+                v.energy_residual
+                    .map(|r| format!("{:.2} %", 100.0 * r.mean))
                     .unwrap_or_else(|| "—".into())
             );
         }
@@ -109,7 +112,7 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
             }
         );
     }
-    println!("\nK_φ: method `auto` (correlation-aware linear fit); φ: averaged-field Mohr–Coulomb reading (`auto-mc`); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ.");
+    println!("\nK_φ: method `auto` (correlation-aware linear fit); φ: averaged-field Mohr–Coulomb reading (`auto-mc`); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ; |R|/W_int = the energy balance's residual over the intruder's work (flagged above 1 %).");
     Ok(0)
 }
 

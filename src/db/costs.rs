@@ -211,12 +211,13 @@ impl Db {
             .conn
             .prepare(
                 "SELECT c.parameter, c.value, c.replica, c.job_key, j.params_json, fa.k_phi, fa.k_phi_stderr,
-                        fm.phi_deg, fm.phi_spread_deg, r.wall_seconds
+                        fm.phi_deg, fm.phi_spread_deg, r.wall_seconds, e.relative_residual
                  FROM campaign_jobs c
                  JOIN jobs j ON j.job_key = c.job_key AND j.kind = 'penetration' AND j.state = 'done'
                  LEFT JOIN fits fa ON fa.job_key = c.job_key AND fa.method = 'auto'
                  LEFT JOIN fits fm ON fm.job_key = c.job_key AND fm.method = 'auto-mc'
                  LEFT JOIN results r ON r.job_key = c.job_key
+                 LEFT JOIN job_energy e ON e.job_key = c.job_key
                  WHERE c.campaign = ?1 AND c.study <> '(beds)'
                  ORDER BY c.parameter, c.value, c.replica",
             )
@@ -234,6 +235,7 @@ impl Db {
                     phi_deg: r.get(7)?,
                     phi_error_deg: r.get(8)?,
                     wall_seconds: r.get(9)?,
+                    energy_residual: r.get(10)?,
                 })
             })
             .map_err(self.err())?;
@@ -257,4 +259,6 @@ pub struct ConvergenceRow {
     pub phi_deg: Option<f64>,
     pub phi_error_deg: Option<f64>,
     pub wall_seconds: Option<f64>,
+    /// |R| / W_int of the penetration's energy balance (`job_energy`).
+    pub energy_residual: Option<f64>,
 }

@@ -72,6 +72,8 @@ pub struct KnobValue {
     pub k_delta: Option<Difference>,
     pub phi_delta: Option<Difference>,
     pub wall_seconds: Option<Mean>,
+    /// Mean |R| / W_int of the energy balance (jobs that kept the books).
+    pub energy_residual: Option<Mean>,
     pub is_reference: bool,
 }
 
@@ -118,6 +120,9 @@ fn difference(at: &BTreeMap<i64, f64>, reference: &BTreeMap<i64, f64>) -> Option
     })
 }
 
+/// Per replica: K_φ, φ, wall seconds, |R| / W_int.
+type Columns = (Option<f64>, Option<f64>, Option<f64>, Option<f64>);
+
 /// One table per varied knob of the campaign (baseline jobs join every knob at their value).
 pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
     let mut knobs: Vec<String> = rows
@@ -129,9 +134,8 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
     knobs.dedup();
     let mut tables = Vec::new();
     for knob in knobs {
-        // value (as bits, for grouping) → replica → (K, φ, wall)
-        let mut by_value: BTreeMap<u64, BTreeMap<i64, (Option<f64>, Option<f64>, Option<f64>)>> =
-            BTreeMap::new();
+        // value (as bits, for grouping) → replica → (K, φ, wall, |R|/W_int)
+        let mut by_value: BTreeMap<u64, BTreeMap<i64, Columns>> = BTreeMap::new();
         for r in rows
             .iter()
             .filter(|r| r.parameter.is_empty() || r.parameter == knob)
@@ -139,10 +143,10 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
             let Some(v) = knob_value(&knob, &r.params_json) else {
                 continue;
             };
-            by_value
-                .entry(v.to_bits())
-                .or_default()
-                .insert(r.replica, (r.k_phi, r.phi_deg, r.wall_seconds));
+            by_value.entry(v.to_bits()).or_default().insert(
+                r.replica,
+                (r.k_phi, r.phi_deg, r.wall_seconds, r.energy_residual),
+            );
         }
         let values: Vec<f64> = by_value.keys().map(|b| f64::from_bits(*b)).collect();
         let mut sorted = values.clone();
@@ -159,7 +163,7 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
         let Some(reference) = reference else {
             continue;
         };
-        let column = |v: f64, pick: fn(&(Option<f64>, Option<f64>, Option<f64>)) -> Option<f64>| {
+        let column = |v: f64, pick: fn(&Columns) -> Option<f64>| {
             by_value
                 .get(&v.to_bits())
                 .map(|m| {
@@ -178,6 +182,7 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
             let k = column(v, |t| t.0);
             let phi = column(v, |t| t.1);
             let wall = column(v, |t| t.2);
+            let residual = column(v, |t| t.3);
             let is_reference = v == reference;
             table.values.push(KnobValue {
                 value: v,
@@ -190,6 +195,7 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
                     .then(|| difference(&phi, &column(reference, |t| t.1)))
                     .flatten(),
                 wall_seconds: mean_of(&wall.values().copied().collect::<Vec<_>>()),
+                energy_residual: mean_of(&residual.values().copied().collect::<Vec<_>>()),
                 is_reference,
             });
         }
@@ -295,6 +301,7 @@ mod tests {
             phi_deg: Some(phi),
             phi_error_deg: Some(0.1),
             wall_seconds: Some(10.0),
+            energy_residual: None,
         }
     }
 
