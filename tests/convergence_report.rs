@@ -1,6 +1,6 @@
 //! A smoke-scale two-knob mini-sweep (penetration time step and intruder speed, two seeds, on
 //! shared beds) through the real runner, then `kphi report convergence`: both knobs get a table
-//! with a reference row and paired differences for the other values.
+//! with a reference row and paired differences for the other values, and the energy residual.
 
 mod common;
 
@@ -46,6 +46,9 @@ mode = "one-at-a-time"
         .collect();
     assert_eq!(rows.len(), 2, "{out}");
     assert!(rows.iter().all(|r| r.contains(" ± ")), "{out}");
+    // Every job kept its energy books: each row ends with its mean |R| / W_int.
+    assert!(out.contains("|R|/W_int"), "{out}");
+    assert!(rows.iter().all(|r| r.trim_end().ends_with('%')), "{out}");
     let (code, _, err) = kphi(dir.path(), &["report", "convergence", "--campaign", "nope"]);
     assert_eq!(code, 2);
     assert!(err.contains("no finished penetration jobs"), "{err}");
