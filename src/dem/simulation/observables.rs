@@ -197,6 +197,7 @@ impl Simulation {
             + self.pair_overlap.capacity() * 8
             + self.pair_rolling_torque.capacity() * v3;
         total += self.clumps.as_ref().map_or(0, |c| c.memory_bytes());
+        total += (self.full_step_velocity.capacity() + self.full_step_spin.capacity()) * v3;
         total
     }
 }
