@@ -97,4 +97,19 @@ fn a_job_stores_its_dt_omega_distribution_beside_its_overlaps() {
     for line in lines {
         assert!(line.ends_with(",1,1,1,1,1"), "{line}");
     }
+    // `kphi report numerics` lists the job with its distributions and energy residual.
+    let (code, out, stderr) = kphi_in(dir.path(), &["report", "numerics", "--campaign", "smoke"]);
+    assert_eq!(code, 0, "{stderr}");
+    let row = out
+        .lines()
+        .find(|l| l.contains("baseline"))
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(row.contains(" done ") && row.contains(" %"), "{row}");
+    assert!(
+        !row.contains("—/—"),
+        "the dt·ω percentiles are there: {row}"
+    );
+    let (code, _, stderr) = kphi_in(dir.path(), &["report", "numerics", "--campaign", "nope"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("no penetration jobs"), "{stderr}");
 }

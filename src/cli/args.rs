@@ -37,6 +37,13 @@ pub(super) enum ReportCommand {
         #[arg(long)]
         campaign: String,
     },
+    /// Per penetration job of a campaign: its time step, steps, dt·ω (largest, and the 99.9th
+    /// percentiles of the grain–grain contacts), steps per contact half-period, overlap
+    /// percentiles and the energy balance's residual — whether its integration can be trusted.
+    Numerics {
+        #[arg(long)]
+        campaign: String,
+    },
 }
 
 #[derive(Subcommand)]

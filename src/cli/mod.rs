@@ -313,6 +313,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         Command::Report {
             command: ReportCommand::Convergence { campaign },
         } => report::convergence(&db_path, &campaign),
+        Command::Report {
+            command: ReportCommand::Numerics { campaign },
+        } => report::numerics(&db_path, &campaign),
         Command::Explain { job } => {
             let db = Db::open_read_only(&db_path)?;
             let found = db.explain(&job)?;

@@ -2,6 +2,8 @@
 //! value (seed mean ± standard error), their difference Δ from the knob's finest value (paired by
 //! replica where possible) and whether it is resolved (|Δ| > 2σ_Δ), and the wall time per job;
 //! with three or more baseline seeds, whether the single-run error bar describes their scatter.
+//! `kphi report numerics --campaign C`: per penetration job, the numbers that say whether its
+//! integration can be trusted.
 
 use super::*;
 use crate::pipeline::convergence::{error_bar_check, knob_tables, Difference, ErrorBarCheck, Mean};
@@ -138,4 +140,93 @@ fn baseline_error_bars(rows: &[crate::db::ConvergenceRow]) -> Vec<(&'static str,
     .into_iter()
     .filter_map(|(name, c)| Some((name, c?)))
     .collect()
+}
+
+/// The penetration's time step in Rayleigh times (its own, or the job's).
+fn penetration_dt_fraction(params_json: &str) -> Option<f64> {
+    let params = crate::sweep::params::params_from_json(params_json).ok()?;
+    crate::sweep::params::penetration_dt_of(&params)
+        .or_else(|| params.get("numerics.dt_fraction").map(|v| v.as_f64()))
+}
+
+pub(super) fn numerics(db_path: &Path, campaign: &str) -> anyhow::Result<i32> {
+    if !db_path.exists() {
+        eprintln!("error: database {} does not exist", db_path.display());
+        return Ok(2);
+    }
+    let db = Db::open_read_only(db_path)?;
+    db.require_current_schema()?;
+    let rows = db.numerics_rows(campaign)?;
+    if rows.is_empty() {
+        eprintln!("error: campaign {campaign:?} has no penetration jobs");
+        return Ok(2);
+    }
+    let number = |x: Option<f64>, digits: usize| {
+        x.map(|v| format!("{v:.digits$}"))
+            .unwrap_or_else(|| "—".into())
+    };
+    println!(
+        "{:<12} {:<34} {:>2} {:>6} {:<8} {:>8} {:>6} {:>11} {:>7} {:>11} {:>6} {:>9} {:>4}",
+        "job",
+        "point",
+        "r",
+        "dt/T_R",
+        "state",
+        "steps",
+        "dt·ω",
+        "p99.9 n/t",
+        "steps/c",
+        "δ/r p99.9",
+        "δ/r",
+        "|R|/W_int",
+        "warn"
+    );
+    for r in &rows {
+        let point = if r.parameter.is_empty() {
+            "baseline".to_string()
+        } else {
+            format!("{}={}", r.parameter, r.value.as_deref().unwrap_or("?"))
+        };
+        let warnings = r
+            .warnings
+            .as_deref()
+            .and_then(|w| serde_json::from_str::<Vec<String>>(w).ok())
+            .map_or(0, |w| w.len());
+        println!(
+            "{:<12} {:<34} {:>2} {:>6} {:<8} {:>8} {:>6} {:>11} {:>7} {:>11} {:>6} {:>9} {:>4}",
+            &r.job_key[..12.min(r.job_key.len())],
+            point,
+            r.replica,
+            number(penetration_dt_fraction(&r.params_json), 2),
+            r.state,
+            r.steps.map_or("—".into(), |s| s.to_string()),
+            number(r.max_stiffness_number, 2),
+            format!(
+                "{}/{}",
+                number(r.stiffness_normal_p999, 2),
+                number(r.stiffness_tangential_p999, 2)
+            ),
+            // Steps per half-period of the stiffest 0.1 % of loaded grain–grain contacts: the
+            // resolution of a collision there.
+            number(r.stiffness_normal_p999.map(|w| std::f64::consts::PI / w), 0),
+            format!(
+                "{}/{}",
+                number(r.overlap_pairs_p999, 3),
+                number(r.overlap_intruder_p999, 3)
+            ),
+            number(r.max_overlap_fraction, 2),
+            r.energy_residual
+                .map_or("—".into(), |x| format!("{:.2} %", 100.0 * x)),
+            warnings
+        );
+        if let Some(error) = &r.last_error {
+            if r.state == "failed" {
+                println!("{:<12} failed: {error}", "");
+            }
+        }
+    }
+    println!(
+        "\ndt·ω: the run's largest dt·√(k/m*) (preparation included); p99.9 n/t: 99.9th percentiles of the grain–grain normal and tangential–rotational numbers over the attempt's samples; steps/c = π / (dt·ω_n at p99.9), steps per contact half-period; δ/r p99.9: grain–grain / grain–intruder; δ/r: the largest overlap; |R|/W_int: the energy balance's residual (flagged above 1 %); warn: warnings of the job."
+    );
+    Ok(0)
 }

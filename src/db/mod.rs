@@ -13,6 +13,7 @@ mod elements;
 mod integrity;
 mod leases;
 mod measurements;
+mod numerics;
 mod reads;
 mod results;
 mod rows;
@@ -23,6 +24,7 @@ mod submit;
 pub use costs::{AttemptCost, ConvergenceRow, CostItem, CostObservation, OverlapRow, StiffnessRow};
 pub use elements::StoredElementTest;
 pub use integrity::{damage_report, StoredFile};
+pub use numerics::NumericsRow;
 pub use reads::{ExportTables, StoredPhi};
 pub use rows::*;
 pub use slurm::{
@@ -255,6 +257,21 @@ impl Db {
         self.conn
             .query_row("PRAGMA user_version", [], |r| r.get(0))
             .map_err(self.err())
+    }
+
+    /// For a read-only reader of tables added later: an error that says how to upgrade when the
+    /// database predates them (a read-only handle cannot migrate).
+    pub fn require_current_schema(&self) -> Result<()> {
+        let found = self.schema_version()?;
+        let known = MIGRATIONS.len() as i64;
+        if found < known {
+            return Err(DbError::Query(format!(
+                "database {} has schema version {found}, older than this kphi ({known}); any writing command (e.g. `kphi --db {} status`) upgrades it",
+                self.path.display(),
+                self.path.display()
+            )));
+        }
+        Ok(())
     }
 
     /// Applies the migrations not yet recorded in `user_version`, each in its own transaction.
