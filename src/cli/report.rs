@@ -6,7 +6,9 @@
 //! integration can be trusted.
 
 use super::*;
-use crate::pipeline::convergence::{error_bar_check, knob_tables, Difference, ErrorBarCheck, Mean};
+use crate::pipeline::convergence::{
+    error_bar_check, finest_end, knob_label, knob_tables, Difference, ErrorBarCheck, Mean,
+};
 
 fn mean_text(m: &Option<Mean>, digits: usize) -> String {
     match m {
@@ -63,17 +65,23 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
     }
     for t in &tables {
         println!(
-            "\n{} (reference: {}, the finest studied value)",
-            t.knob, t.reference
+            "\n{} (reference: {}, {})",
+            t.knob,
+            knob_label(&t.knob, t.reference),
+            if finest_end(&t.knob).is_some() {
+                "the finest studied value"
+            } else {
+                "the baseline's value"
+            }
         );
         println!(
-            "{:>10}  {:<20} {:<30} {:<20} {:<30} {:>10} {:>10}",
+            "{:>13}  {:<20} {:<30} {:<20} {:<30} {:>10} {:>10}",
             "value", "K_φ (seeds)", "ΔK_φ", "φ (°)", "Δφ (°)", "wall/job", "|R|/W_int"
         );
         for v in &t.values {
             println!(
-                "{:>10}  {:<20} {:<30} {:<20} {:<30} {:>10} {:>10}",
-                v.value,
+                "{:>13}  {:<20} {:<30} {:<20} {:<30} {:>10} {:>10}",
+                knob_label(&t.knob, v.value),
                 mean_text(&v.k_phi, 1),
                 if v.is_reference {
                     "reference".into()

@@ -6,7 +6,7 @@
 //! resolved only when |Δ| > 2σ_Δ.
 
 use crate::db::ConvergenceRow;
-use crate::sweep::params::{params_from_json, penetration_dt_of};
+use crate::sweep::params::{params_from_json, penetration_dt_of, spec, Kind, Value};
 use std::collections::BTreeMap;
 
 /// Which end of a knob's range is the most accurate.
@@ -84,7 +84,8 @@ pub struct KnobTable {
     pub values: Vec<KnobValue>,
 }
 
-/// The knob's effective value in a job (the penetration's step defaults to the preparation's).
+/// The knob's effective value in a job (the penetration's step defaults to the preparation's);
+/// a choice (text) knob is the index of its value among the choices.
 fn knob_value(knob: &str, params_json: &str) -> Option<f64> {
     let params = params_from_json(params_json).ok()?;
     if knob == "numerics.penetration_dt_fraction" {
@@ -92,7 +93,27 @@ fn knob_value(knob: &str, params_json: &str) -> Option<f64> {
             penetration_dt_of(&params).unwrap_or(params.get("numerics.dt_fraction")?.as_f64()),
         );
     }
-    Some(params.get(knob)?.as_f64())
+    match params.get(knob)? {
+        Value::Text(text) => choice_index(knob, text).map(|i| i as f64),
+        other => Some(other.as_f64()),
+    }
+}
+
+fn choice_index(knob: &str, text: &str) -> Option<usize> {
+    match spec(knob)?.kind {
+        Kind::Choice(options) => options.iter().position(|o| *o == text),
+        _ => None,
+    }
+}
+
+/// How a knob's value reads in a table: the number, or the choice's name.
+pub fn knob_label(knob: &str, value: f64) -> String {
+    match spec(knob).map(|s| s.kind) {
+        Some(Kind::Choice(options)) if value >= 0.0 && (value as usize) < options.len() => {
+            options[value as usize].to_string()
+        }
+        _ => format!("{value}"),
+    }
 }
 
 fn difference(at: &BTreeMap<i64, f64>, reference: &BTreeMap<i64, f64>) -> Option<Difference> {
@@ -420,5 +441,19 @@ mod tests {
             error_bar_check(&with(1.0)[..2]).is_none(),
             "two seeds say nothing"
         );
+    }
+
+    #[test]
+    fn a_choice_knob_groups_by_its_value_and_reads_as_its_name() {
+        assert_eq!(
+            choice_index("preparation.settle_energy", "translational"),
+            Some(1)
+        );
+        assert_eq!(
+            knob_label("preparation.settle_energy", 1.0),
+            "translational"
+        );
+        assert_eq!(knob_label("preparation.settle_energy", 0.0), "total");
+        assert_eq!(knob_label("intruder.speed", 0.01), "0.01");
     }
 }
