@@ -8,10 +8,9 @@ use common::run_scene;
 use kphi::dem::penetration::{Phase, SceneRun};
 use kphi::dem::RollingModel;
 
-fn frictionless_bed(rolling_model: RollingModel, polydisperse: bool) -> std::path::PathBuf {
+fn frictionless_bed(polydisperse: bool) -> std::path::PathBuf {
     let mut scene = kphi::dem::scene::preset("smoke").unwrap();
     scene.friction_grain_grain = 0.0;
-    scene.rolling_model = rolling_model;
     if polydisperse {
         let d = scene.grain_diameter;
         scene.size_distribution = Some(
@@ -27,7 +26,7 @@ fn frictionless_bed(rolling_model: RollingModel, polydisperse: bool) -> std::pat
     assert!(run_scene(&mut run, true).is_none());
     assert_eq!(run.phase, Phase::Penetrate);
     let dir = std::env::temp_dir().join(format!(
-        "kphi-specialised-{}-{rolling_model:?}-{polydisperse}",
+        "kphi-specialised-{}-{polydisperse}",
         std::process::id()
     ));
     std::fs::create_dir_all(&dir).unwrap();
@@ -52,15 +51,22 @@ fn state(run: &SceneRun) -> Vec<f64> {
 
 #[test]
 fn the_frictionless_path_is_bitwise_the_general_path() {
+    let equal_grains = frictionless_bed(false);
     for (model, polydisperse) in [
         (RollingModel::OwnSpin, false),
         (RollingModel::RelativeCdt, false),
         (RollingModel::OwnSpin, true),
     ] {
-        let bed = frictionless_bed(model, polydisperse);
+        let bed = if polydisperse {
+            frictionless_bed(true)
+        } else {
+            equal_grains.clone()
+        };
         let mut results = Vec::new();
         for specialise in [true, false] {
             let mut run = SceneRun::load(&bed).unwrap();
+            // The rolling law switches at the start of the penetration, in both runs alike.
+            run.sim.contact_mut().rolling_model = model;
             run.sim.set_contact_specialisation(specialise);
             run.sim.set_threads(2);
             for _ in 0..1500 {
