@@ -41,6 +41,7 @@ pub(super) enum ReportCommand {
     /// percentiles of the grain–grain contacts), steps per contact half-period, overlap
     /// percentiles and the energy balance's residual — whether its integration can be trusted.
     Numerics {
+        /// The campaign whose penetration jobs are listed.
         #[arg(long)]
         campaign: String,
     },
