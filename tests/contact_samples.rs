@@ -112,4 +112,23 @@ fn a_job_stores_its_dt_omega_distribution_beside_its_overlaps() {
     let (code, _, stderr) = kphi_in(dir.path(), &["report", "numerics", "--campaign", "nope"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("no penetration jobs"), "{stderr}");
+    // A database from before the distributions' table: the read-only report says how to
+    // upgrade and writes nothing.
+    let set_version = |v: i64| {
+        let conn = rusqlite::Connection::open(&db).unwrap();
+        conn.pragma_update(None, "user_version", v).unwrap();
+        conn.execute("DROP TABLE attempt_stiffness", []).ok();
+    };
+    set_version(17);
+    let (code, _, stderr) = kphi_in(dir.path(), &["report", "numerics", "--campaign", "smoke"]);
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("older than this kphi") && stderr.contains("upgrades it"),
+        "{stderr}"
+    );
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let version: i64 = conn
+        .query_row("PRAGMA user_version", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(version, 17, "the report wrote nothing");
 }

@@ -119,12 +119,8 @@ impl Simulation {
                 };
                 out.elastic_normal_force = cf.elastic_normal_force;
                 *pair_overlap = overlap;
-                let (full_wi, full_wj) = if ENERGY {
-                    (full_spin[i], full_spin[j])
-                } else {
-                    (wi, wj)
-                };
                 if ENERGY {
+                    let (full_wi, full_wj) = (full_spin[i], full_spin[j]);
                     let full_relative = vec3::sub(
                         vec3::sub(full_velocity[i], full_velocity[j]),
                         vec3::cross(
