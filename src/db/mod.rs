@@ -194,6 +194,27 @@ fn local_file_system(path: &Path) -> bool {
     )
 }
 
+/// Switches the file to WAL, retrying while another process holds it. The switch takes an
+/// exclusive lock that SQLite requests once, without the busy handler: several processes opening
+/// a fresh database together (three runners and a `submit`) otherwise see "database is locked"
+/// from this pragma alone, busy timeout or not.
+fn enable_wal(conn: &Connection) -> rusqlite::Result<()> {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let mut pause = std::time::Duration::from_millis(1);
+    loop {
+        match conn.pragma_update(None, "journal_mode", "WAL") {
+            Err(rusqlite::Error::SqliteFailure(e, _))
+                if e.code == rusqlite::ErrorCode::DatabaseBusy
+                    && std::time::Instant::now() < deadline =>
+            {
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(std::time::Duration::from_millis(50));
+            }
+            other => return other,
+        }
+    }
+}
+
 impl Db {
     /// Opens (creating if needed) and migrates the database.
     pub fn open(path: &Path) -> Result<Db> {
@@ -202,8 +223,7 @@ impl Db {
         conn.busy_timeout(std::time::Duration::from_secs(30))
             .map_err(&w)?;
         if local_file_system(path) {
-            conn.pragma_update(None, "journal_mode", "WAL")
-                .map_err(&w)?;
+            enable_wal(&conn).map_err(&w)?;
         }
         conn.pragma_update(None, "foreign_keys", "ON").map_err(&w)?;
         conn.pragma_update(None, "synchronous", "NORMAL")
@@ -421,6 +441,27 @@ impl Db {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Processes (here threads, each with its own connection) opening one fresh database
+    /// together all get it: none sees "database is locked" from the switch to WAL.
+    #[test]
+    fn many_openers_of_a_fresh_database_all_succeed() {
+        for round in 0..10 {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join(format!("fresh-{round}.sqlite"));
+            let openers: Vec<_> = (0..6)
+                .map(|_| {
+                    let path = path.clone();
+                    std::thread::spawn(move || Db::open(&path).map(|_| ()))
+                })
+                .collect();
+            for opener in openers {
+                opener.join().unwrap().unwrap();
+            }
+            let db = Db::open(&path).unwrap();
+            assert_eq!(db.schema_version().unwrap(), MIGRATIONS.len() as i64);
+        }
+    }
 
     /// Migration 0009 rebuilds `jobs` (a CHECK cannot be altered in SQLite): a database at
     /// version 8 with jobs, beds, links and attempts comes through with every row, every
