@@ -77,11 +77,12 @@ fn regimes_and_slope_are_recovered_from_a_noisy_three_regime_curve() {
     assert_eq!((ranged.h_min, ranged.h_max), (1.0, 2.0));
 }
 
-/// precision-notes §4.2: 200 curves, AR(1) noise with a correlation length of 20 samples.
+/// precision-notes §4.2: AR(1) noise with a correlation length of 20 samples; 1000 curves (not the
+/// note's 200) so the coverage is known to ±1 %, as the estimate sits near the 90 % edge here.
 #[test]
 fn coverage_holds_for_long_correlations() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let (trials, n, k) = (200, 200, 23.0);
+    let (trials, n, k) = (1000, 200, 23.0);
     let rho = (-1.0f64 / 20.0).exp();
     let h: Vec<f64> = (0..n).map(|i| 0.8 + 1.7 * i as f64 / n as f64).collect();
     let (mut two, mut one) = (0, 0);
@@ -124,4 +125,45 @@ fn two_sigma_interval_covers_the_true_slope_at_the_nominal_rate() {
         naive < 0.85,
         "the naive error should fail by design, covered {naive}"
     );
+}
+
+/// Noise smoother than the sampling (white noise through a Gaussian filter of 3 samples: lag-1
+/// correlation 0.97, falling like a Gaussian, as a `reduced` force curve's residuals do at
+/// 0.2 mm spacing). Its lag-1 value made the AR(1) branch read ρ ≈ 0.995 and overstate the slope
+/// error 3.4× here (2.4–4.7× over filter widths); the 1/e-lag coefficient must keep σ̂ within
+/// 0.8–2.2× the slopes' actual scatter (at 66 samples n_eff ≈ 5, where the small-sample factor
+/// alone is 1.6× in σ̂), and ±2σ̂ must still cover. Windows: the `reduced` fit's 66 samples, 200.
+#[test]
+fn smooth_noise_gets_an_error_bar_near_its_scatter() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let width = 3.0f64;
+    let half = (5.0 * width) as usize;
+    let kernel: Vec<f64> = (0..=2 * half)
+        .map(|i| (-0.5 * ((i as f64 - half as f64) / width).powi(2)).exp())
+        .collect();
+    for n in [66usize, 200] {
+        let trials = 300;
+        let k = 23.0;
+        let h: Vec<f64> = (0..n).map(|i| 0.8 + 0.9 * i as f64 / n as f64).collect();
+        let (mut slopes, mut errors, mut covered) = (Vec::new(), Vec::new(), 0);
+        for _ in 0..trials {
+            let white: Vec<f64> = (0..n + 2 * half).map(|_| normal(&mut rng)).collect();
+            let noise: Vec<f64> = (0..n)
+                .map(|i| (0..kernel.len()).map(|j| kernel[j] * white[i + j]).sum())
+                .collect();
+            let p: Vec<f64> = h.iter().zip(&noise).map(|(x, e)| k * x + 4.0 + e).collect();
+            let fit = fit_line(&h, &p).unwrap();
+            covered += ((fit.slope - k).abs() <= 2.0 * fit.slope_stderr) as usize;
+            slopes.push(fit.slope);
+            errors.push(fit.slope_stderr);
+        }
+        let mean = slopes.iter().sum::<f64>() / trials as f64;
+        let scatter =
+            (slopes.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / (trials as f64 - 1.0)).sqrt();
+        let ratio = errors.iter().sum::<f64>() / trials as f64 / scatter;
+        let coverage = covered as f64 / trials as f64;
+        println!("n = {n}: mean σ̂ / scatter = {ratio:.2}, ±2σ̂ coverage {coverage:.3}");
+        assert!((0.8..=2.2).contains(&ratio), "n = {n}: σ̂/scatter {ratio}");
+        assert!(coverage >= 0.90, "n = {n}: ±2σ̂ coverage {coverage}");
+    }
 }

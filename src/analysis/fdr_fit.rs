@@ -7,8 +7,13 @@
 //! estimates of C are used and the larger variance is reported:
 //! 1. non-parametric: residual autocovariances up to a window W chosen by Sokal's rule (smallest
 //!    W ≥ 5 τ_int(W)), flat kernel, × n/(n − 2) and × n_eff/(n_eff − 3), n_eff = n/(2τ_int);
-//! 2. AR(1): C(k) = s² ρᵏ with the lag-1 estimate bias-corrected for trend residuals,
-//!    ρ = ρ̂ + (1 + 4ρ̂)/n, s² inflated by (1 + 2τ/n), and the same n_eff factor.
+//! 2. AR(1): C(k) = s² ρᵏ with ρ̂ the coefficient whose ρ̂ᵏ falls to 1/e where the residuals'
+//!    autocorrelation does (the lag-1 value when that is already below 1/e), bias-corrected for
+//!    trend residuals (ρ̂ + (1 + 4ρ̂)/n at lag 1, (e − 1)ρ̂ times that at the 1/e lag), s² inflated
+//!    by (1 + 2τ/n), and the same n_eff factor. For AR(1) noise both lags estimate the same ρ; a
+//!    force sampled finer than it varies (lag-1 correlation 0.9–0.93 at `reduced` scale, falling
+//!    like a Gaussian, not like 0.93ᵏ) read ρ ≈ 0.995 from lag 1 and overstated the slope error
+//!    2–5× — on five `reduced` seeds 2.8× their scatter (`tests/analysis_fdr_fit.rs`).
 //!
 //! Short correlated series underestimate their own correlation; without these corrections the
 //! ±2σ̂ interval covers the true slope in only ~85 % of AR(1) trials at ρ = 0.85, n = 200
@@ -101,6 +106,34 @@ pub fn integrated_autocorrelation(e: &[f64]) -> (f64, usize) {
     (tau.max(0.5), max_window)
 }
 
+/// The AR(1) coefficient of the residuals `e`, bias-corrected for a fitted trend. When the lag-1
+/// autocorrelation r₁ is above 1/e, ρ̂ = exp(−1/ℓ) with ℓ the lag where the autocorrelation falls
+/// to 1/e (linearly interpolated): for AR(1) noise the lag-1 estimate's target, for noise smoother
+/// than the sampling far below r₁. Trend residuals bias every r_k low by about B(1 − r_k), which
+/// moves the lag-1 estimate by B(1 − ρ) ≈ (1 + 4ρ)/n and, through the slope of ρᵏ at its 1/e
+/// crossing, the 1/e estimate by (e − 1)ρ times that; each is corrected by its own amount. At
+/// r₁ ≤ 1/e (white and weakly correlated noise) the lag-1 estimate is used, as before. Returns
+/// 1 when the autocorrelation stays above 1/e over the Sokal range (the caller's clamp applies).
+fn ar1_coefficient(e: &[f64], c0: f64) -> f64 {
+    let nf = e.len() as f64;
+    let threshold = (-1.0f64).exp();
+    let first = autocovariance(e, 1) / c0;
+    if first <= threshold {
+        return first + (1.0 + 4.0 * first) / nf;
+    }
+    let mut previous = first;
+    for k in 2..=(e.len() / 3).max(2) {
+        let current = autocovariance(e, k) / c0;
+        if current <= threshold {
+            let lag = (k - 1) as f64 + (previous - threshold) / (previous - current);
+            let rho = (-1.0 / lag).exp();
+            return rho + (std::f64::consts::E - 1.0) * rho * (1.0 + 4.0 * rho) / nf;
+        }
+        previous = current;
+    }
+    1.0
+}
+
 /// Small-sample factor n_eff/(n_eff − 3) for n_eff = n/(2τ) (floored at 4 samples): one more
 /// than the t distribution's ν/(ν − 2), for the estimated correlation time (calibrated so ±2σ̂
 /// covers 90–98 % from n_eff ≈ 5 to 16, `tests/analysis_fdr_fit.rs`).
@@ -132,12 +165,12 @@ pub fn hac_variance(weights: &[f64], residuals: &[f64], parameters: usize) -> (f
     }
     let flat = flat * nf / dof * effective_dof_factor(n, tau);
 
-    let rho_hat = if c0 > 0.0 {
-        autocovariance(residuals, 1) / c0
+    let rho = if c0 > 0.0 {
+        ar1_coefficient(residuals, c0)
     } else {
-        0.0
-    };
-    let rho = (rho_hat + (1.0 + 4.0 * rho_hat) / nf).clamp(0.0, 0.995);
+        1.0 / nf
+    }
+    .clamp(0.0, 0.995);
     let tau_ar = 0.5 * (1.0 + rho) / (1.0 - rho);
     // Σᵢⱼ wᵢ wⱼ ρ^|i−j| in O(n) with forward and backward filters.
     let mut forward = vec![0.0; n];
