@@ -37,6 +37,23 @@ pub(super) enum ReportCommand {
         #[arg(long)]
         campaign: String,
     },
+    /// The error of one run of each preset against its predicted wall time, from the knob
+    /// tables of one-at-a-time campaigns, with the Pareto front.
+    Budget {
+        /// A campaign whose knobs were varied one at a time: NAME (in --db) or NAME@PATH (in
+        /// another database); repeat for several. A knob varied in two is taken from the first.
+        #[arg(long = "campaign", required = true)]
+        campaigns: Vec<String>,
+        /// Presets to budget, comma-separated (default: all).
+        #[arg(long, value_delimiter = ',')]
+        presets: Vec<String>,
+        /// Also name the cheapest preset whose E(K_φ) is at most this.
+        #[arg(long)]
+        error_budget: Option<f64>,
+        /// Write budget.csv, budget.svg/.png and the caption here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Per penetration job of a campaign: its time step, steps, dt·ω (largest, and the 99.9th
     /// percentiles of the grain–grain contacts), steps per contact half-period, overlap
     /// percentiles and the energy balance's residual — whether its integration can be trusted.

@@ -6,6 +6,7 @@
 mod analyse;
 mod args;
 mod bench;
+mod budget;
 mod db_check;
 mod elements;
 mod names;
@@ -316,6 +317,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         Command::Report {
             command: ReportCommand::Numerics { campaign },
         } => report::numerics(&db_path, &campaign),
+        Command::Report {
+            command:
+                ReportCommand::Budget {
+                    campaigns,
+                    presets,
+                    error_budget,
+                    out,
+                },
+        } => budget::budget(&db_path, &campaigns, &presets, error_budget, out.as_deref()),
         Command::Explain { job } => {
             let db = Db::open_read_only(&db_path)?;
             let found = db.explain(&job)?;

@@ -86,7 +86,7 @@ pub struct KnobTable {
 
 /// The knob's effective value in a job (the penetration's step defaults to the preparation's);
 /// a choice (text) knob is the index of its value among the choices.
-fn knob_value(knob: &str, params_json: &str) -> Option<f64> {
+pub(crate) fn knob_value(knob: &str, params_json: &str) -> Option<f64> {
     let params = params_from_json(params_json).ok()?;
     if knob == "numerics.penetration_dt_fraction" {
         return Some(
@@ -99,7 +99,7 @@ fn knob_value(knob: &str, params_json: &str) -> Option<f64> {
     }
 }
 
-fn choice_index(knob: &str, text: &str) -> Option<usize> {
+pub(crate) fn choice_index(knob: &str, text: &str) -> Option<usize> {
     match spec(knob)?.kind {
         Kind::Choice(options) => options.iter().position(|o| *o == text),
         _ => None,

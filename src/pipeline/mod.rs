@@ -3,6 +3,7 @@
 //! Checkpoints are written by the kernel's scene runner and registered in the database here.
 
 mod attempt;
+pub mod budget;
 pub mod convergence;
 pub mod cost;
 pub mod element;

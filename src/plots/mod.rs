@@ -2,6 +2,7 @@
 //! text): the φ–K_φ scatter of the paper's Fig. 7 on the MALT curve, Fig. 3-style FDR panels with
 //! their local-slope profiles, and the averaged co-moving fields (`fields`).
 
+pub mod budget;
 pub mod element;
 pub mod fields;
 

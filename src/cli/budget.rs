@@ -1,0 +1,300 @@
+//! `kphi report budget --campaign C [--campaign C2@other.sqlite …]`: the error of one run of each
+//! preset against its predicted wall time, from the knob tables of one-at-a-time campaigns
+//! (`pipeline::budget` says how), with the Pareto front and the cheapest preset within an error
+//! budget; `--out DIR` writes `budget.csv`, `budget.svg/.png` and its caption.
+
+use super::*;
+use crate::pipeline::budget::{
+    at_baseline, cheapest_within, knob_effect, pareto_front, preset_budget, KnobEffect,
+    PresetBudget, Quantity,
+};
+use crate::pipeline::convergence::{error_bar_check, knob_tables, knob_value};
+use crate::plots::budget::{budget_figure, BudgetPoint};
+
+/// Effects, baseline values and scatter gathered over the campaigns.
+#[derive(Default)]
+struct Gathered {
+    k_effects: Vec<KnobEffect>,
+    phi_effects: Vec<KnobEffect>,
+    /// The scene the seed-to-seed scatter was measured on (a campaign's baseline).
+    baseline: Option<crate::dem::scene::SceneDescription>,
+    k_stat: Option<f64>,
+    phi_stat: Option<f64>,
+    sources: Vec<String>,
+    notes: Vec<String>,
+}
+
+/// `NAME` (in the global database) or `NAME@PATH`.
+fn split_spec<'a>(spec: &'a str, db_path: &'a Path) -> (&'a str, PathBuf) {
+    match spec.split_once('@') {
+        Some((name, path)) => (name, PathBuf::from(path)),
+        None => (spec, db_path.to_path_buf()),
+    }
+}
+
+fn gather(db_path: &Path, specs: &[String]) -> anyhow::Result<Result<Gathered, String>> {
+    let mut g = Gathered::default();
+    for spec in specs {
+        let (campaign, path) = split_spec(spec, db_path);
+        if !path.exists() {
+            return Ok(Err(format!(
+                "--campaign {spec}: database {} does not exist",
+                path.display()
+            )));
+        }
+        let db = Db::open_read_only(&path)?;
+        let rows = db.convergence_rows(campaign)?;
+        if rows.is_empty() {
+            return Ok(Err(format!(
+                "--campaign {spec}: campaign {campaign:?} has no finished penetration jobs in {}",
+                path.display()
+            )));
+        }
+        let intruder_diameter = rows
+            .iter()
+            .find_map(|r| knob_value("intruder.diameter", &r.params_json))
+            .unwrap_or(0.03);
+        let baseline_row = rows.iter().find(|r| r.parameter.is_empty());
+        for table in knob_tables(&rows) {
+            if g.k_effects.iter().any(|e| e.knob == table.knob) {
+                g.notes.push(format!(
+                    "{}: also varied in {spec}; the first campaign's table is used",
+                    table.knob
+                ));
+                continue;
+            }
+            g.k_effects
+                .push(knob_effect(&table, Quantity::KPhi, intruder_diameter));
+            g.phi_effects
+                .push(knob_effect(&table, Quantity::Phi, intruder_diameter));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        let base: Vec<_> = rows
+            .iter()
+            .filter(|r| r.parameter.is_empty() && seen.insert(r.job_key.clone()))
+            .collect();
+        let pairs = |pick: fn(&crate::db::ConvergenceRow) -> Option<(f64, f64)>| {
+            base.iter().filter_map(|r| pick(r)).collect::<Vec<_>>()
+        };
+        // The scatter of the first campaign with three or more baseline seeds, and its scene.
+        let k_check = error_bar_check(&pairs(|r| Some((r.k_phi?, r.k_phi_stderr?))));
+        if g.baseline.is_none() && k_check.is_some() {
+            g.baseline = baseline_row
+                .and_then(|r| crate::sweep::params::params_from_json(&r.params_json).ok())
+                .map(|p| crate::sweep::params::scene_from_params(&p));
+            g.k_stat = k_check.map(|c| c.sample_sd);
+            g.phi_stat = error_bar_check(&pairs(|r| Some((r.phi_deg?, r.phi_error_deg?))))
+                .map(|c| c.sample_sd);
+        }
+        g.sources.push(format!("{campaign} ({})", path.display()));
+    }
+    Ok(Ok(g))
+}
+
+/// The scene and predicted wall time (bed + penetration, seconds) of one job of a preset.
+fn preset_job(
+    preset: &str,
+    model: &crate::pipeline::cost::CostModel,
+) -> Option<(crate::dem::scene::SceneDescription, Option<f64>)> {
+    let text = format!("name = \"budget\"\n[base]\npreset = \"{preset}\"\n");
+    let sweep = sweep::parse("(preset)", &text, ExpandOptions::default()).ok()?;
+    let job = sweep.jobs.first()?;
+    let scene = crate::sweep::params::scene_from_params(&job.params);
+    let seconds = match (
+        model.predict("bed", &job.bed_json),
+        model.predict("penetration", &job.canonical_json),
+    ) {
+        (Some(b), Some(p)) => Some(b.seconds() + p.seconds()),
+        _ => None,
+    };
+    Some((scene, seconds))
+}
+
+/// A knob's scale value: four significant digits, in exponent form when small.
+fn scale_text(x: f64) -> String {
+    if x != 0.0 && x.abs() < 1e-3 {
+        format!("{x:.2e}")
+    } else {
+        format!("{:.4}", x)
+    }
+}
+
+fn print_budget(quantity: &str, b: &PresetBudget, digits: usize) {
+    println!(
+        "  {quantity}: b = {:+.digits$}, Σσ_Δ² = {:.digits$}, σ_stat = {}, E = {:.digits$}{}",
+        b.bias,
+        b.sigma_squared,
+        b.stat
+            .map_or("not measured here".into(), |s| format!("{s:.digits$}")),
+        b.error,
+        if b.complete() { "" } else { " (a lower bound)" }
+    );
+    for t in &b.terms {
+        println!(
+            "    {:<36} x = {:<10} Δ = {:+.digits$} ± {:.digits$}",
+            t.knob,
+            scale_text(t.x),
+            t.delta,
+            t.sigma
+        );
+    }
+    for (knob, x, (lo, hi)) in &b.outside {
+        println!(
+            "    {knob:<36} x = {:<10} outside the studied {}–{}: not counted",
+            scale_text(*x),
+            scale_text(*lo),
+            scale_text(*hi)
+        );
+    }
+}
+
+pub(super) fn budget(
+    db_path: &Path,
+    campaigns: &[String],
+    presets: &[String],
+    error_budget: Option<f64>,
+    out: Option<&Path>,
+) -> anyhow::Result<i32> {
+    let g = match gather(db_path, campaigns)? {
+        Ok(g) => g,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
+    if g.k_effects.is_empty() {
+        eprintln!("error: the campaigns given vary no knob one at a time");
+        return Ok(2);
+    }
+    let (model, _) = predict::cost_model(db_path);
+    let names: Vec<String> = if presets.is_empty() {
+        crate::dem::scene::PRESET_NAMES
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
+    } else {
+        presets.to_vec()
+    };
+    let mut points = Vec::new();
+    let mut rows = Vec::new();
+    for name in &names {
+        let Some((scene, seconds)) = preset_job(name, &model) else {
+            eprintln!(
+                "error: --presets: {name:?} is not a preset (allowed: {})",
+                crate::dem::scene::PRESET_NAMES.join(", ")
+            );
+            return Ok(2);
+        };
+        let here = g.baseline.as_ref().is_some_and(|b| at_baseline(&scene, b));
+        let k = preset_budget(name, &scene, &g.k_effects, g.k_stat.filter(|_| here));
+        let phi = preset_budget(name, &scene, &g.phi_effects, g.phi_stat.filter(|_| here));
+        println!(
+            "\n{name}: predicted {} per job",
+            seconds.map_or("unknown".into(), progress::format_seconds)
+        );
+        print_budget("K_φ", &k, 1);
+        print_budget("φ (°)", &phi, 2);
+        if let (Some(s), false) = (seconds, k.terms.is_empty()) {
+            points.push(BudgetPoint {
+                preset: name.clone(),
+                minutes: s / 60.0,
+                k_error: k.error,
+                k_lower_bound: !k.complete(),
+                phi_error: phi.error,
+                phi_lower_bound: !phi.complete(),
+            });
+        }
+        rows.push((name.clone(), seconds, k, phi));
+    }
+    if let Some(first) = rows.first() {
+        if !first.2.missing.is_empty() {
+            println!(
+                "\nknobs not studied by these campaigns (every E above is a lower bound): {}",
+                first.2.missing.join(", ")
+            );
+        }
+    }
+    for note in &g.notes {
+        println!("note: {note}");
+    }
+    let k_costs: Vec<(f64, f64)> = points.iter().map(|p| (p.minutes, p.k_error)).collect();
+    let phi_costs: Vec<(f64, f64)> = points.iter().map(|p| (p.minutes, p.phi_error)).collect();
+    let k_front = pareto_front(&k_costs);
+    let phi_front = pareto_front(&phi_costs);
+    let names_of = |front: &[usize]| {
+        front
+            .iter()
+            .map(|&i| points[i].preset.clone())
+            .collect::<Vec<_>>()
+            .join(" → ")
+    };
+    println!(
+        "\nPareto front, cheapest first: K_φ {}; φ {}",
+        names_of(&k_front),
+        names_of(&phi_front)
+    );
+    if let Some(limit) = error_budget {
+        match cheapest_within(&k_costs, limit) {
+            Some(i) => println!(
+                "cheapest preset with E(K_φ) ≤ {limit}: {} ({:.0} min, E = {:.1}{})",
+                points[i].preset,
+                points[i].minutes,
+                points[i].k_error,
+                if points[i].k_lower_bound {
+                    ", a lower bound"
+                } else {
+                    ""
+                }
+            ),
+            None => println!("no preset has E(K_φ) ≤ {limit}"),
+        }
+    }
+    println!("\nE = √(b² + Σσ_Δ² + σ_stat²) for one run; b = Σ Δ_k at the preset's value of each knob, relative to the finest studied (interpolated in d/R, D₁/D_c, R/H, or the value; never extrapolated); σ_stat = the baseline's seed-to-seed sd, counted only for a preset at the baseline of every knob.");
+    if let Some(out) = out {
+        std::fs::create_dir_all(out)?;
+        let mut csv = String::from("preset,predicted_seconds,k_bias,k_sigma_sum_sq,k_stat,k_error,k_complete,phi_bias,phi_sigma_sum_sq,phi_stat,phi_error,phi_complete,outside,missing\n");
+        for (name, seconds, k, phi) in &rows {
+            let opt = |x: Option<f64>| x.map_or(String::new(), |v| v.to_string());
+            csv.push_str(&format!(
+                "{name},{},{},{},{},{},{},{},{},{},{},{},\"{}\",\"{}\"\n",
+                opt(*seconds),
+                k.bias,
+                k.sigma_squared,
+                opt(k.stat),
+                k.error,
+                k.complete(),
+                phi.bias,
+                phi.sigma_squared,
+                opt(phi.stat),
+                phi.error,
+                phi.complete(),
+                k.outside
+                    .iter()
+                    .map(|o| o.0.clone())
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                k.missing.join(" ")
+            ));
+        }
+        std::fs::write(out.join("budget.csv"), csv)?;
+        let title = format!(
+            "Error of one run against its cost, kphi {COMMIT}, {}",
+            today()
+        );
+        budget_figure(&out.join("budget"), &title, &points, (&k_front, &phi_front))?;
+        std::fs::write(
+            out.join("budget.caption.txt"),
+            format!(
+                "Error budget of one run per preset against its predicted wall time per job (bed and penetration, this database's recorded rates). Campaigns: {}. Commit: {COMMIT}. Date: {}.\nE = √(b² + Σσ_Δ² + σ_stat²), b = Σ_k Δ_k at the preset's value of each knob relative to the finest studied value (kphi report convergence), interpolated, never extrapolated. Filled: every studied knob covers the preset and its scatter was measured; hollow with an arrow (≥): a lower bound (knobs not studied: {}). Line: the Pareto front.\n",
+                g.sources.join(", "),
+                today(),
+                rows.first().map_or(String::new(), |r| r.2.missing.join(", "))
+            ),
+        )?;
+        println!(
+            "wrote budget.csv, budget.svg/.png and budget.caption.txt to {}",
+            out.display()
+        );
+    }
+    Ok(0)
+}
