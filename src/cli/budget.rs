@@ -177,6 +177,7 @@ pub(super) fn budget(
     };
     let mut points = Vec::new();
     let mut rows = Vec::new();
+    let mut off_front = Vec::new();
     for name in &names {
         let Some((scene, seconds)) = preset_job(name, &model) else {
             eprintln!(
@@ -194,7 +195,13 @@ pub(super) fn budget(
         );
         print_budget("K_φ", &k, 1);
         print_budget("φ (°)", &phi, 2);
-        if let (Some(s), false) = (seconds, k.terms.is_empty()) {
+        // A preset outside a studied knob's range misses a term known to exist: its E is not
+        // comparable with the others', so it stays off the front and the figure.
+        let covered = k.outside.is_empty() && phi.outside.is_empty();
+        if !covered {
+            off_front.push(name.clone());
+        }
+        if let (Some(s), false, true) = (seconds, k.terms.is_empty(), covered) {
             points.push(BudgetPoint {
                 preset: name.clone(),
                 minutes: s / 60.0,
@@ -233,6 +240,12 @@ pub(super) fn budget(
         names_of(&k_front),
         names_of(&phi_front)
     );
+    if !off_front.is_empty() {
+        println!(
+            "not compared (a studied knob's range does not cover them): {}",
+            off_front.join(", ")
+        );
+    }
     if let Some(limit) = error_budget {
         match cheapest_within(&k_costs, limit) {
             Some(i) => println!(
@@ -285,10 +298,15 @@ pub(super) fn budget(
         std::fs::write(
             out.join("budget.caption.txt"),
             format!(
-                "Error budget of one run per preset against its predicted wall time per job (bed and penetration, this database's recorded rates). Campaigns: {}. Commit: {COMMIT}. Date: {}.\nE = √(b² + Σσ_Δ² + σ_stat²), b = Σ_k Δ_k at the preset's value of each knob relative to the finest studied value (kphi report convergence), interpolated, never extrapolated. Filled: every studied knob covers the preset and its scatter was measured; hollow with an arrow (≥): a lower bound (knobs not studied: {}). Line: the Pareto front.\n",
+                "Error budget of one run per preset against its predicted wall time per job (bed and penetration, this database's recorded rates). Campaigns: {}. Commit: {COMMIT}. Date: {}.\nE = √(b² + Σσ_Δ² + σ_stat²), b = Σ_k Δ_k at the preset's value of each knob relative to the finest studied value (kphi report convergence), interpolated, never extrapolated. Filled: every studied knob covers the preset and its scatter was measured; hollow with an arrow (≥): a lower bound (knobs not studied: {}). Presets outside a studied knob's range are not drawn ({}). Line: the Pareto front.\n",
                 g.sources.join(", "),
                 today(),
-                rows.first().map_or(String::new(), |r| r.2.missing.join(", "))
+                rows.first().map_or(String::new(), |r| r.2.missing.join(", ")),
+                if off_front.is_empty() {
+                    "none".to_string()
+                } else {
+                    off_front.join(", ")
+                }
             ),
         )?;
         println!(
