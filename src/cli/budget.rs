@@ -20,6 +20,8 @@ struct Gathered {
     baseline: Option<crate::dem::scene::SceneDescription>,
     k_stat: Option<f64>,
     phi_stat: Option<f64>,
+    /// Baseline seeds behind `k_stat`.
+    stat_seeds: usize,
     sources: Vec<String>,
     notes: Vec<String>,
 }
@@ -76,13 +78,14 @@ fn gather(db_path: &Path, specs: &[String]) -> anyhow::Result<Result<Gathered, S
         let pairs = |pick: fn(&crate::db::ConvergenceRow) -> Option<(f64, f64)>| {
             base.iter().filter_map(|r| pick(r)).collect::<Vec<_>>()
         };
-        // The scatter of the first campaign with three or more baseline seeds, and its scene.
+        // The scatter of the campaign with the most baseline seeds (three at least), and its scene.
         let k_check = error_bar_check(&pairs(|r| Some((r.k_phi?, r.k_phi_stderr?))));
-        if g.baseline.is_none() && k_check.is_some() {
+        if let Some(check) = k_check.filter(|c| c.n > g.stat_seeds) {
+            g.stat_seeds = check.n;
             g.baseline = baseline_row
                 .and_then(|r| crate::sweep::params::params_from_json(&r.params_json).ok())
                 .map(|p| crate::sweep::params::scene_from_params(&p));
-            g.k_stat = k_check.map(|c| c.sample_sd);
+            g.k_stat = Some(check.sample_sd);
             g.phi_stat = error_bar_check(&pairs(|r| Some((r.phi_deg?, r.phi_error_deg?))))
                 .map(|c| c.sample_sd);
         }
