@@ -250,3 +250,29 @@ fn keeping_the_books_does_not_change_a_bit_of_the_trajectory() {
     };
     assert!(run(true) == run(false));
 }
+
+/// Heavy damping (e_in = 0.05, damping ratio 0.63): the collision itself is resolved at a
+/// production-like 20 steps per contact (realised e within 1 % of 200 steps), but the booked
+/// damping carries the books' own error — each force is weighted by a full-step velocity
+/// extrapolated from the last step's forces, and a strongly damped force changes fast. That
+/// error is second order (≥ 3× smaller at 40 steps than at 20), so it is the books', not the
+/// trajectory's; it is why a heavily damped scene reads a large |R| (README, "Stiff and extreme
+/// cases").
+#[test]
+fn heavy_damping_books_converge_at_second_order_while_the_collision_is_resolved() {
+    let m_star = sphere_mass() / 2.0;
+    let incoming = 0.5 * m_star * 0.1f64.powi(2);
+    let (_, e_fine) = head_on(0.05, 0.0, 200.0);
+    let booking_error = |steps: f64| {
+        let (b, e) = head_on(0.05, 0.0, steps);
+        (b.terms.normal_damping / ((1.0 - e * e) * incoming) - 1.0, e)
+    };
+    let (coarse, e_coarse) = booking_error(20.0);
+    let (finer, _) = booking_error(40.0);
+    println!("booked damping error: {coarse:.4} at 20 steps, {finer:.4} at 40; e {e_coarse:.4} against {e_fine:.4}");
+    assert!(
+        relative_error(e_coarse, e_fine) < 0.01,
+        "e {e_coarse} vs {e_fine}"
+    );
+    assert!(coarse > 0.0 && coarse / finer >= 3.0, "{coarse} → {finer}");
+}
