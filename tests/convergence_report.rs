@@ -111,4 +111,7 @@ mode = "one-at-a-time"
     );
     assert_eq!(code, 2);
     assert!(err.contains("does not exist"), "{err}");
+    let (code, _, err) = kphi(dir.path(), &["report", "budget", "--campaign", "nope"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("has no finished penetration jobs"), "{err}");
 }
