@@ -251,28 +251,44 @@ fn keeping_the_books_does_not_change_a_bit_of_the_trajectory() {
     assert!(run(true) == run(false));
 }
 
-/// Heavy damping (e_in = 0.05, damping ratio 0.63): the collision itself is resolved at a
-/// production-like 20 steps per contact (realised e within 1 % of 200 steps), but the booked
-/// damping carries the books' own error — each force is weighted by a full-step velocity
-/// extrapolated from the last step's forces, and a strongly damped force changes fast. That
-/// error is second order (≥ 3× smaller at 40 steps than at 20), so it is the books', not the
-/// trajectory's; it is why a heavily damped scene reads a large |R| (README, "Stiff and extreme
-/// cases").
+/// Heavy damping (e_in = 0.05, damping ratio 0.63) at a production-like 20 steps per contact:
+/// the collision is resolved (realised e within 1 % of 200 steps) and the booked damping is
+/// the kinetic energy the damping force removed, because each force is weighted by the
+/// velocity the step's second kick leaves. What is left, R, is the elastic force's discrete
+/// work over the collision: under 0.5 % of the loss and second order (≥ 3× smaller at 40
+/// steps). Books that weighted forces by a velocity extrapolated from the last step's forces
+/// read 2.3 % here, the bulk of a heavily damped scene's |R| (README, "Stiff and extreme cases").
 #[test]
-fn heavy_damping_books_converge_at_second_order_while_the_collision_is_resolved() {
+fn heavy_damping_books_leave_only_the_trajectorys_second_order_error() {
     let m_star = sphere_mass() / 2.0;
     let incoming = 0.5 * m_star * 0.1f64.powi(2);
     let (_, e_fine) = head_on(0.05, 0.0, 200.0);
     let booking_error = |steps: f64| {
         let (b, e) = head_on(0.05, 0.0, steps);
-        (b.terms.normal_damping / ((1.0 - e * e) * incoming) - 1.0, e)
+        let loss = (1.0 - e * e) * incoming;
+        (
+            b.terms.normal_damping / loss - 1.0,
+            b.residual / loss,
+            -b.kinetic_change / loss - 1.0,
+            e,
+        )
     };
-    let (coarse, e_coarse) = booking_error(20.0);
-    let (finer, _) = booking_error(40.0);
-    println!("booked damping error: {coarse:.4} at 20 steps, {finer:.4} at 40; e {e_coarse:.4} against {e_fine:.4}");
+    let (coarse, residual, kinetic, e_coarse) = booking_error(20.0);
+    let (finer, _, _, _) = booking_error(40.0);
+    println!(
+        "booked damping error: {coarse:.5} at 20 steps, {finer:.5} at 40; R/loss {residual:.5}; \
+         e {e_coarse:.4} against {e_fine:.4}"
+    );
     assert!(
         relative_error(e_coarse, e_fine) < 0.01,
         "e {e_coarse} vs {e_fine}"
     );
-    assert!(coarse > 0.0 && coarse / finer >= 3.0, "{coarse} → {finer}");
+    // The realised e is read from the same velocities as ΔK: the two agree to rounding.
+    assert!(kinetic.abs() < 1e-9, "ΔK against (1 − e²)·½m*v²: {kinetic}");
+    assert!(coarse.abs() < 0.005, "booked damping off by {coarse}");
+    assert!(
+        (residual + coarse).abs() < 1e-9,
+        "R {residual} is the books' gap {coarse}"
+    );
+    assert!(coarse.abs() / finer.abs() >= 3.0, "{coarse} → {finer}");
 }

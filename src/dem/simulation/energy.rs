@@ -20,15 +20,20 @@
 //!   moves U_t by −U_t (dk_t/k_t) = −U_t δ̇/(2δ) dt without any work; booked, not an error, and of
 //!   either sign.
 //!
-//! The rates use the step's half-kicked velocities (those the contact law sees), so every term is
-//! a midpoint rule; what is left, R, is the integrator's error (and the stored energy of contacts
-//! that open between two steps) and must shrink as dt does.
+//! Every velocity-dependent term is weighted by the velocities and spins the step's second
+//! half kick leaves. In velocity Verlet a force F_{n+1} acts on the half steps either side of
+//! step n+1, and ½m(v_{n+3/2}² − v_{n+1/2}²)-type sums telescope to F_{n+1} · v_{n+1} dt exactly,
+//! so each dissipative force is booked with exactly the kinetic energy it removes. The pair pass
+//! keeps each contact's dissipative forces ([`ContactDissipation`]); the gather sums them per
+//! grain as the coefficients of its velocity and spin ([`DissipationWeights`]) and books them
+//! after the kick (clump members after their body's kick). What is left, R, is the elastic
+//! forces' work less ΔU (the integrator's error, and the stored energy of contacts that open
+//! between two steps) and must shrink as dt does.
 //!
 //! Off by default: the books cost a few flops per contact, paid only by runs that start them.
 
 use super::super::hertz_mindlin::ContactForce;
-use super::super::parallel::{map_chunks, DisjointSlice};
-use super::super::rigid_body::angular_velocity;
+use super::super::parallel::map_chunks;
 use super::super::vec3::{self, Vec3};
 use super::Simulation;
 use serde::{Deserialize, Serialize};
@@ -74,44 +79,28 @@ pub(super) struct StepEnergy {
 }
 
 impl StepEnergy {
-    /// Books one contact evaluation. `relative_velocity` is the contact point's relative
-    /// velocity at the full step (see [`Simulation::estimate_full_step_velocities`]),
-    /// `previous_overlap` the overlap one step earlier, `spring_before2` the squared spring
-    /// force after rotation and before the update, `spring_after` the stored spring force.
-    ///
-    /// Why the full step: in velocity Verlet a force evaluated at step n+1 acts on the half
-    /// steps before and after it, so its exact work is F_{n+1} · v_{n+1} dt; the contact law's
-    /// half-step velocity would leave an O(dt) error in every damping term.
-    #[allow(clippy::too_many_arguments)]
+    /// Books what one contact evaluation stores, whatever the velocities: its elastic energy,
+    /// the stiffness-change term and a sliding spring's change. `previous_overlap` is the
+    /// overlap one step earlier, `spring_before2` the squared spring force after rotation and
+    /// before the update, `spring_after` the stored spring force. The work of its dissipative
+    /// forces is booked after the kick ([`DissipationWeights::book`]).
     #[inline(always)]
-    pub(super) fn contact(
+    pub(super) fn contact_stored(
         &mut self,
         cf: &ContactForce,
-        normal: Vec3,
         overlap: f64,
         previous_overlap: f64,
-        relative_velocity: Vec3,
         spring_before2: f64,
         spring_after: Vec3,
-        dt: f64,
     ) {
-        let normal_velocity = vec3::dot(relative_velocity, normal);
-        let tangential_velocity = vec3::axpy(relative_velocity, -normal_velocity, normal);
         self.elastic += 0.4 * cf.elastic_normal_force * overlap;
-        self.terms.normal_damping -=
-            (cf.normal_force - cf.elastic_normal_force) * normal_velocity * dt;
         let half_compliance = 0.5 / cf.tangential_stiffness;
         let stored_before = spring_before2 * half_compliance;
         let stored_after = vec3::norm2(spring_after) * half_compliance;
         self.elastic += stored_after;
-        let tangential_work = vec3::dot(cf.tangential_force, tangential_velocity) * dt;
         if cf.sliding {
-            self.terms.sliding -= tangential_work + (stored_after - stored_before);
-        } else {
-            self.terms.tangential_damping -= vec3::dot(
-                vec3::sub(cf.tangential_force, spring_after),
-                tangential_velocity,
-            ) * dt;
+            // The capped force's work less the spring's change is what leaves a sliding contact.
+            self.terms.sliding -= stored_after - stored_before;
         }
         // The spring kept its force while k_t ∝ √δ moved from its previous value: U_t changed
         // by |F_t|²/2 (1/k_now − 1/k_before) = U_t (√(δ/δ_before) − 1) without work.
@@ -124,6 +113,104 @@ impl StepEnergy {
     pub(super) fn add(&mut self, other: &StepEnergy) {
         self.terms.add(&other.terms);
         self.elastic += other.elastic;
+    }
+}
+
+/// The dissipative forces of one contact, on its first grain \[N\]: normal damping
+/// (F_n − F_el) n̂; the tangential force less the spring's (damping while sticking) or, while
+/// sliding, the capped force itself; and n̂ × that tangential force, which each grain's spin
+/// meets with its own lever.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(super) struct ContactDissipation {
+    pub normal: Vec3,
+    pub tangential: Vec3,
+    pub moment: Vec3,
+    pub sliding: bool,
+}
+
+impl ContactDissipation {
+    #[inline(always)]
+    pub(super) fn of(cf: &ContactForce, normal: Vec3, spring_after: Vec3) -> ContactDissipation {
+        let tangential = if cf.sliding {
+            cf.tangential_force
+        } else {
+            vec3::sub(cf.tangential_force, spring_after)
+        };
+        ContactDissipation {
+            normal: vec3::scale(normal, cf.normal_force - cf.elastic_normal_force),
+            tangential,
+            moment: vec3::cross(normal, tangential),
+            sliding: cf.sliding,
+        }
+    }
+}
+
+/// One grain's share of the step's dissipation, per kind, as the coefficients of its
+/// end-of-step velocity v and spin ω: the kind books −(F · v + M · ω) dt. A contact's relative
+/// velocity is v_i − v_j − (l_i ω_i + l_j ω_j) × n̂ (less a surface's velocity), so its force f
+/// enters grain i as F = f, M = −l_i n̂ × f and grain j as F = −f, M = −l_j n̂ × f.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(super) struct DissipationWeights {
+    normal_force: Vec3,
+    tangential_force: Vec3,
+    tangential_moment: Vec3,
+    sliding_force: Vec3,
+    sliding_moment: Vec3,
+    rolling_moment: Vec3,
+}
+
+impl DissipationWeights {
+    /// Adds a contact seen from one of its grains: `sign` +1 for the force's own grain, −1 for
+    /// the other; `lever` that grain's distance from its centre to the contact.
+    #[inline(always)]
+    pub(super) fn add_contact(&mut self, d: &ContactDissipation, sign: f64, lever: f64) {
+        self.normal_force = vec3::axpy(self.normal_force, sign, d.normal);
+        if d.sliding {
+            self.sliding_force = vec3::axpy(self.sliding_force, sign, d.tangential);
+            self.sliding_moment = vec3::axpy(self.sliding_moment, -lever, d.moment);
+        } else {
+            self.tangential_force = vec3::axpy(self.tangential_force, sign, d.tangential);
+            self.tangential_moment = vec3::axpy(self.tangential_moment, -lever, d.moment);
+        }
+    }
+
+    /// A rolling torque applied to the grain (own-spin or its share of CDT pairs).
+    #[inline(always)]
+    pub(super) fn add_rolling(&mut self, torque: Vec3) {
+        vec3::add_assign(&mut self.rolling_moment, torque);
+    }
+
+    /// Books the grain's dissipation with the velocity and spin its kick left.
+    #[inline(always)]
+    pub(super) fn book(&self, velocity: Vec3, spin: Vec3, dt: f64, terms: &mut EnergyTerms) {
+        terms.normal_damping -= vec3::dot(self.normal_force, velocity) * dt;
+        terms.tangential_damping -= (vec3::dot(self.tangential_force, velocity)
+            + vec3::dot(self.tangential_moment, spin))
+            * dt;
+        terms.sliding -=
+            (vec3::dot(self.sliding_force, velocity) + vec3::dot(self.sliding_moment, spin)) * dt;
+        terms.rolling -= vec3::dot(self.rolling_moment, spin) * dt;
+    }
+}
+
+/// A boundary's share of a contact's dissipation that its own prescribed velocity u carries:
+/// the relative velocity holds −u, so each kind books +f · u dt, known before the kick.
+#[inline(always)]
+pub(super) fn book_surface_velocity(
+    d: &ContactDissipation,
+    surface_velocity: Vec3,
+    dt: f64,
+    terms: &mut EnergyTerms,
+) {
+    if surface_velocity == vec3::ZERO {
+        return;
+    }
+    terms.normal_damping += vec3::dot(d.normal, surface_velocity) * dt;
+    let tangential = vec3::dot(d.tangential, surface_velocity) * dt;
+    if d.sliding {
+        terms.sliding += tangential;
+    } else {
+        terms.tangential_damping += tangential;
     }
 }
 
@@ -196,8 +283,8 @@ impl Simulation {
 
     pub fn stop_energy_accounting(&mut self) {
         self.energy = None;
-        self.full_step_velocity = Vec::new();
-        self.full_step_spin = Vec::new();
+        self.pair_dissipation = Vec::new();
+        self.member_dissipation = Vec::new();
     }
 
     pub fn energy_account(&self) -> Option<&EnergyAccount> {
@@ -252,42 +339,25 @@ impl Simulation {
         })
     }
 
-    /// Each grain's velocity and spin at the end of the coming step, extrapolated from the
-    /// half-kicked state with the last step's forces (an O(dt²) estimate of the second half
-    /// kick): the weights of the booked work.
-    pub(super) fn estimate_full_step_velocities(&mut self, dt: f64, gravity: Vec3) {
-        let n = self.particles.len();
+    /// Books each clump member's dissipation with the velocity and spin its body's kick left
+    /// (members in chunk order, so the sum is the same for any thread count).
+    pub(super) fn book_members(&self, dt: f64, terms: &mut EnergyTerms) {
+        let Some(c) = &self.clumps else {
+            return;
+        };
         let p = &self.particles;
-        self.full_step_velocity.resize(n, vec3::ZERO);
-        self.full_step_spin.resize(n, vec3::ZERO);
-        let velocities = DisjointSlice::new(&mut self.full_step_velocity);
-        let spins = DisjointSlice::new(&mut self.full_step_spin);
-        map_chunks(n, |range| {
-            for i in range {
-                // SAFETY: grain i belongs to this chunk only.
-                let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
-                if p.mass[i].is_finite() {
-                    let a = vec3::axpy(gravity, 1.0 / p.mass[i], p.force[i]);
-                    *v = vec3::axpy(p.velocity[i], 0.5 * dt, a);
-                    *w = vec3::axpy(p.angular_velocity[i], 0.5 * dt / p.inertia[i], p.torque[i]);
-                } else {
-                    *v = p.velocity[i];
-                    *w = p.angular_velocity[i];
+        let weights = &self.member_dissipation;
+        let partial: Vec<EnergyTerms> = map_chunks(p.len(), |range| {
+            let mut booked = EnergyTerms::default();
+            for m in range {
+                if c.body_of[m] != super::super::clumps::NO_BODY {
+                    weights[m].book(p.velocity[m], p.angular_velocity[m], dt, &mut booked);
                 }
             }
+            booked
         });
-        if let Some(c) = &self.clumps {
-            for b in 0..c.bodies() {
-                let a = vec3::axpy(gravity, 1.0 / c.mass[b], c.force[b]);
-                let v = vec3::axpy(c.velocity[b], 0.5 * dt, a);
-                let momentum = vec3::axpy(c.momentum[b], 0.5 * dt, c.torque[b]);
-                let omega = angular_velocity(c.orientation[b], momentum, c.inertia[b]);
-                let first = c.first_member[b] as usize;
-                for m in first..first + c.member_count[b] as usize {
-                    self.full_step_velocity[m] = vec3::add(v, vec3::cross(omega, c.arm[m]));
-                    self.full_step_spin[m] = omega;
-                }
-            }
+        for part in &partial {
+            terms.add(part);
         }
     }
 

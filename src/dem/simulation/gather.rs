@@ -51,7 +51,8 @@ impl Simulation {
         let intruder = self.intruder.as_ref();
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let record = self.record_boundary_contacts;
-        let (full_velocity, full_spin) = (&self.full_step_velocity, &self.full_step_spin);
+        let dissipations = &self.pair_dissipation;
+        let member_weights = DisjointSlice::new(&mut self.member_dissipation[..]);
         let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
             let mut sums = GatherSums::default();
             let mut records = Vec::new();
@@ -67,6 +68,7 @@ impl Simulation {
                 let mut torque = vec3::ZERO;
                 let mut rolling_capacity = 0.0;
                 let mut cdt_torque = vec3::ZERO;
+                let mut weights = energy::DissipationWeights::default();
                 // Grain i is the first member of its CSR row's pairs and the second member
                 // of its transposed pairs; the pair's force and CDT torque act on the second
                 // member with the opposite sign (an exact negation, so the sum is unchanged).
@@ -78,6 +80,9 @@ impl Simulation {
                         let lever = r - 0.5 * overlap;
                         vec3::add_assign(&mut force, vec3::scale(out.force, sign));
                         torque = vec3::axpy(torque, -lever, out.moment);
+                        if ENERGY {
+                            weights.add_contact(&dissipations[q], sign, lever);
+                        }
                         let rolling_lever = if member {
                             let j = if i_is_first {
                                 nl.pair_second[q]
@@ -133,26 +138,24 @@ impl Simulation {
                     let cf = hertz_mindlin(&props, normal, overlap, contact_velocity, history, dt);
                     let f = vec3::axpy(cf.tangential_force, cf.normal_force, normal);
                     if ENERGY {
-                        let full_contact_velocity = vec3::sub(
-                            vec3::sub(
-                                full_velocity[i],
-                                vec3::scale(vec3::cross(full_spin[i], normal), lever),
-                            ),
-                            surface_velocity,
-                        );
                         // The centre drifted by dt·v against a surface moving at its velocity
                         // (exact for planes, to O(dt²) on curved parts).
                         let previous_overlap =
                             overlap + dt * vec3::dot(vec3::sub(*v, surface_velocity), normal);
-                        stats.energy.contact(
+                        stats.energy.contact_stored(
                             &cf,
-                            normal,
                             overlap,
                             previous_overlap,
-                            full_contact_velocity,
                             spring_before2,
                             *history,
+                        );
+                        let dissipation = energy::ContactDissipation::of(&cf, normal, *history);
+                        weights.add_contact(&dissipation, 1.0, lever);
+                        energy::book_surface_velocity(
+                            &dissipation,
+                            surface_velocity,
                             dt,
+                            &mut stats.energy.terms,
                         );
                         // The moving surface's work on the grain.
                         let work = vec3::dot(f, surface_velocity) * dt;
@@ -290,11 +293,14 @@ impl Simulation {
                     *forces.get(i) = force;
                     *torques.get(i) = torque;
                 }
+                if ENERGY {
+                    weights.add_rolling(rolling_applied);
+                }
                 if member {
-                    // A member's spin at the end of the step is its body's, not known here.
+                    // A member's velocity and spin at the end of the step are its body's, not
+                    // known here: its books wait for the body's kick.
                     if ENERGY {
-                        sums.stats.energy.terms.rolling -=
-                            vec3::dot(rolling_applied, full_spin[i]) * dt;
+                        unsafe { *member_weights.get(i) = weights };
                     }
                     continue;
                 }
@@ -305,10 +311,10 @@ impl Simulation {
                     v[a] += half_dt_over_m * force[a] + half_dt_gravity * k.gravity[a];
                     w[a] += half_dt_over_i * torque[a];
                 }
-                // The rolling torque (a static hold included) is weighted by the spin it leaves
-                // at the end of the step: exact, where an estimate would book the hold's jumps.
+                // Every dissipative force and torque (a static rolling hold included) is
+                // weighted by the velocity and spin the kick leaves: exact (see `energy.rs`).
                 if ENERGY {
-                    sums.stats.energy.terms.rolling -= vec3::dot(rolling_applied, *w) * dt;
+                    weights.book(*v, *w, dt, &mut sums.stats.energy.terms);
                 }
             }
             (sums, records)

@@ -158,9 +158,10 @@ pub struct Simulation {
     stiffness_histograms: StiffnessHistograms,
     /// The energy books, when a run has opened them (see `energy.rs`).
     energy: Option<EnergyAccount>,
-    /// Velocities and spins at the end of the coming step, estimated while the books are open.
-    full_step_velocity: Vec<Vec3>,
-    full_step_spin: Vec<Vec3>,
+    /// Each listed pair's dissipative forces while the books are open (see `energy.rs`).
+    pair_dissipation: Vec<energy::ContactDissipation>,
+    /// Each clump member's dissipation weights, booked after its body's kick.
+    member_dissipation: Vec<energy::DissipationWeights>,
     /// Frictionless contact classes take their own path (see `pair_contacts.rs`).
     specialise_contacts: bool,
 }
@@ -242,8 +243,8 @@ impl Simulation {
             overlap_histogram: OverlapHistogram::default(),
             stiffness_histograms: StiffnessHistograms::default(),
             energy: None,
-            full_step_velocity: Vec::new(),
-            full_step_spin: Vec::new(),
+            pair_dissipation: Vec::new(),
+            member_dissipation: Vec::new(),
             specialise_contacts: true,
         }
     }
@@ -435,8 +436,13 @@ impl Simulation {
             self.pair_rolling_torque.resize(n_pairs, [0.0; 3]);
         }
         let diagnose = step.is_multiple_of(DIAGNOSTIC_INTERVAL);
-        let (pair_stats, sums, body_rolling) = if self.energy.is_some() {
-            self.estimate_full_step_velocities(dt, k.gravity);
+        let (pair_stats, sums, body_terms) = if self.energy.is_some() {
+            self.pair_dissipation
+                .resize(n_pairs, energy::ContactDissipation::default());
+            if self.clumps.is_some() {
+                self.member_dissipation
+                    .resize(n, energy::DissipationWeights::default());
+            }
             self.force_passes::<true>(&k, diagnose, cdt, t2)
         } else {
             self.force_passes::<false>(&k, diagnose, cdt, t2)
@@ -474,7 +480,7 @@ impl Simulation {
         self.step_count += 1;
         if self.energy.is_some() {
             let mut booked = stats.energy;
-            booked.terms.rolling += body_rolling;
+            booked.terms.add(&body_terms);
             self.book_step(booked);
         }
         if stats.max_overlap_fraction > self.numerics.max_overlap_fraction {
@@ -503,15 +509,15 @@ impl Simulation {
 
 impl Simulation {
     /// Pair pass, gather and the clumps' kick, specialised for the scene's needs; records their
-    /// section times from `started`. Returns the pair statistics, the gather sums and the
-    /// clumps' rolling dissipation (booked only when `ENERGY`).
+    /// section times from `started`. Returns the pair statistics, the gather sums and what the
+    /// clumps dissipated (booked only when `ENERGY`).
     fn force_passes<const ENERGY: bool>(
         &mut self,
         k: &Precomputed,
         diagnose: bool,
         cdt: bool,
         started: Instant,
-    ) -> (PassStats, GatherSums, f64) {
+    ) -> (PassStats, GatherSums, EnergyTerms) {
         let frictionless = self.specialise_contacts && k.grain_grain.sliding == 0.0;
         let pair_stats = if frictionless {
             self.pair_pass_for::<ENERGY, true>(k, diagnose, cdt)
@@ -526,13 +532,15 @@ impl Simulation {
             (true, true) => self.gather::<true, true, ENERGY>(k),
             (false, true) => self.gather::<false, true, ENERGY>(k),
         };
-        let body_rolling = if self.clumps.is_some() {
-            self.kick_bodies(k)
-        } else {
-            0.0
-        };
+        let mut body_terms = EnergyTerms::default();
+        if self.clumps.is_some() {
+            body_terms.rolling = self.kick_bodies(k);
+            if ENERGY {
+                self.book_members(k.dt, &mut body_terms);
+            }
+        }
         self.section_seconds.gather += pairs_done.elapsed().as_secs_f64();
-        (pair_stats, sums, body_rolling)
+        (pair_stats, sums, body_terms)
     }
 }
 

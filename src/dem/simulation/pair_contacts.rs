@@ -32,7 +32,7 @@ impl Simulation {
         let outputs = DisjointSlice::new(&mut self.pair_output);
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
-        let (full_velocity, full_spin) = (&self.full_step_velocity, &self.full_step_spin);
+        let dissipations = DisjointSlice::new(&mut self.pair_dissipation);
         let u = uniform.unwrap_or(UniformGrain {
             radius: 0.0,
             mass: 0.0,
@@ -120,27 +120,20 @@ impl Simulation {
                 out.elastic_normal_force = cf.elastic_normal_force;
                 *pair_overlap = overlap;
                 if ENERGY {
-                    let (full_wi, full_wj) = (full_spin[i], full_spin[j]);
-                    let full_relative = vec3::sub(
-                        vec3::sub(full_velocity[i], full_velocity[j]),
-                        vec3::cross(
-                            vec3::add(vec3::scale(full_wi, lever_i), vec3::scale(full_wj, lever_j)),
-                            normal,
-                        ),
-                    );
                     // The centres drifted by dt·v (half-step velocities) into this step: the
                     // overlap before, to first order in dt·v_t/d (≈ 10⁻⁶ here).
                     let approach = vec3::dot(vec3::sub(p.velocity[i], p.velocity[j]), normal);
-                    stats.energy.contact(
+                    stats.energy.contact_stored(
                         &cf,
-                        normal,
                         overlap,
                         overlap + dt * approach,
-                        full_relative,
                         spring_before2,
                         *history,
-                        dt,
                     );
+                    // SAFETY: as for the pair's output.
+                    unsafe {
+                        *dissipations.get(q) = energy::ContactDissipation::of(&cf, normal, *history)
+                    };
                 }
                 if CDT {
                     let w_rel = vec3::sub(wi, wj);
