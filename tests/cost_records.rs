@@ -116,7 +116,8 @@ fn attempts_record_their_cost_and_the_dry_run_predicts_from_it() {
     );
     assert!(again.contains("total: 0s for 0 jobs and 0 beds"), "{again}");
     // The dry run now predicts from the records: with the jobs queued again (in a copy), the
-    // same sweep is predicted at its own cost.
+    // same sweep is predicted at its own CPU cost (load-free), and its wall time with the
+    // machine to itself no longer than the run took.
     let copy = dir.path().join("copy.sqlite");
     {
         let conn = rusqlite::Connection::open(&db).unwrap();
@@ -135,11 +136,44 @@ fn attempts_record_their_cost_and_the_dry_run_predicts_from_it() {
     assert!(!after.contains("default rates"), "{after}");
     let total_line = after.lines().find(|l| l.starts_with("total:")).unwrap();
     let spent: f64 = attempts.iter().map(|a| a[2].parse::<f64>().unwrap()).sum();
+    let spent_cpu: f64 = attempts.iter().map(|a| a[3].parse::<f64>().unwrap()).sum();
     let predicted = parse_seconds(total_line.split_whitespace().nth(1).unwrap());
-    assert!(
-        (predicted - spent).abs() <= 0.25 * spent + 1.0,
-        "predicted {predicted} s against {spent} s spent: {after}"
+    let predicted_cpu = parse_seconds(
+        total_line
+            .split("(CPU ")
+            .nth(1)
+            .and_then(|t| t.split(')').next())
+            .unwrap(),
     );
+    assert!(
+        (predicted_cpu - spent_cpu).abs() <= 0.25 * spent_cpu + 1.0,
+        "predicted {predicted_cpu} s of CPU against {spent_cpu} s spent: {after}"
+    );
+    assert!(
+        predicted <= 1.25 * spent + 1.0,
+        "predicted {predicted} s with the machine to itself against {spent} s taken: {after}"
+    );
+    // `kphi report cost` checks each job against the model fitted without it.
+    let report = kphi(dir.path(), &["report", "cost", "--campaign", "smoke"]);
+    assert!(
+        report.contains("each predicted by the model fitted to the other records"),
+        "{report}"
+    );
+    assert!(report.contains("CPU time, all "), "{report}");
+    let missing = Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir.path())
+        .args([
+            "--db",
+            "k.sqlite",
+            "report",
+            "cost",
+            "--campaign",
+            "nothing",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("no campaign 'nothing'"));
 }
 
 /// Reads `progress::format_seconds` output back: "1h02m", "3m05s", "12s", "0.4s".

@@ -62,6 +62,14 @@ pub(super) enum ReportCommand {
         #[arg(long)]
         campaign: String,
     },
+    /// How well the cost model predicts a campaign: each job and bed predicted by the model
+    /// fitted to the database's other records, in CPU time and in wall time with the machine to
+    /// itself, beside what it cost and how loaded it ran.
+    Cost {
+        /// The campaign whose jobs are checked.
+        #[arg(long)]
+        campaign: String,
+    },
 }
 
 #[derive(Subcommand)]

@@ -7,6 +7,7 @@ mod analyse;
 mod args;
 mod bench;
 mod budget;
+mod cost_report;
 mod db_check;
 mod elements;
 mod names;
@@ -317,6 +318,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
         Command::Report {
             command: ReportCommand::Numerics { campaign },
         } => report::numerics(&db_path, &campaign),
+        Command::Report {
+            command: ReportCommand::Cost { campaign },
+        } => cost_report::cost(&db_path, &campaign),
         Command::Report {
             command:
                 ReportCommand::Budget {

@@ -10,7 +10,8 @@ const FIT_ATTEMPTS: i64 = 500;
 const LISTED_JOBS: usize = 40;
 
 /// The model fitted to `db_path`'s records, or the default rates when it has none (or does
-/// not exist: a dry run writes nothing, so it never creates the database).
+/// not exist: a dry run writes nothing, so it never creates the database), predicting one job
+/// at a time on all of this machine's cores (what `kphi run --workers 1` does).
 pub(super) fn cost_model(db_path: &Path) -> (CostModel, usize) {
     let observations = if db_path.exists() {
         Db::open_read_only(db_path)
@@ -19,7 +20,11 @@ pub(super) fn cost_model(db_path: &Path) -> (CostModel, usize) {
     } else {
         Vec::new()
     };
-    (CostModel::fit(&observations), observations.len())
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (
+        CostModel::fit(&observations).for_threads(cores),
+        observations.len(),
+    )
 }
 
 fn kind_of(job: &sweep::ExpandedJob) -> &'static str {
@@ -48,11 +53,13 @@ pub(super) fn print_sweep_prediction(db_path: &Path, sweep: &sweep::Sweep) {
     let mut seen_jobs = std::collections::HashSet::new();
     let mut seen_beds = std::collections::HashSet::new();
     let mut total = 0.0;
+    let mut total_cpu = 0.0;
     let mut defaults = false;
     let mut lines = Vec::new();
     let mut add = |label: String, prediction: Option<Prediction>| match prediction {
         Some(p) => {
             total += p.seconds();
+            total_cpu += p.cpu_seconds;
             defaults |= p.uses_defaults;
             let phases = p
                 .phases
@@ -100,7 +107,17 @@ pub(super) fn print_sweep_prediction(db_path: &Path, sweep: &sweep::Sweep) {
             model.predict(kind, &job.canonical_json),
         );
     }
-    println!("predicted wall time per job (one job at a time, at the rates of {records} recorded phases):");
+    let share = match model.quiet_share() {
+        Some(s) => format!(
+            "{:.0} % of its threads' time measured on this machine's least contended attempts",
+            100.0 * s
+        ),
+        None => "no attempt recorded at this thread count".to_string(),
+    };
+    println!(
+        "predicted wall time per job with the machine to itself (one job at a time on {} thread(s); CPU rates of {records} recorded phases; parallel share {share}):",
+        model.threads()
+    );
     for line in lines.iter().take(LISTED_JOBS) {
         println!("{line}");
     }
@@ -114,10 +131,11 @@ pub(super) fn print_sweep_prediction(db_path: &Path, sweep: &sweep::Sweep) {
         );
     }
     println!(
-        "total: {} for {} jobs and {} beds{}",
+        "total: {} for {} jobs and {} beds (CPU {}){}",
         progress::format_seconds(total),
         seen_jobs.len() - already,
         seen_beds.len(),
+        progress::format_seconds(total_cpu),
         if defaults {
             " (some phases at default rates: nothing like them recorded in this database yet)"
         } else {

@@ -3,6 +3,7 @@
 
 use super::{Db, Result};
 use rusqlite::params;
+use rusqlite::types::Value;
 
 /// One phase or kernel section of an attempt.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -58,11 +59,14 @@ pub struct OverlapRow {
 /// parameters of its job: what the cost model learns from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CostObservation {
+    pub job_key: String,
     pub kind: String,
     pub params_json: String,
     pub threads: Option<i64>,
     pub phase: String,
     pub wall_seconds: f64,
+    /// CPU time of the job's own threads in the phase (absent in records before it was kept).
+    pub cpu_seconds: Option<f64>,
 }
 
 impl Db {
@@ -145,26 +149,43 @@ impl Db {
 
     /// Phase costs of the most recent `limit` finished attempts that ran from scratch.
     pub fn cost_observations(&self, limit: i64) -> Result<Vec<CostObservation>> {
-        let mut stmt = self
-            .conn
-            .prepare(
-                "SELECT j.kind, j.params_json, a.threads, c.name, c.wall_seconds
-                 FROM (SELECT job_key, attempt, threads FROM attempts
-                       WHERE outcome = 'done' AND resumed_from_step IS NULL AND threads IS NOT NULL
-                       ORDER BY ended_at DESC LIMIT ?1) a
-                 JOIN jobs j ON j.job_key = a.job_key
-                 JOIN attempt_costs c ON c.job_key = a.job_key AND c.attempt = a.attempt AND c.scope = 'phase'
-                 ORDER BY a.job_key, c.name",
-            )
-            .map_err(self.err())?;
+        self.observations(
+            "SELECT job_key, attempt, threads FROM attempts
+             WHERE outcome = 'done' AND resumed_from_step IS NULL AND threads IS NOT NULL
+             ORDER BY ended_at DESC LIMIT ?1",
+            Value::Integer(limit),
+        )
+    }
+
+    /// Phase costs of the finished from-scratch attempts of a campaign's jobs and beds.
+    pub fn campaign_cost_observations(&self, campaign: &str) -> Result<Vec<CostObservation>> {
+        self.observations(
+            "SELECT a.job_key, a.attempt, a.threads FROM attempts a
+             JOIN campaign_jobs l ON l.job_key = a.job_key AND l.campaign = ?1
+             WHERE a.outcome = 'done' AND a.resumed_from_step IS NULL AND a.threads IS NOT NULL",
+            Value::Text(campaign.to_string()),
+        )
+    }
+
+    fn observations(&self, attempts_sql: &str, argument: Value) -> Result<Vec<CostObservation>> {
+        let sql = format!(
+            "SELECT j.job_key, j.kind, j.params_json, a.threads, c.name, c.wall_seconds, c.cpu_seconds
+             FROM ({attempts_sql}) a
+             JOIN jobs j ON j.job_key = a.job_key
+             JOIN attempt_costs c ON c.job_key = a.job_key AND c.attempt = a.attempt AND c.scope = 'phase'
+             ORDER BY a.job_key, c.name"
+        );
+        let mut stmt = self.conn.prepare(&sql).map_err(self.err())?;
         let rows = stmt
-            .query_map([limit], |r| {
+            .query_map([argument], |r| {
                 Ok(CostObservation {
-                    kind: r.get(0)?,
-                    params_json: r.get(1)?,
-                    threads: r.get(2)?,
-                    phase: r.get(3)?,
-                    wall_seconds: r.get(4)?,
+                    job_key: r.get(0)?,
+                    kind: r.get(1)?,
+                    params_json: r.get(2)?,
+                    threads: r.get(3)?,
+                    phase: r.get(4)?,
+                    wall_seconds: r.get(5)?,
+                    cpu_seconds: r.get(6)?,
                 })
             })
             .map_err(self.err())?;

@@ -1,23 +1,15 @@
-//! Job cost: the planning estimate stored at submission (grains × steps), the cost record of
-//! every attempt (per phase and kernel section), and the cost model fitted to those records that
-//! predicts wall time for `kphi submit --dry-run` and `kphi status`.
-//!
-//! The model: each phase's wall time is proportional to a regressor computed from the job's
-//! parameters — grains × estimated preparation steps for pouring and settling, grains ×
-//! penetration steps for lowering and penetrating, grains × field frames for the frames and
-//! the analysis, grains × steps for an element test. The seconds per unit are fitted as
-//! Σ wall / Σ regressor over this machine's recent finished attempts that ran from scratch
-//! (a resumed attempt did only part of its job). Thread counts and concurrency are not
-//! modelled: the rates are those the recorded attempts ran at.
+//! Job cost: the planning estimate stored at submission (grains × steps) and the cost record of
+//! every attempt (per phase and kernel section). The model fitted to those records is in
+//! [`super::cost_model`].
 
-use crate::db::{AttemptCost, CostItem, CostObservation, JobEstimate, OverlapRow, StiffnessRow};
+pub use super::cost_model::{CostModel, Prediction};
+use crate::db::{AttemptCost, CostItem, JobEstimate, OverlapRow, StiffnessRow};
 use crate::dem::params::HERTZ_STRETCHED_FRACTION;
 use crate::dem::penetration::{Phase, PhaseTiming};
 use crate::dem::simulation::SectionSeconds;
 use crate::dem::simulation::{OverlapHistogram, StiffnessHistograms, CONTACT_CLASSES};
 use crate::sweep;
-use crate::sweep::params::{bed_params_from_json, params_from_json, scene_from_params, Params};
-use std::collections::BTreeMap;
+use crate::sweep::params::scene_from_params;
 
 /// Phase names of the cost records, beside the kernel's phases.
 pub const FIELD_FRAMES: &str = "field-frames";
@@ -45,163 +37,6 @@ pub fn estimate_job(job: &sweep::ExpandedJob) -> JobEstimate {
         cost: grains * scene.penetration_steps() as f64,
         bed_cost: grains * scene.preparation_steps() as f64,
         memory: scene.estimated_memory() as i64,
-    }
-}
-
-/// What a phase's time is proportional to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum Regressor {
-    Preparation,
-    Penetration,
-    Frames,
-    ElementTest,
-}
-
-fn regressor_of(phase: &str) -> Option<Regressor> {
-    Some(match phase {
-        "pour" | "settle" => Regressor::Preparation,
-        "lower" | "penetrate" => Regressor::Penetration,
-        FIELD_FRAMES | ANALYSIS => Regressor::Frames,
-        TRIAXIAL => Regressor::ElementTest,
-        _ => return None,
-    })
-}
-
-/// The regressors of a job, from its stored kind and parameters.
-fn regressors(kind: &str, params_json: &str) -> Option<BTreeMap<Regressor, f64>> {
-    let params: Params = if kind == "bed" {
-        bed_params_from_json(params_json).ok()?
-    } else {
-        params_from_json(params_json).ok()?
-    };
-    let mut out = BTreeMap::new();
-    if kind == "triaxial" {
-        let grains = params.get("triaxial.grains")?.as_f64();
-        let steps = sweep::triaxial_shear_steps(&params)
-            + crate::pipeline::element::ESTIMATED_PREPARATION_STEPS;
-        out.insert(Regressor::ElementTest, grains * steps);
-        return Some(out);
-    }
-    let scene = scene_from_params(&params);
-    let grains = scene.estimated_grains() as f64;
-    out.insert(
-        Regressor::Preparation,
-        grains * scene.preparation_steps() as f64,
-    );
-    out.insert(
-        Regressor::Penetration,
-        grains * scene.penetration_steps() as f64,
-    );
-    out.insert(
-        Regressor::Frames,
-        grains * super::fields::field_depths(&scene).len() as f64,
-    );
-    Some(out)
-}
-
-/// Seconds per regressor unit of each phase of each job kind.
-#[derive(Clone, Debug, PartialEq)]
-pub struct CostModel {
-    /// (kind, phase) → (seconds per unit, attempts it was fitted to).
-    rates: BTreeMap<(String, String), (f64, usize)>,
-}
-
-/// A job's predicted wall time, per phase.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Prediction {
-    pub phases: Vec<(String, f64)>,
-    /// True when some phase had no recorded attempt and took the default rate.
-    pub uses_defaults: bool,
-}
-
-impl Prediction {
-    pub fn seconds(&self) -> f64 {
-        self.phases.iter().map(|(_, s)| s).sum()
-    }
-}
-
-/// Rates used before anything was recorded on this machine (one thread per job; the README's
-/// `reduced` runs): the kernel at 3 M particle-steps/s, a default field frame at 20 µs a grain.
-const DEFAULT_SECONDS_PER_PARTICLE_STEP: f64 = 1.0 / 3.0e6;
-const DEFAULT_SECONDS_PER_GRAIN_FRAME: f64 = 2.0e-5;
-
-fn phases_of(kind: &str) -> &'static [&'static str] {
-    match kind {
-        "bed" => &["pour", "settle"],
-        "triaxial" => &[TRIAXIAL],
-        _ => &["lower", "penetrate", FIELD_FRAMES, ANALYSIS],
-    }
-}
-
-fn default_rate(phase: &str) -> f64 {
-    match phase {
-        // Lowering is short (insert protocol only); analysis is included in the frame rate.
-        "lower" | ANALYSIS => 0.0,
-        FIELD_FRAMES => DEFAULT_SECONDS_PER_GRAIN_FRAME,
-        // Pouring and settling each take about half of the preparation estimate.
-        "pour" | "settle" => 0.5 * DEFAULT_SECONDS_PER_PARTICLE_STEP,
-        _ => DEFAULT_SECONDS_PER_PARTICLE_STEP,
-    }
-}
-
-impl CostModel {
-    /// Fits the rates to recorded phases (see the module doc).
-    pub fn fit(observations: &[CostObservation]) -> CostModel {
-        // Per (kind, phase): Σ wall, Σ regressor, and the distinct attempts (by params).
-        let mut sums: BTreeMap<(String, String), (f64, f64, usize)> = BTreeMap::new();
-        let mut cache: BTreeMap<(String, String), Option<BTreeMap<Regressor, f64>>> =
-            BTreeMap::new();
-        for o in observations {
-            let Some(regressor) = regressor_of(&o.phase) else {
-                continue;
-            };
-            let x = cache
-                .entry((o.kind.clone(), o.params_json.clone()))
-                .or_insert_with(|| regressors(&o.kind, &o.params_json))
-                .as_ref()
-                .and_then(|r| r.get(&regressor).copied());
-            let Some(x) = x.filter(|x| *x > 0.0) else {
-                continue;
-            };
-            let entry = sums
-                .entry((o.kind.clone(), o.phase.clone()))
-                .or_insert((0.0, 0.0, 0));
-            entry.0 += o.wall_seconds;
-            entry.1 += x;
-            entry.2 += 1;
-        }
-        CostModel {
-            rates: sums
-                .into_iter()
-                .map(|(k, (wall, x, n))| (k, (wall / x, n)))
-                .collect(),
-        }
-    }
-
-    /// Attempts behind the rate of one phase (0: the default rate).
-    pub fn support(&self, kind: &str, phase: &str) -> usize {
-        self.rates
-            .get(&(kind.to_string(), phase.to_string()))
-            .map_or(0, |(_, n)| *n)
-    }
-
-    /// Predicted wall time of a job from its stored kind and parameters.
-    pub fn predict(&self, kind: &str, params_json: &str) -> Option<Prediction> {
-        let x = regressors(kind, params_json)?;
-        let mut prediction = Prediction::default();
-        for phase in phases_of(kind) {
-            let rate = match self.rates.get(&(kind.to_string(), phase.to_string())) {
-                Some((rate, _)) => *rate,
-                None => {
-                    let rate = default_rate(phase);
-                    prediction.uses_defaults |= rate > 0.0;
-                    rate
-                }
-            };
-            let units = regressor_of(phase).and_then(|r| x.get(&r).copied())?;
-            prediction.phases.push((phase.to_string(), rate * units));
-        }
-        Some(prediction)
     }
 }
 
@@ -397,42 +232,5 @@ mod tests {
         let other = cost.phases.iter().find(|p| p.name == "other").unwrap();
         assert!((other.wall_seconds - 1.0).abs() < 1e-12);
         assert_eq!(cost.cpu_seconds, Some(8.0));
-    }
-
-    #[test]
-    fn the_model_recovers_planted_rates_and_says_when_it_defaults() {
-        let sweep = crate::sweep::parse(
-            "c.toml",
-            "name = \"c\"\n[base]\npreset = \"smoke\"\nseed = 1\n",
-            crate::sweep::ExpandOptions::default(),
-        )
-        .unwrap();
-        let job = &sweep.jobs[0];
-        let json = job.canonical_json.clone();
-        let x = regressors("penetration", &json).unwrap();
-        // Two attempts at a planted 2 µs per particle-step and 50 µs per grain-frame.
-        let mut observations = Vec::new();
-        for _ in 0..2 {
-            for (phase, rate, r) in [
-                ("penetrate", 2e-6, Regressor::Penetration),
-                (FIELD_FRAMES, 5e-5, Regressor::Frames),
-            ] {
-                observations.push(CostObservation {
-                    kind: "penetration".into(),
-                    params_json: json.clone(),
-                    threads: Some(1),
-                    phase: phase.into(),
-                    wall_seconds: rate * x[&r],
-                });
-            }
-        }
-        let model = CostModel::fit(&observations);
-        assert_eq!(model.support("penetration", "penetrate"), 2);
-        let p = model.predict("penetration", &json).unwrap();
-        let expected = 2e-6 * x[&Regressor::Penetration] + 5e-5 * x[&Regressor::Frames];
-        assert!((p.seconds() - expected).abs() < 1e-9 * expected);
-        assert!(!p.uses_defaults, "lower and analysis have no default cost");
-        let bed = CostModel::fit(&[]).predict("bed", &job.bed_json);
-        assert!(bed.is_some_and(|b| b.uses_defaults && b.seconds() > 0.0));
     }
 }

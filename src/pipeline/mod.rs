@@ -6,6 +6,7 @@ mod attempt;
 pub mod budget;
 pub mod convergence;
 pub mod cost;
+pub mod cost_model;
 pub mod element;
 mod fields;
 pub mod measurement;
