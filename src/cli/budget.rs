@@ -16,14 +16,29 @@ use crate::plots::budget::{budget_figure, BudgetPoint};
 struct Gathered {
     k_effects: Vec<KnobEffect>,
     phi_effects: Vec<KnobEffect>,
-    /// The scene the seed-to-seed scatter was measured on (a campaign's baseline).
-    baseline: Option<crate::dem::scene::SceneDescription>,
-    k_stat: Option<f64>,
-    phi_stat: Option<f64>,
-    /// Baseline seeds behind `k_stat`.
-    stat_seeds: usize,
+    /// Each campaign's seed-to-seed scatter at its baseline (three seeds at least).
+    scatters: Vec<Scatter>,
     sources: Vec<String>,
     notes: Vec<String>,
+}
+
+/// The seed-to-seed scatter of one campaign's baseline, and the scene it was measured on.
+struct Scatter {
+    scene: crate::dem::scene::SceneDescription,
+    k_sd: f64,
+    phi_sd: Option<f64>,
+    seeds: usize,
+}
+
+impl Gathered {
+    /// σ_stat of a preset: the scatter measured at its own scene (on the scale of every studied
+    /// knob), from the campaign with the most seeds there.
+    fn scatter_at(&self, scene: &crate::dem::scene::SceneDescription) -> Option<&Scatter> {
+        self.scatters
+            .iter()
+            .filter(|s| at_baseline(scene, &s.scene))
+            .max_by_key(|s| s.seeds)
+    }
 }
 
 /// `NAME` (in the global database) or `NAME@PATH`.
@@ -78,16 +93,19 @@ fn gather(db_path: &Path, specs: &[String]) -> anyhow::Result<Result<Gathered, S
         let pairs = |pick: fn(&crate::db::ConvergenceRow) -> Option<(f64, f64)>| {
             base.iter().filter_map(|r| pick(r)).collect::<Vec<_>>()
         };
-        // The scatter of the campaign with the most baseline seeds (three at least), and its scene.
+        // The scatter of the baseline seeds (three at least), and its scene.
         let k_check = error_bar_check(&pairs(|r| Some((r.k_phi?, r.k_phi_stderr?))));
-        if let Some(check) = k_check.filter(|c| c.n > g.stat_seeds) {
-            g.stat_seeds = check.n;
-            g.baseline = baseline_row
-                .and_then(|r| crate::sweep::params::params_from_json(&r.params_json).ok())
-                .map(|p| crate::sweep::params::scene_from_params(&p));
-            g.k_stat = Some(check.sample_sd);
-            g.phi_stat = error_bar_check(&pairs(|r| Some((r.phi_deg?, r.phi_error_deg?))))
-                .map(|c| c.sample_sd);
+        let scene = baseline_row
+            .and_then(|r| crate::sweep::params::params_from_json(&r.params_json).ok())
+            .map(|p| crate::sweep::params::scene_from_params(&p));
+        if let (Some(check), Some(scene)) = (k_check, scene) {
+            g.scatters.push(Scatter {
+                scene,
+                k_sd: check.sample_sd,
+                phi_sd: error_bar_check(&pairs(|r| Some((r.phi_deg?, r.phi_error_deg?))))
+                    .map(|c| c.sample_sd),
+                seeds: check.n,
+            });
         }
         g.sources.push(format!("{campaign} ({})", path.display()));
     }
@@ -189,9 +207,9 @@ pub(super) fn budget(
             );
             return Ok(2);
         };
-        let here = g.baseline.as_ref().is_some_and(|b| at_baseline(&scene, b));
-        let k = preset_budget(name, &scene, &g.k_effects, g.k_stat.filter(|_| here));
-        let phi = preset_budget(name, &scene, &g.phi_effects, g.phi_stat.filter(|_| here));
+        let scatter = g.scatter_at(&scene);
+        let k = preset_budget(name, &scene, &g.k_effects, scatter.map(|s| s.k_sd));
+        let phi = preset_budget(name, &scene, &g.phi_effects, scatter.and_then(|s| s.phi_sd));
         println!(
             "\n{name}: predicted {} per job",
             seconds.map_or("unknown".into(), progress::format_seconds)
@@ -265,7 +283,7 @@ pub(super) fn budget(
             None => println!("no preset has E(K_φ) ≤ {limit}"),
         }
     }
-    println!("\nE = √(b² + Σσ_Δ² + σ_stat²) for one run; b = Σ Δ_k at the preset's value of each knob, relative to the finest studied (interpolated in d/R, D₁/D_c, R/H, or the value; never extrapolated); σ_stat = the baseline's seed-to-seed sd, counted only for a preset at the baseline of every knob.");
+    println!("\nE = √(b² + Σσ_Δ² + σ_stat²) for one run; b = Σ Δ_k at the preset's value of each knob, relative to the finest studied (interpolated in d/R, D₁/D_c, R/H, or the value; never extrapolated); σ_stat = the seed-to-seed sd measured at the preset's own scene (a campaign's baseline at the preset's value of every studied knob), else not counted.");
     if let Some(out) = out {
         std::fs::create_dir_all(out)?;
         let mut csv = String::from("preset,predicted_seconds,k_bias,k_sigma_sum_sq,k_stat,k_error,k_complete,phi_bias,phi_sigma_sum_sq,phi_stat,phi_error,phi_complete,outside,missing\n");
@@ -318,4 +336,43 @@ pub(super) fn budget(
         );
     }
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn preset_scene(preset: &str) -> crate::dem::scene::SceneDescription {
+        let model = crate::pipeline::cost::CostModel::fit(&[]);
+        preset_job(preset, &model).unwrap().0
+    }
+
+    /// σ_stat is a preset's own: the scatter measured at its scene, the most seeds winning, and
+    /// none for a preset no campaign's baseline sits at.
+    #[test]
+    fn each_preset_takes_the_scatter_measured_at_its_own_scene() {
+        let scatter = |preset: &str, k_sd: f64, seeds: usize| Scatter {
+            scene: preset_scene(preset),
+            k_sd,
+            phi_sd: None,
+            seeds,
+        };
+        let g = Gathered {
+            scatters: vec![
+                scatter("quick", 1.0, 3),
+                scatter("reduced", 2.0, 3),
+                scatter("reduced", 3.0, 5),
+            ],
+            ..Gathered::default()
+        };
+        assert_eq!(
+            g.scatter_at(&preset_scene("quick")).map(|s| s.k_sd),
+            Some(1.0)
+        );
+        assert_eq!(
+            g.scatter_at(&preset_scene("reduced")).map(|s| s.k_sd),
+            Some(3.0)
+        );
+        assert!(g.scatter_at(&preset_scene("smoke")).is_none());
+    }
 }
