@@ -23,10 +23,11 @@
 //! Every velocity-dependent term is weighted by the velocities and spins the step's second
 //! half kick leaves. In velocity Verlet a force F_{n+1} acts on the half steps either side of
 //! step n+1, and ½m(v_{n+3/2}² − v_{n+1/2}²)-type sums telescope to F_{n+1} · v_{n+1} dt exactly,
-//! so each dissipative force is booked with exactly the kinetic energy it removes. The pair pass
-//! keeps each contact's dissipative forces ([`ContactDissipation`]); the gather sums them per
-//! grain as the coefficients of its velocity and spin ([`DissipationWeights`]) and books them
-//! after the kick (clump members after their body's kick). What is left, R, is the elastic
+//! so each dissipative force is booked with exactly the kinetic energy it removes. The gather
+//! recovers each contact's dissipative forces ([`ContactDissipation`]) from its force and spring
+//! (the pair pass keeps only its normal damping force and whether it slid), sums them per grain as
+//! the coefficients of its velocity and spin ([`DissipationWeights`]) and books them after the
+//! kick (clump members after their body's kick). What is left, R, is the elastic
 //! forces' work less ΔU (the integrator's error, and the stored energy of contacts that open
 //! between two steps) and must shrink as dt does.
 //!
@@ -129,6 +130,31 @@ pub(super) struct ContactDissipation {
 }
 
 impl ContactDissipation {
+    /// A listed pair's, from its stored output, normal (recomputed exactly as the pair pass
+    /// did), stored spring, normal damping force F_n − F_el and whether it slid.
+    #[inline(always)]
+    pub(super) fn of_pair(
+        out: &super::PairOutput,
+        normal: Vec3,
+        spring_after: Vec3,
+        normal_damping: f64,
+        sliding: bool,
+    ) -> ContactDissipation {
+        // F_t ⟂ n̂, so (n̂ × F_t) × n̂ = F_t: exactly zero where the law gave none.
+        let tangential_force = vec3::cross(out.moment, normal);
+        let tangential = if sliding {
+            tangential_force
+        } else {
+            vec3::sub(tangential_force, spring_after)
+        };
+        ContactDissipation {
+            normal: vec3::scale(normal, normal_damping),
+            tangential,
+            moment: vec3::cross(normal, tangential),
+            sliding,
+        }
+    }
+
     #[inline(always)]
     pub(super) fn of(cf: &ContactForce, normal: Vec3, spring_after: Vec3) -> ContactDissipation {
         let tangential = if cf.sliding {
@@ -283,7 +309,8 @@ impl Simulation {
 
     pub fn stop_energy_accounting(&mut self) {
         self.energy = None;
-        self.pair_dissipation = Vec::new();
+        self.pair_sliding = Vec::new();
+        self.pair_normal_damping = Vec::new();
         self.member_dissipation = Vec::new();
     }
 

@@ -51,7 +51,7 @@ impl Simulation {
         let intruder = self.intruder.as_ref();
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let record = self.record_boundary_contacts;
-        let dissipations = &self.pair_dissipation;
+        let (slid, normal_damping) = (&self.pair_sliding, &self.pair_normal_damping);
         let member_weights = DisjointSlice::new(&mut self.member_dissipation[..]);
         let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
             let mut sums = GatherSums::default();
@@ -81,7 +81,18 @@ impl Simulation {
                         vec3::add_assign(&mut force, vec3::scale(out.force, sign));
                         torque = vec3::axpy(torque, -lever, out.moment);
                         if ENERGY {
-                            weights.add_contact(&dissipations[q], sign, lever);
+                            // The pair pass's normal, bit for bit (first minus second member).
+                            let (a, b) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
+                            let d = vec3::sub(position[a], position[b]);
+                            let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
+                            let dissipation = energy::ContactDissipation::of_pair(
+                                out,
+                                normal,
+                                nl.history[q],
+                                normal_damping[q],
+                                slid[q],
+                            );
+                            weights.add_contact(&dissipation, sign, lever);
                         }
                         let rolling_lever = if member {
                             let j = if i_is_first {

@@ -158,8 +158,11 @@ pub struct Simulation {
     stiffness_histograms: StiffnessHistograms,
     /// The energy books, when a run has opened them (see `energy.rs`).
     energy: Option<EnergyAccount>,
-    /// Each listed pair's dissipative forces while the books are open (see `energy.rs`).
-    pair_dissipation: Vec<energy::ContactDissipation>,
+    /// Whether each listed pair slid in the last step, while the books are open (see
+    /// `energy.rs`).
+    pair_sliding: Vec<bool>,
+    /// F_n − F_el of each listed pair in the last step, while the books are open.
+    pair_normal_damping: Vec<f64>,
     /// Each clump member's dissipation weights, booked after its body's kick.
     member_dissipation: Vec<energy::DissipationWeights>,
     /// Frictionless contact classes take their own path (see `pair_contacts.rs`).
@@ -243,7 +246,8 @@ impl Simulation {
             overlap_histogram: OverlapHistogram::default(),
             stiffness_histograms: StiffnessHistograms::default(),
             energy: None,
-            pair_dissipation: Vec::new(),
+            pair_sliding: Vec::new(),
+            pair_normal_damping: Vec::new(),
             member_dissipation: Vec::new(),
             specialise_contacts: true,
         }
@@ -437,8 +441,12 @@ impl Simulation {
         }
         let diagnose = step.is_multiple_of(DIAGNOSTIC_INTERVAL);
         let (pair_stats, sums, body_terms) = if self.energy.is_some() {
-            self.pair_dissipation
-                .resize(n_pairs, energy::ContactDissipation::default());
+            self.pair_sliding.resize(n_pairs, false);
+            self.pair_normal_damping.resize(n_pairs, 0.0);
+            if self.pair_normal_damping.capacity() > n_pairs + n_pairs / 8 + 64 {
+                self.pair_sliding.shrink_to(n_pairs + n_pairs / 16);
+                self.pair_normal_damping.shrink_to(n_pairs + n_pairs / 16);
+            }
             if self.clumps.is_some() {
                 self.member_dissipation
                     .resize(n, energy::DissipationWeights::default());

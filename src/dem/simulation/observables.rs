@@ -197,7 +197,8 @@ impl Simulation {
             + self.pair_overlap.capacity() * 8
             + self.pair_rolling_torque.capacity() * v3;
         total += self.clumps.as_ref().map_or(0, |c| c.memory_bytes());
-        total += self.pair_dissipation.capacity() * size_of::<super::energy::ContactDissipation>()
+        total += self.pair_sliding.capacity()
+            + self.pair_normal_damping.capacity() * 8
             + self.member_dissipation.capacity() * size_of::<super::energy::DissipationWeights>();
         total
     }

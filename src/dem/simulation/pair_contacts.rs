@@ -32,7 +32,8 @@ impl Simulation {
         let outputs = DisjointSlice::new(&mut self.pair_output);
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
-        let dissipations = DisjointSlice::new(&mut self.pair_dissipation);
+        let slid = DisjointSlice::new(&mut self.pair_sliding);
+        let normal_damping = DisjointSlice::new(&mut self.pair_normal_damping);
         let u = uniform.unwrap_or(UniformGrain {
             radius: 0.0,
             mass: 0.0,
@@ -132,8 +133,9 @@ impl Simulation {
                     );
                     // SAFETY: as for the pair's output.
                     unsafe {
-                        *dissipations.get(q) = energy::ContactDissipation::of(&cf, normal, *history)
-                    };
+                        *slid.get(q) = cf.sliding;
+                        *normal_damping.get(q) = cf.normal_force - cf.elastic_normal_force;
+                    }
                 }
                 if CDT {
                     let w_rel = vec3::sub(wi, wj);
