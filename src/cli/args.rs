@@ -275,9 +275,18 @@ pub(super) enum Command {
         /// Rolling model: own-spin (paper eq 4) or relative-cdt (LIGGGHTS).
         #[arg(long, value_enum, default_value = "own-spin")]
         rolling: RollingArg,
-        /// Also write the settled bed as a LIGGGHTS data file (for benches/liggghts.sh).
+        /// Also write the settled bed as a LIGGGHTS data file (for benches/liggghts.sh); with
+        /// --job, a directory for the phase's `<phase>.data` and `<phase>.vars`.
         #[arg(long)]
         export_lammps: Option<PathBuf>,
+        /// Time a window of one phase of a real job instead of the bench bed: the preset's job
+        /// (relative-cdt rolling) resumed from a cached state of that phase (--grains, --shape,
+        /// --rolling and the contact options do not apply).
+        #[arg(long, value_enum)]
+        job: Option<super::bench_job::JobPhase>,
+        /// The preset whose job --job runs.
+        #[arg(long, default_value = "reduced")]
+        preset: String,
         /// Grain shape (--grains counts member spheres).
         #[arg(long, value_enum, default_value = "sphere")]
         shape: ShapeArg,

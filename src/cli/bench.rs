@@ -299,6 +299,7 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
     }
     sim.set_contact_specialisation(!general);
     let builds_before = sim.neighbours().builds;
+    let sections_before = sim.section_seconds();
     let start = Instant::now();
     for _ in 0..steps {
         sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -306,6 +307,13 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
     let seconds = start.elapsed().as_secs_f64();
     let n = sim.particles().len();
     println!("wall_seconds={seconds:.3}");
+    let sections = sim.section_seconds().since(&sections_before);
+    let shares: Vec<String> = crate::dem::simulation::SectionSeconds::NAMES
+        .iter()
+        .zip(sections.values())
+        .map(|(name, s)| format!("{name} {:.1} %", 100.0 * s / seconds))
+        .collect();
+    println!("sections: {}", shares.join(", "));
     println!(
         "contacts_per_grain={:.2}",
         sim.diagnostics().contacts_last_step as f64 / n as f64

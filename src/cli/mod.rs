@@ -6,6 +6,7 @@
 mod analyse;
 mod args;
 mod bench;
+mod bench_job;
 mod budget;
 mod cost_report;
 mod db_check;
@@ -414,6 +415,20 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             threads,
         } => slurm::run_task(&manifest, task, threads),
         Command::Bench {
+            steps,
+            threads,
+            export_lammps,
+            job: Some(phase),
+            preset,
+            ..
+        } => bench_job::run(
+            &preset,
+            phase,
+            steps,
+            threads as usize,
+            export_lammps.as_deref(),
+        ),
+        Command::Bench {
             grains,
             steps,
             threads,
@@ -424,6 +439,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             energy,
             frictionless,
             general,
+            job: None,
+            preset: _,
         } => bench::run(bench::BenchOptions {
             grains: grains as usize,
             steps,

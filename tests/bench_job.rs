@@ -1,0 +1,130 @@
+//! `kphi bench --job PHASE`: the job-level bench builds its three states once from a real job,
+//! times a window of the job's own loop from each, and exports the state as a LIGGGHTS data
+//! file whose grains are the state's (benches/liggghts_job.sh reads them).
+
+use std::path::Path;
+use std::process::Command;
+
+fn kphi_in(dir: &Path, args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_kphi"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("kphi runs")
+}
+
+fn vars(path: &Path) -> Vec<(String, String)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let (k, v) = l.split_once(' ').unwrap();
+            (k.to_string(), v.to_string())
+        })
+        .collect()
+}
+
+fn var(vars: &[(String, String)], key: &str) -> f64 {
+    vars.iter()
+        .find(|(k, _)| k == key)
+        .unwrap_or_else(|| panic!("{key} in the sidecar"))
+        .1
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn job_windows_resume_real_states_and_export_their_grains() {
+    let dir = tempfile::tempdir().unwrap();
+    let export = dir.path().join("export");
+    let export_arg = export.to_str().unwrap();
+    for phase in ["penetrate", "pour", "settle"] {
+        let out = kphi_in(
+            dir.path(),
+            &[
+                "bench",
+                "--job",
+                phase,
+                "--preset",
+                "crash",
+                "--steps",
+                "20",
+                "--threads",
+                "1",
+                "--export-lammps",
+                export_arg,
+            ],
+        );
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let rate: f64 = stdout
+            .lines()
+            .last()
+            .and_then(|l| l.strip_prefix("particle_steps_per_s="))
+            .expect("the rate is the last line")
+            .parse()
+            .unwrap();
+        assert!(rate > 0.0, "{stdout}");
+        assert!(stdout.contains("20 steps"), "{stdout}");
+        let sidecar = vars(&export.join(format!("{phase}.vars")));
+        let grains = var(&sidecar, "grains") as usize;
+        let data = std::fs::read_to_string(export.join(format!("{phase}.data"))).unwrap();
+        assert!(
+            data.contains(&format!("\n{grains} atoms\n")),
+            "header of {phase}.data"
+        );
+        let atoms = data
+            .split("Atoms\n\n")
+            .nth(1)
+            .unwrap()
+            .split("\n\nVelocities")
+            .next()
+            .unwrap()
+            .lines()
+            .count();
+        assert_eq!(atoms, grains, "{phase}: one Atoms line per grain");
+        // The intruder stands during pour and settle and moves at the preset's 2 cm/s after.
+        let speed = var(&sidecar, "intruder_speed");
+        assert_eq!(
+            speed,
+            if phase == "penetrate" { 0.02 } else { 0.0 },
+            "{phase}"
+        );
+        assert_eq!(var(&sidecar, "intruder"), 1.0);
+        // Young's modulus from G = 1 MPa, ν = 0.3.
+        assert!((var(&sidecar, "youngs") - 2.6e6).abs() < 1.0);
+    }
+    // The pour state holds part of the bed, the settling state all of it.
+    let pour = var(&vars(&export.join("pour.vars")), "grains");
+    let settle = var(&vars(&export.join("settle.vars")), "grains");
+    assert!(
+        pour < settle && 2.0 * pour >= 0.9 * settle,
+        "{pour} {settle}"
+    );
+    // The states were built once and are reused.
+    assert!(dir
+        .path()
+        .join("target/kphi-bench/job-crash/penetrate.state")
+        .exists());
+}
+
+#[test]
+fn an_unknown_preset_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = kphi_in(
+        dir.path(),
+        &["bench", "--job", "pour", "--preset", "huge", "--steps", "1"],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("huge") && stderr.contains("reduced"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("target").exists(), "nothing written");
+}
