@@ -188,23 +188,35 @@ fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()>
         "{} {} xlo xhi\n{} {} ylo yhi\n{} {} zlo zhi\n",
         -half, half, -half, half, -BENCH_DIAMETER, top
     )?;
+    write_lammps_grains(&mut out, sim.particles(), 2500.0)?;
+    std::fs::write(path, out)?;
+    Ok(())
+}
+
+/// The `Atoms` (granular: id, type 1, diameter, density, x y z) and `Velocities` (v, ω) sections
+/// of a LAMMPS/LIGGGHTS data file, at full precision.
+pub(super) fn write_lammps_grains(
+    out: &mut String,
+    p: &crate::dem::particles::Particles,
+    density: f64,
+) -> std::fmt::Result {
+    use std::fmt::Write;
     writeln!(out, "Atoms\n")?;
-    for i in 0..sim.particles().len() {
-        let p = sim.particles().position()[i];
+    for i in 0..p.len() {
+        let x = p.position()[i];
         writeln!(
             out,
-            "{} 1 {} 2500 {:.17e} {:.17e} {:.17e}",
+            "{} 1 {:.17e} {density} {:.17e} {:.17e} {:.17e}",
             i + 1,
-            2.0 * sim.particles().radius()[i],
-            p[0],
-            p[1],
-            p[2]
+            2.0 * p.radius()[i],
+            x[0],
+            x[1],
+            x[2]
         )?;
     }
     writeln!(out, "\nVelocities\n")?;
-    for i in 0..sim.particles().len() {
-        let v = sim.particles().velocity()[i];
-        let w = sim.particles().angular_velocity()[i];
+    for i in 0..p.len() {
+        let (v, w) = (p.velocity()[i], p.angular_velocity()[i]);
         writeln!(
             out,
             "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
@@ -217,7 +229,6 @@ fn export_lammps(sim: &Simulation, path: &std::path::Path) -> anyhow::Result<()>
             w[2]
         )?;
     }
-    std::fs::write(path, out)?;
     Ok(())
 }
 

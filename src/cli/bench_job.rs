@@ -134,35 +134,7 @@ fn export_lammps(run: &SceneRun, phase: JobPhase, dir: &Path) -> anyhow::Result<
         -scene.grain_diameter,
         scene.container_height + 0.1
     )?;
-    writeln!(out, "Atoms\n")?;
-    for i in 0..n {
-        let x = p.position()[i];
-        writeln!(
-            out,
-            "{} 1 {:.17e} {} {:.17e} {:.17e} {:.17e}",
-            i + 1,
-            2.0 * p.radius()[i],
-            scene.material.density,
-            x[0],
-            x[1],
-            x[2]
-        )?;
-    }
-    writeln!(out, "\nVelocities\n")?;
-    for i in 0..n {
-        let (v, w) = (p.velocity()[i], p.angular_velocity()[i]);
-        writeln!(
-            out,
-            "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
-            i + 1,
-            v[0],
-            v[1],
-            v[2],
-            w[0],
-            w[1],
-            w[2]
-        )?;
-    }
+    super::bench::write_lammps_grains(&mut out, p, scene.material.density)?;
     std::fs::write(dir.join(format!("{}.data", phase.name())), out)?;
     let material = &scene.material;
     let youngs = 2.0 * material.shear_modulus * (1.0 + material.poisson_ratio);

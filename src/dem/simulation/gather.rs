@@ -72,51 +72,62 @@ impl Simulation {
                 // Grain i is the first member of its CSR row's pairs and the second member
                 // of its transposed pairs; the pair's force and CDT torque act on the second
                 // member with the opposite sign (an exact negation, so the sum is unchanged).
-                let mut pair_term = |q: usize, i_is_first: bool| {
-                    let overlap = overlaps[q];
-                    if overlap > 0.0 {
-                        let out = &outputs[q];
-                        let sign = if i_is_first { 1.0 } else { -1.0 };
-                        let lever = r - 0.5 * overlap;
-                        vec3::add_assign(&mut force, vec3::scale(out.force, sign));
-                        torque = vec3::axpy(torque, -lever, out.moment);
-                        if ENERGY {
-                            // The pair pass's normal, bit for bit (first minus second member).
-                            let (a, b) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
-                            let d = vec3::sub(position[a], position[b]);
-                            let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
-                            let dissipation = energy::ContactDissipation::of_pair(
-                                out,
-                                normal,
-                                nl.history[q],
-                                normal_damping[q],
-                                slid[q],
-                            );
-                            weights.add_contact(&dissipation, sign, lever);
-                        }
-                        let rolling_lever = if member {
-                            let j = if i_is_first {
-                                nl.pair_second[q]
+                // A macro, not a closure: a closure called from both loops below was not
+                // inlined once the energy books made it large, and every accumulator then
+                // went through memory (1.5–1.7× the step's gather).
+                macro_rules! pair_term {
+                    ($q:expr, $i_is_first:expr) => {{
+                        let q: usize = $q;
+                        let i_is_first: bool = $i_is_first;
+                        let overlap = overlaps[q];
+                        if overlap > 0.0 {
+                            let out = &outputs[q];
+                            let sign = if i_is_first { 1.0 } else { -1.0 };
+                            let lever = r - 0.5 * overlap;
+                            vec3::add_assign(&mut force, vec3::scale(out.force, sign));
+                            torque = vec3::axpy(torque, -lever, out.moment);
+                            if ENERGY {
+                                // The pair pass's normal, bit for bit (first minus second member).
+                                let (a, b) =
+                                    (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
+                                let d = vec3::sub(position[a], position[b]);
+                                let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
+                                let dissipation = energy::ContactDissipation::of_pair(
+                                    out,
+                                    normal,
+                                    nl.history[q],
+                                    normal_damping[q],
+                                    slid[q],
+                                );
+                                weights.add_contact(&dissipation, sign, lever);
+                            }
+                            let rolling_lever = if member {
+                                let j = if i_is_first {
+                                    nl.pair_second[q]
+                                } else {
+                                    nl.pair_first[q]
+                                } as usize;
+                                let towards = vec3::sub(position[j], position[i]);
+                                member_lever(vec3::scale(towards, lever / vec3::norm(towards)))
                             } else {
-                                nl.pair_first[q]
-                            } as usize;
-                            let towards = vec3::sub(position[j], position[i]);
-                            member_lever(vec3::scale(towards, lever / vec3::norm(towards)))
-                        } else {
-                            lever
-                        };
-                        rolling_capacity +=
-                            k.grain_grain.rolling * out.elastic_normal_force * rolling_lever;
-                        if use_cdt {
-                            vec3::add_assign(&mut cdt_torque, vec3::scale(rolling_pairs[q], sign));
+                                lever
+                            };
+                            rolling_capacity +=
+                                k.grain_grain.rolling * out.elastic_normal_force * rolling_lever;
+                            if use_cdt {
+                                vec3::add_assign(
+                                    &mut cdt_torque,
+                                    vec3::scale(rolling_pairs[q], sign),
+                                );
+                            }
                         }
-                    }
-                };
+                    }};
+                }
                 for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
-                    pair_term(q, true);
+                    pair_term!(q, true);
                 }
                 for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
-                    pair_term(nl.transposed_pairs[t] as usize, false);
+                    pair_term!(nl.transposed_pairs[t] as usize, false);
                 }
                 let x = position[i];
                 // A fixed grain feels no boundary (its m* would be infinite).
