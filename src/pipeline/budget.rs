@@ -42,7 +42,8 @@ pub enum Quantity {
 pub struct KnobEffect {
     pub knob: String,
     pub points: Vec<(f64, f64, f64)>,
-    /// Values measured with a single seed (no σ_Δ): their σ is taken as 0 and they are named.
+    /// Values measured with a single seed: σ_Δ then holds that run's own σ̂ (0 where it has
+    /// none), and the effect is named.
     pub single_seed: bool,
 }
 
@@ -99,7 +100,7 @@ pub fn knob_effect(table: &KnobTable, quantity: Quantity, intruder_diameter: f64
                 Quantity::KPhi => v.k_delta?,
                 Quantity::Phi => v.phi_delta?,
             };
-            single_seed |= d.sigma.is_none();
+            single_seed |= d.sigma.is_none() || d.single_run;
             Some((x, d.delta, d.sigma.unwrap_or(0.0)))
         })
         .collect();

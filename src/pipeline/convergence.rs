@@ -56,6 +56,9 @@ pub struct Difference {
     pub delta: f64,
     pub sigma: Option<f64>,
     pub paired: bool,
+    /// A side ran one seed, so its error is that run's own σ̂ (the single-run error bar, which
+    /// the baseline's σ̂/s check validates), not a seed standard error.
+    pub single_run: bool,
 }
 
 impl Difference {
@@ -116,33 +119,58 @@ pub fn knob_label(knob: &str, value: f64) -> String {
     }
 }
 
-fn difference(at: &BTreeMap<i64, f64>, reference: &BTreeMap<i64, f64>) -> Option<Difference> {
-    let paired: Vec<f64> = at
-        .iter()
-        .filter_map(|(r, x)| reference.get(r).map(|y| x - y))
-        .collect();
+/// Replica → value, and replica → that run's own σ̂.
+type Column = (BTreeMap<i64, f64>, BTreeMap<i64, f64>);
+
+/// The mean of one side, its standard error (the one run's σ̂ when there is one seed) and
+/// whether it is a single run's.
+fn side_mean((values, sigmas): &Column) -> Option<(f64, Option<f64>, bool)> {
+    let m = mean_of(&values.values().copied().collect::<Vec<_>>())?;
+    Some(match m.stderr {
+        Some(se) => (m.mean, Some(se), false),
+        None => {
+            let only = values.keys().next().and_then(|r| sigmas.get(r)).copied();
+            (m.mean, only, true)
+        }
+    })
+}
+
+fn difference(at: &Column, reference: &Column) -> Option<Difference> {
+    let paired: Vec<f64> =
+        at.0.iter()
+            .filter_map(|(r, x)| reference.0.get(r).map(|y| x - y))
+            .collect();
     if paired.len() >= 2 {
         let m = mean_of(&paired)?;
         return Some(Difference {
             delta: m.mean,
             sigma: m.stderr,
             paired: true,
+            single_run: false,
         });
     }
-    let a = mean_of(&at.values().copied().collect::<Vec<_>>())?;
-    let b = mean_of(&reference.values().copied().collect::<Vec<_>>())?;
+    let (a, a_se, a_single) = side_mean(at)?;
+    let (b, b_se, b_single) = side_mean(reference)?;
     Some(Difference {
-        delta: a.mean - b.mean,
-        sigma: match (a.stderr, b.stderr) {
+        delta: a - b,
+        sigma: match (a_se, b_se) {
             (Some(x), Some(y)) => Some((x * x + y * y).sqrt()),
             _ => None,
         },
         paired: false,
+        single_run: a_single || b_single,
     })
 }
 
-/// Per replica: K_φ, φ, wall seconds, |R| / W_int.
-type Columns = (Option<f64>, Option<f64>, Option<f64>, Option<f64>);
+/// Per replica: K_φ, φ, wall seconds, |R| / W_int, σ̂ of K_φ, σ̂ of φ.
+type Columns = (
+    Option<f64>,
+    Option<f64>,
+    Option<f64>,
+    Option<f64>,
+    Option<f64>,
+    Option<f64>,
+);
 
 /// One table per varied knob of the campaign (baseline jobs join every knob at their value).
 pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
@@ -166,7 +194,14 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
             };
             by_value.entry(v.to_bits()).or_default().insert(
                 r.replica,
-                (r.k_phi, r.phi_deg, r.wall_seconds, r.energy_residual),
+                (
+                    r.k_phi,
+                    r.phi_deg,
+                    r.wall_seconds,
+                    r.energy_residual,
+                    r.k_phi_stderr,
+                    r.phi_error_deg,
+                ),
             );
         }
         let values: Vec<f64> = by_value.keys().map(|b| f64::from_bits(*b)).collect();
@@ -210,10 +245,20 @@ pub fn knob_tables(rows: &[ConvergenceRow]) -> Vec<KnobTable> {
                 k_phi: mean_of(&k.values().copied().collect::<Vec<_>>()),
                 phi: mean_of(&phi.values().copied().collect::<Vec<_>>()),
                 k_delta: (!is_reference)
-                    .then(|| difference(&k, &column(reference, |t| t.0)))
+                    .then(|| {
+                        difference(
+                            &(k.clone(), column(v, |t| t.4)),
+                            &(column(reference, |t| t.0), column(reference, |t| t.4)),
+                        )
+                    })
                     .flatten(),
                 phi_delta: (!is_reference)
-                    .then(|| difference(&phi, &column(reference, |t| t.1)))
+                    .then(|| {
+                        difference(
+                            &(phi.clone(), column(v, |t| t.5)),
+                            &(column(reference, |t| t.1), column(reference, |t| t.5)),
+                        )
+                    })
                     .flatten(),
                 wall_seconds: mean_of(&wall.values().copied().collect::<Vec<_>>()),
                 energy_residual: mean_of(&residual.values().copied().collect::<Vec<_>>()),
@@ -397,6 +442,33 @@ mod tests {
             .k_delta
             .unwrap();
         assert!(!d.paired);
+        assert!(!d.single_run);
+
+        // One seed at the finest value (the resolution knob's R/d = 7.5): its σ_Δ holds that
+        // run's own σ̂ (1.0 here) beside the other side's seed standard error, never 0.
+        let one_seed: Vec<ConvergenceRow> = rows
+            .iter()
+            .filter(|r| !(r.parameter == "numerics.penetration_dt_fraction" && r.replica > 0))
+            .cloned()
+            .map(|mut r| {
+                if r.parameter.is_empty() {
+                    r.replica += 10;
+                }
+                r
+            })
+            .collect();
+        let t = &knob_tables(&one_seed)[0];
+        let base = t
+            .values
+            .iter()
+            .find(|x| (x.value - 0.2).abs() < 1e-12)
+            .unwrap();
+        let d = base.k_delta.unwrap();
+        let seeds_se = base.k_phi.unwrap().stderr.unwrap();
+        assert!(d.single_run && !d.paired, "{d:?}");
+        assert!((d.sigma.unwrap() - (seeds_se * seeds_se + 1.0).sqrt()).abs() < 1e-12);
+        let phi = base.phi_delta.unwrap();
+        assert!((phi.sigma.unwrap() - 0.1).abs() < 1e-12, "{phi:?}");
     }
 
     #[test]
