@@ -54,6 +54,67 @@ mode = "one-at-a-time"
     assert_eq!(code, 2);
     assert!(err.contains("no finished penetration jobs"), "{err}");
 
+    // Databases do not outlive a machine; exports do. The same report from the export directory
+    // reads the same numbers, energy residuals included.
+    let (code, _, err) = kphi(
+        dir.path(),
+        &["export", "--campaign", "mini", "--out", "exported"],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(dir.path().join("exported/job_energy.csv").exists());
+    let (code, from_export, err) = kphi(
+        dir.path(),
+        &["report", "convergence", "--campaign", "mini@exported"],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(from_export, out);
+    // A partial export (the baseline and the time-step knob only) merged with the database:
+    // the database's speed jobs are added, its baseline and dt jobs skipped as already given.
+    let links = std::fs::read_to_string(dir.path().join("exported/campaign_jobs.csv")).unwrap();
+    let partial = dir.path().join("partial");
+    std::fs::create_dir(&partial).unwrap();
+    for file in ["results.csv", "fits.csv", "job_energy.csv"] {
+        std::fs::copy(dir.path().join("exported").join(file), partial.join(file)).unwrap();
+    }
+    let kept: Vec<&str> = links
+        .lines()
+        .filter(|l| !l.contains("intruder.speed"))
+        .collect();
+    assert!(kept.len() < links.lines().count());
+    std::fs::write(partial.join("campaign_jobs.csv"), kept.join("\n") + "\n").unwrap();
+    let (code, partial_only, _) = kphi(
+        dir.path(),
+        &["report", "convergence", "--campaign", "mini@partial"],
+    );
+    assert_eq!(code, 0);
+    assert!(!partial_only.contains("intruder.speed"), "{partial_only}");
+    let (code, merged, err) = kphi(
+        dir.path(),
+        &["report", "convergence", "--campaign", "mini@partial+mini"],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(merged, out);
+    // A directory that is not an export, and a campaign an export does not hold.
+    let (code, _, err) = kphi(
+        dir.path(),
+        &["report", "convergence", "--campaign", "mini@budget-nothing"],
+    );
+    assert_eq!(code, 2);
+    assert!(err.contains("does not exist"), "{err}");
+    std::fs::create_dir(dir.path().join("empty")).unwrap();
+    let (code, _, err) = kphi(
+        dir.path(),
+        &["report", "convergence", "--campaign", "mini@empty"],
+    );
+    assert_eq!(code, 2);
+    assert!(err.contains("is not an export directory"), "{err}");
+    let (code, _, err) = kphi(
+        dir.path(),
+        &["report", "convergence", "--campaign", "other@exported"],
+    );
+    assert_eq!(code, 2);
+    assert!(err.contains("holds no campaign \"other\""), "{err}");
+
     // The error budget over the same tables: smoke sits at the baseline of both knobs (0.2 T_R,
     // 2 cm/s), both studied, so both terms appear; the knobs this campaign did not vary make E
     // a lower bound; the figure and table are written.
@@ -84,6 +145,29 @@ mode = "one-at-a-time"
     ] {
         assert!(out.contains(needed), "{needed} missing from:\n{out}");
     }
+    let (code, from_export, err) = kphi(
+        dir.path(),
+        &[
+            "report",
+            "budget",
+            "--campaign",
+            "mini@exported",
+            "--presets",
+            "smoke,quick",
+            "--error-budget",
+            "1000",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let numbers = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| {
+                !l.contains("budget.") && !l.contains("kphi.sqlite") && !l.contains("exported")
+            })
+            .map(str::to_string)
+            .collect()
+    };
+    assert_eq!(numbers(&from_export), numbers(&out));
     for file in [
         "budget.csv",
         "budget.svg",

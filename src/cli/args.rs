@@ -33,15 +33,19 @@ pub(super) enum ReportCommand {
     /// from the finest studied value (paired by replica where possible), resolved or not, wall
     /// time per job.
     Convergence {
-        /// The campaign whose knobs were varied one at a time.
+        /// The campaign whose knobs were varied one at a time: NAME (in --db), NAME@FILE (in
+        /// another database) or NAME@DIR (an export directory of `kphi export`, e.g.
+        /// results/NAME); parts joined by '+' are merged, a job key already given by an earlier
+        /// part being skipped.
         #[arg(long)]
         campaign: String,
     },
     /// The error of one run of each preset against its predicted wall time, from the knob
     /// tables of one-at-a-time campaigns, with the Pareto front.
     Budget {
-        /// A campaign whose knobs were varied one at a time: NAME (in --db) or NAME@PATH (in
-        /// another database); repeat for several. A knob varied in two is taken from the first.
+        /// A campaign whose knobs were varied one at a time: NAME (in --db), NAME@FILE (another
+        /// database) or NAME@DIR (an export directory), parts joined by '+' merged as one
+        /// campaign; repeat for several. A knob varied in two is taken from the first.
         #[arg(long = "campaign", required = true)]
         campaigns: Vec<String>,
         /// Presets to budget, comma-separated (default: all).
@@ -127,7 +131,8 @@ pub(super) enum Command {
         #[arg(long, default_value_t = 1000)]
         limit: usize,
     },
-    /// Write CSV files of FDR curves and fits (`kphi export`), or the coarse-grained fields of
+    /// Write CSV files of FDR curves, fits, results, links and energy balances (`kphi export`;
+    /// `kphi report convergence/budget --campaign NAME@DIR` read them back), or the fields of
     /// one job as CSV and VTK (`kphi export fields JOB`, needs a run with `--field-grids`).
     Export {
         /// `fields` for the field grids of JOB; omitted: curves and fits.

@@ -41,32 +41,13 @@ impl Gathered {
     }
 }
 
-/// `NAME` (in the global database) or `NAME@PATH`.
-fn split_spec<'a>(spec: &'a str, db_path: &'a Path) -> (&'a str, PathBuf) {
-    match spec.split_once('@') {
-        Some((name, path)) => (name, PathBuf::from(path)),
-        None => (spec, db_path.to_path_buf()),
-    }
-}
-
 fn gather(db_path: &Path, specs: &[String]) -> anyhow::Result<Result<Gathered, String>> {
     let mut g = Gathered::default();
     for spec in specs {
-        let (campaign, path) = split_spec(spec, db_path);
-        if !path.exists() {
-            return Ok(Err(format!(
-                "--campaign {spec}: database {} does not exist",
-                path.display()
-            )));
-        }
-        let db = Db::open_read_only(&path)?;
-        let rows = db.convergence_rows(campaign)?;
-        if rows.is_empty() {
-            return Ok(Err(format!(
-                "--campaign {spec}: campaign {campaign:?} has no finished penetration jobs in {}",
-                path.display()
-            )));
-        }
+        let rows = match crate::pipeline::campaign_source::load_rows(spec, db_path)? {
+            Ok(rows) => rows,
+            Err(message) => return Ok(Err(message)),
+        };
         let intruder_diameter = rows
             .iter()
             .find_map(|r| knob_value("intruder.diameter", &r.params_json))
@@ -107,9 +88,21 @@ fn gather(db_path: &Path, specs: &[String]) -> anyhow::Result<Result<Gathered, S
                 seeds: check.n,
             });
         }
-        g.sources.push(format!("{campaign} ({})", path.display()));
+        g.sources.push(source_label(spec, db_path));
     }
     Ok(Ok(g))
+}
+
+/// Each part of a source and where it was read (database or export directory).
+fn source_label(spec: &str, db_path: &Path) -> String {
+    crate::pipeline::campaign_source::parse_source(spec, db_path)
+        .iter()
+        .map(|p| {
+            let kind = if p.is_export() { "export" } else { "database" };
+            format!("{} ({kind} {})", p.campaign, p.path.display())
+        })
+        .collect::<Vec<_>>()
+        .join(" + ")
 }
 
 /// The scene and predicted wall time (bed + penetration, seconds) of one job of a preset.

@@ -105,6 +105,7 @@ pub(super) fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyh
         ("fits.csv", &tables.fits),
         ("campaign_jobs.csv", &tables.campaign_jobs),
         ("results.csv", &tables.results),
+        ("job_energy.csv", &tables.job_energy),
     ] {
         std::fs::write(out.join(name), table::render(table, Format::Csv))?;
     }

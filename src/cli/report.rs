@@ -37,7 +37,13 @@ fn delta_text(d: &Option<Difference>, digits: usize) -> String {
             format!(
                 "{:+.digits$}{sigma} {verdict}{}",
                 d.delta,
-                if d.paired { ", paired" } else { "" }
+                if d.paired {
+                    ", paired"
+                } else if d.single_run {
+                    ", 1 seed: its σ̂"
+                } else {
+                    ""
+                }
             )
         }
         None => "reference".into(),
@@ -45,16 +51,13 @@ fn delta_text(d: &Option<Difference>, digits: usize) -> String {
 }
 
 pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32> {
-    if !db_path.exists() {
-        eprintln!("error: database {} does not exist", db_path.display());
-        return Ok(2);
-    }
-    let db = Db::open_read_only(db_path)?;
-    let rows = db.convergence_rows(campaign)?;
-    if rows.is_empty() {
-        eprintln!("error: campaign {campaign:?} has no finished penetration jobs");
-        return Ok(2);
-    }
+    let rows = match crate::pipeline::campaign_source::load_rows(campaign, db_path)? {
+        Ok(rows) => rows,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
     let tables = knob_tables(&rows);
     let checks = baseline_error_bars(&rows);
     if tables.is_empty() && checks.is_empty() {

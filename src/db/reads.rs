@@ -469,6 +469,8 @@ pub struct ExportTables {
     pub fits: QueryResult,
     pub campaign_jobs: QueryResult,
     pub results: QueryResult,
+    /// Each penetration's energy balance (`job_energy`).
+    pub job_energy: QueryResult,
 }
 
 /// The paper's single-frame φ recorded when a job finished (estimator `paper`, threshold 0.995,
@@ -581,6 +583,10 @@ impl Db {
             results: self.select(
                 "SELECT j.params_json, r.* FROM results r JOIN jobs j USING (job_key)
                  WHERE ?1 IS NULL OR r.job_key IN (SELECT job_key FROM campaign_jobs WHERE campaign = ?1) ORDER BY r.job_key",
+                &[&campaign],
+            )?,
+            job_energy: self.select(
+                &format!("SELECT * FROM job_energy WHERE {IN_CAMPAIGN} ORDER BY job_key"),
                 &[&campaign],
             )?,
         })

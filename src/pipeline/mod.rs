@@ -4,6 +4,7 @@
 
 mod attempt;
 pub mod budget;
+pub mod campaign_source;
 pub mod convergence;
 pub mod cost;
 pub mod cost_model;
