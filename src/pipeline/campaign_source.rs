@@ -48,10 +48,13 @@ pub fn load_rows(
 ) -> anyhow::Result<Result<Vec<ConvergenceRow>, String>> {
     let mut merged: Vec<ConvergenceRow> = Vec::new();
     let mut seen: HashSet<String> = HashSet::new();
-    for part in parse_source(spec, default_db) {
-        if part.campaign.is_empty() {
-            return Ok(Err(format!("--campaign {spec}: a part names no campaign")));
-        }
+    let parts = parse_source(spec, default_db);
+    // Every part is checked before any file is opened, so a typo late in a long spec is not
+    // reported after a slow read of the parts before it.
+    if parts.iter().any(|part| part.campaign.is_empty()) {
+        return Ok(Err(format!("--campaign {spec}: a part names no campaign")));
+    }
+    for part in parts {
         if !part.path.exists() {
             return Ok(Err(format!(
                 "--campaign {spec}: {} does not exist (a database file or an export directory)",
@@ -237,4 +240,36 @@ pub fn rows_from_export(dir: &Path, campaign: &str) -> Result<Vec<ConvergenceRow
         (&a.parameter, &a.value, a.replica).cmp(&(&b.parameter, &b.value, b.replica))
     });
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parts_name_their_database_or_directory() {
+        let parts = parse_source("a+b@other.sqlite+c@results/c", Path::new("main.sqlite"));
+        let named: Vec<(&str, &str)> = parts
+            .iter()
+            .map(|p| (p.campaign.as_str(), p.path.to_str().unwrap()))
+            .collect();
+        assert_eq!(
+            named,
+            [
+                ("a", "main.sqlite"),
+                ("b", "other.sqlite"),
+                ("c", "results/c")
+            ]
+        );
+    }
+
+    #[test]
+    fn an_empty_part_is_refused_before_any_file_is_read() {
+        for spec in ["a+", "+a", "a++b", "@results/x"] {
+            let refused = load_rows(spec, Path::new("/nonexistent/kphi.sqlite"))
+                .expect("no file is opened")
+                .expect_err(spec);
+            assert!(refused.contains("names no campaign"), "{spec}: {refused}");
+        }
+    }
 }
