@@ -242,7 +242,7 @@ fn two_processes_with_one_frozen_past_the_grace_period_leave_one_result() {
         .is_some_and(|s| s.contains("running"))
     {
         assert!(
-            start.elapsed() < Duration::from_secs(20),
+            start.elapsed() < Duration::from_secs(60),
             "first process never claimed the job"
         );
         std::thread::sleep(Duration::from_millis(50));
@@ -299,12 +299,13 @@ fn ctrl_c_checkpoints_requeues_and_resume_continues_from_the_checkpoint() {
         .spawn()
         .unwrap();
     let start = Instant::now();
-    // Wait until the penetration job itself runs (its bed comes first).
+    // Wait until the penetration job itself runs (its bed comes first, over a minute on a
+    // loaded machine).
     while !try_query(&db, "SELECT state FROM jobs WHERE kind = 'penetration'")
         .is_some_and(|s| s.contains("running"))
     {
         assert!(
-            start.elapsed() < Duration::from_secs(60),
+            start.elapsed() < Duration::from_secs(300),
             "the job never started"
         );
         std::thread::sleep(Duration::from_millis(100));

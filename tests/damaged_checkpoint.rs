@@ -21,12 +21,18 @@ fn a_damaged_checkpoint_is_reported_on_the_terminal_and_the_job_restarts() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    // The bed is prepared first; on a machine loaded by other work that took over a minute, so
+    // the deadline is generous and the wait ends early if the run itself has ended.
     let start = Instant::now();
     while !common::try_query_csv(&db, "SELECT state FROM jobs WHERE kind = 'penetration'")
         .is_some_and(|s| s.contains("running"))
     {
         assert!(
-            start.elapsed() < Duration::from_secs(60),
+            child.try_wait().unwrap().is_none(),
+            "the run ended before its penetration job started"
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
             "the job never started"
         );
         std::thread::sleep(Duration::from_millis(100));
