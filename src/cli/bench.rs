@@ -48,10 +48,38 @@ pub fn bench_container_diameter(grains: usize) -> f64 {
     (grains as f64 * v / (0.6 * std::f64::consts::PI / 4.0 * 2.0 / 3.0)).cbrt()
 }
 
+/// The bench's floor and cylinder of `diameter`, with its materials and numerics, empty.
+pub(super) fn bench_container(diameter: f64) -> Simulation {
+    let numerics = NumericsParams {
+        dt: BENCH_DT,
+        skin: 0.15 * BENCH_DIAMETER,
+        gravity: [0.0, 0.0, -9.81],
+        max_overlap_fraction: crate::dem::params::DEFAULT_MAX_OVERLAP_FRACTION,
+        max_speed: 50.0,
+        spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
+    };
+    let mut sim = Simulation::new(contact(RollingModel::OwnSpin), numerics);
+    sim.add_wall(Wall::plane(
+        [0.0; 3],
+        [0.0, 0.0, 1.0],
+        WallMaterial::Container,
+    ));
+    sim.add_wall(Wall {
+        shape: WallShape::CylinderInner {
+            axis_xy: [0.0, 0.0],
+            radius: 0.5 * diameter,
+        },
+        material: WallMaterial::Container,
+        velocity: [0.0; 3],
+    });
+    sim
+}
+
 /// Builds (or loads from the cache) a settled bed of `grains` spheres — for clumps, of
 /// `grains` member spheres (grains / members clumps) in the container of the same sphere count.
 /// With `polydisperse`, sphere diameters are Gaussian (sd 0.1 d, cut at ±2σ), which takes the
-/// kernel off its uniform-grain fast path.
+/// kernel off its uniform-grain fast path. Sphere beds above `bench_tiled::TILE_ABOVE` grains
+/// are tiled from the settled 10⁵ bed instead of settled from a lattice (see `bench_tiled.rs`).
 pub fn settled_bed(
     grains: usize,
     rolling: RollingModel,
@@ -76,30 +104,19 @@ pub fn settled_bed(
             return Ok((sim, true));
         }
     }
+    if shape == GrainShape::Sphere && !polydisperse && grains > super::bench_tiled::TILE_ABOVE {
+        let sim = super::bench_tiled::tiled_bed(grains, rolling)?;
+        checkpoint::write_file(
+            &cache,
+            "bench-bed",
+            crate::dem::MODEL_VERSION,
+            &sim.encode_state(),
+        )?;
+        return Ok((sim, false));
+    }
     let d = BENCH_DIAMETER;
     let diameter = bench_container_diameter(grains);
-    let numerics = NumericsParams {
-        dt: BENCH_DT,
-        skin: 0.15 * d,
-        gravity: [0.0, 0.0, -9.81],
-        max_overlap_fraction: crate::dem::params::DEFAULT_MAX_OVERLAP_FRACTION,
-        max_speed: 50.0,
-        spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
-    };
-    let mut sim = Simulation::new(contact(RollingModel::OwnSpin), numerics);
-    sim.add_wall(Wall::plane(
-        [0.0; 3],
-        [0.0, 0.0, 1.0],
-        WallMaterial::Container,
-    ));
-    sim.add_wall(Wall {
-        shape: WallShape::CylinderInner {
-            axis_xy: [0.0, 0.0],
-            radius: 0.5 * diameter,
-        },
-        material: WallMaterial::Container,
-        velocity: [0.0; 3],
-    });
+    let mut sim = bench_container(diameter);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let extent = shape.aspect_ratio() * if polydisperse { 1.2 * d } else { d };
     let members = shape.member_offsets(1.0).len();

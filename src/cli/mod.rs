@@ -7,6 +7,7 @@ mod analyse;
 mod args;
 mod bench;
 mod bench_job;
+mod bench_tiled;
 mod budget;
 mod cost_report;
 mod db_check;
