@@ -24,6 +24,27 @@ pub const RELAX_STEPS: u64 = 2_000;
 pub fn tiled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<Simulation> {
     let started = Instant::now();
     let (source, _) = settled_bed(TILE_SOURCE_GRAINS, rolling, GrainShape::Sphere, false)?;
+    let (mut sim, tiles, per_tile) = tile(&source, grains)?;
+    sim.set_threads(
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+    );
+    for _ in 0..RELAX_STEPS {
+        sim.step()
+            .map_err(|e| anyhow::anyhow!("relaxing the tiled bench bed: {e}"))?;
+    }
+    sim.contact_mut().rolling_model = rolling;
+    eprintln!(
+        "tiled bed: {grains} grains from {tiles} tiles of {per_tile} grains cut from the settled {TILE_SOURCE_GRAINS}-grain bed, relaxed {RELAX_STEPS} steps ({:.0} s)",
+        started.elapsed().as_secs_f64()
+    );
+    Ok(sim)
+}
+
+/// `grains` spheres at rest in the bench container for that count, copied from `source`'s
+/// interior prism; also the number of tiles used and the grains a tile holds.
+fn tile(source: &Simulation, grains: usize) -> anyhow::Result<(Simulation, usize, usize)> {
     let d = BENCH_DIAMETER;
     let source_positions = source.particles().position();
     let radius = source.particles().radius()[0];
@@ -32,7 +53,8 @@ pub fn tiled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<Simulat
         .map(|x| x[2])
         .fold(f64::NEG_INFINITY, f64::max);
     // The prism: off the cylinder wall's ordered layers and below the loose surface.
-    let side = bench_container_diameter(TILE_SOURCE_GRAINS) / std::f64::consts::SQRT_2 - 2.0 * d;
+    let side =
+        bench_container_diameter(source.particles().len()) / std::f64::consts::SQRT_2 - 2.0 * d;
     let height = top - 1.5 * d;
     let tile: Vec<[f64; 3]> = source_positions
         .iter()
@@ -73,21 +95,45 @@ pub fn tiled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<Simulat
     for x in &candidates {
         sim.add_sphere(*x, [0.0; 3], radius);
     }
-    sim.set_threads(
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1),
-    );
-    for _ in 0..RELAX_STEPS {
-        sim.step()
-            .map_err(|e| anyhow::anyhow!("relaxing the tiled bench bed: {e}"))?;
+    let tiles = candidates.len().div_ceil(tile.len().max(1));
+    Ok((sim, tiles, tile.len()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The copies fill the larger cylinder without touching one another or its wall.
+    #[test]
+    fn tiles_fill_the_container_without_overlaps() {
+        let (source, _) =
+            settled_bed(2_000, RollingModel::OwnSpin, GrainShape::Sphere, false).unwrap();
+        let (mut sim, tiles, per_tile) = tile(&source, 12_000).unwrap();
+        let p = sim.particles();
+        assert_eq!(p.len(), 12_000);
+        assert!(tiles >= 12_000 / per_tile, "{tiles} tiles of {per_tile}");
+        let wall = 0.5 * bench_container_diameter(12_000);
+        let r = p.radius()[0];
+        let x = p.position();
+        assert!(x
+            .iter()
+            .all(|x| x[0].hypot(x[1]) + r <= wall && x[2] >= r * 0.9));
+        // Within a tile the settled bed's own overlaps remain (< 1 % of d here); across seams
+        // there are none, so no pair is closer than the source's closest.
+        let closest = |x: &[[f64; 3]]| {
+            let mut best = f64::INFINITY;
+            for i in 0..x.len() {
+                for j in i + 1..x.len() {
+                    let d2 = (0..3).map(|k| (x[i][k] - x[j][k]).powi(2)).sum::<f64>();
+                    best = best.min(d2);
+                }
+            }
+            best.sqrt()
+        };
+        let source_closest = closest(source.particles().position());
+        assert!(closest(x) >= source_closest * (1.0 - 1e-12));
+        for _ in 0..50 {
+            sim.step().unwrap();
+        }
     }
-    sim.contact_mut().rolling_model = rolling;
-    eprintln!(
-        "tiled bed: {grains} grains from {} tiles of {} grains cut from the settled {TILE_SOURCE_GRAINS}-grain bed, relaxed {RELAX_STEPS} steps ({:.0} s)",
-        candidates.len().div_ceil(tile.len().max(1)),
-        tile.len(),
-        started.elapsed().as_secs_f64()
-    );
-    Ok(sim)
 }
