@@ -91,12 +91,6 @@ pub fn settled_bed(
         (GrainShape::Sphere, true) => format!("bed-{grains}-poly.ckpt"),
         (other, _) => format!("bed-{grains}-{}.ckpt", other.name()),
     });
-    let sizes = crate::dem::size_distribution::SizeDistribution::TruncatedGaussian {
-        mean: BENCH_DIAMETER,
-        sd: 0.1 * BENCH_DIAMETER,
-        min: 0.8 * BENCH_DIAMETER,
-        max: 1.2 * BENCH_DIAMETER,
-    };
     if let Ok((_, payload, format)) = checkpoint::read_file(&cache, crate::dem::MODEL_VERSION) {
         // A cache from an older build that no longer parses is simply rebuilt.
         if let Ok(mut sim) = Simulation::load_payload(&payload, format) {
@@ -104,16 +98,37 @@ pub fn settled_bed(
             return Ok((sim, true));
         }
     }
-    if shape == GrainShape::Sphere && !polydisperse && grains > super::bench_tiled::TILE_ABOVE {
-        let sim = super::bench_tiled::tiled_bed(grains, rolling)?;
-        checkpoint::write_file(
-            &cache,
-            "bench-bed",
-            crate::dem::MODEL_VERSION,
-            &sim.encode_state(),
-        )?;
-        return Ok((sim, false));
-    }
+    let mut sim = if shape == GrainShape::Sphere
+        && !polydisperse
+        && grains > super::bench_tiled::TILE_ABOVE
+    {
+        super::bench_tiled::tiled_bed(grains, rolling)?
+    } else {
+        settle_from_lattice(grains, shape, polydisperse)?
+    };
+    checkpoint::write_file(
+        &cache,
+        "bench-bed",
+        crate::dem::MODEL_VERSION,
+        &sim.encode_state(),
+    )?;
+    sim.contact_mut().rolling_model = rolling;
+    Ok((sim, false))
+}
+
+/// Grains on a jittered lattice in the bench container, settled under gravity (own-spin
+/// rolling).
+fn settle_from_lattice(
+    grains: usize,
+    shape: GrainShape,
+    polydisperse: bool,
+) -> anyhow::Result<Simulation> {
+    let sizes = crate::dem::size_distribution::SizeDistribution::TruncatedGaussian {
+        mean: BENCH_DIAMETER,
+        sd: 0.1 * BENCH_DIAMETER,
+        min: 0.8 * BENCH_DIAMETER,
+        max: 1.2 * BENCH_DIAMETER,
+    };
     let d = BENCH_DIAMETER;
     let diameter = bench_container_diameter(grains);
     let mut sim = bench_container(diameter);
@@ -171,14 +186,7 @@ pub fn settled_bed(
             }
         }
     }
-    checkpoint::write_file(
-        &cache,
-        "bench-bed",
-        crate::dem::MODEL_VERSION,
-        &sim.encode_state(),
-    )?;
-    sim.contact_mut().rolling_model = rolling;
-    Ok((sim, false))
+    Ok(sim)
 }
 
 /// Writes the bed as a LAMMPS/LIGGGHTS `atom_style granular` data file (positions, velocities).

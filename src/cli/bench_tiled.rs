@@ -34,7 +34,6 @@ pub fn tiled_bed(grains: usize, rolling: RollingModel) -> anyhow::Result<Simulat
         sim.step()
             .map_err(|e| anyhow::anyhow!("relaxing the tiled bench bed: {e}"))?;
     }
-    sim.contact_mut().rolling_model = rolling;
     eprintln!(
         "tiled bed: {grains} grains from {tiles} tiles of {per_tile} grains cut from the settled {TILE_SOURCE_GRAINS}-grain bed, relaxed {RELAX_STEPS} steps ({:.0} s)",
         started.elapsed().as_secs_f64()
