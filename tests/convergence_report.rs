@@ -62,6 +62,36 @@ mode = "one-at-a-time"
     );
     assert_eq!(code, 0, "{err}");
     assert!(dir.path().join("exported/job_energy.csv").exists());
+    // Every averaged-field φ in fits.csv is found among the exported readings, with the window
+    // it was read over: a φ that moves between builds can be traced to its window.
+    let rows = |file: &str| -> Vec<std::collections::HashMap<String, String>> {
+        csv::Reader::from_path(dir.path().join("exported").join(file))
+            .unwrap()
+            .deserialize()
+            .map(|r| r.unwrap())
+            .collect()
+    };
+    let readings = rows("phi_readings.csv");
+    let mc: Vec<_> = rows("fits.csv")
+        .into_iter()
+        .filter(|f| f["method"] == "auto-mc")
+        .collect();
+    assert!(!mc.is_empty());
+    for fit in &mc {
+        let chosen = readings
+            .iter()
+            .find(|r| {
+                r["job_key"] == fit["job_key"]
+                    && r["reading"] == "mohr-coulomb"
+                    && r["estimator"] == "gauss-w0.500d"
+                    && r["strain_rate_threshold"] == "0.02"
+                    && r["configurations"] == r["all_configurations"]
+            })
+            .unwrap_or_else(|| panic!("no reading for {}", fit["job_key"]));
+        assert_eq!(chosen["phi_deg"], fit["phi_deg"]);
+        assert!(!chosen["window_h_min"].is_empty());
+    }
+    assert!(!rows("slope_profiles.csv").is_empty());
     let (code, from_export, err) = kphi(
         dir.path(),
         &["report", "convergence", "--campaign", "mini@exported"],

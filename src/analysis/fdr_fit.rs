@@ -300,6 +300,17 @@ pub fn detect_regimes(h: &[f64], p: &[f64]) -> Regimes {
     }
 }
 
+/// How far (in R) outside a window's edge a sample still counts as on it. The profile's windows
+/// step by 0.1 R over samples 1/75 R apart, so every other edge falls on a sample, whose
+/// membership rounding alone decided: one ulp of h_s (a CSV round trip, a different offset)
+/// flipped a `reduced` job's regime C between "from h_s = 0.98" and "not reached".
+pub const WINDOW_EDGE_TOLERANCE: f64 = 1e-9;
+
+/// Whether `x` lies in [lo, hi], a sample on either edge (to [`WINDOW_EDGE_TOLERANCE`]) included.
+pub fn within(x: f64, lo: f64, hi: f64) -> bool {
+    x >= lo - WINDOW_EDGE_TOLERANCE && x <= hi + WINDOW_EDGE_TOLERANCE
+}
+
 /// The automatic steady-state fit: regimes, then the line over regime C.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SteadyFit {
@@ -328,7 +339,7 @@ pub fn fit_steady_state(h: &[f64], p: &[f64], range: Option<(f64, f64)>) -> Opti
     let (x, y): (Vec<f64>, Vec<f64>) = h
         .iter()
         .zip(p)
-        .filter(|(v, _)| **v >= h_min && **v <= h_max)
+        .filter(|(v, _)| within(**v, h_min, h_max))
         .map(|(a, b)| (*a, *b))
         .unzip();
     let line = fit_line(&x, &y)?;

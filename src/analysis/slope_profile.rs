@@ -12,7 +12,7 @@
 //!   errors of zero. A convex curve whose slope keeps rising never qualifies: "not reached".
 //! * A fit range is `steady` when its two halves' slopes agree within two combined errors.
 
-use super::fdr_fit::{fit_line, LineFit};
+use super::fdr_fit::{fit_line, within, LineFit};
 
 pub const PROFILE_WINDOW: f64 = 0.4;
 pub const PROFILE_STEP: f64 = 0.1;
@@ -32,7 +32,7 @@ fn fit_between(h_s: &[f64], p: &[f64], lo: f64, hi: f64) -> Option<LineFit> {
     let (x, y): (Vec<f64>, Vec<f64>) = h_s
         .iter()
         .zip(p)
-        .filter(|(h, _)| **h >= lo && **h <= hi)
+        .filter(|(h, _)| within(**h, lo, hi))
         .map(|(a, b)| (*a, *b))
         .unzip();
     fit_line(&x, &y)
@@ -179,5 +179,30 @@ mod tests {
         let profile = local_slopes(&h, &convex, PROFILE_WINDOW, PROFILE_STEP);
         assert_eq!(steady_start(&profile), None);
         assert_eq!(steady_in(&h, &convex, 0.3, 2.7), Some(false));
+    }
+
+    #[test]
+    fn a_sample_on_a_window_edge_counts_whatever_its_last_bit() {
+        // The `reduced` sampling: 0.2 mm steps of a 15 mm radius, so every other 0.1 R window
+        // edge falls on a sample. Nudging each h_s by one ulp, up or down, must not change
+        // which samples a window holds (it once moved a job's regime C from h_s 0.98 to none).
+        let h: Vec<f64> = (0..126).map(|i| 0.4632 + i as f64 / 75.0).collect();
+        let p = noisy(&h, |x| 20.0 + 35.0 * x, 3);
+        let nudged: Vec<f64> = h
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let bits = x.to_bits();
+                f64::from_bits(if i % 2 == 0 { bits + 1 } else { bits - 1 })
+            })
+            .collect();
+        let exact = local_slopes(&h, &p, PROFILE_WINDOW, PROFILE_STEP);
+        let moved = local_slopes(&nudged, &p, PROFILE_WINDOW, PROFILE_STEP);
+        let points = |v: &[LocalSlope]| v.iter().map(|s| s.points).collect::<Vec<_>>();
+        assert_eq!(points(&exact), points(&moved));
+        // A window whose edges both fall on samples holds 0.4 × 75 + 1 of them.
+        assert_eq!(exact[0].points, 31);
+        assert_eq!(exact[2].points, 31);
+        assert_eq!(steady_start(&exact), steady_start(&moved));
     }
 }

@@ -106,6 +106,8 @@ pub(super) fn export(db_path: &Path, campaign: Option<&str>, out: &Path) -> anyh
         ("campaign_jobs.csv", &tables.campaign_jobs),
         ("results.csv", &tables.results),
         ("job_energy.csv", &tables.job_energy),
+        ("phi_readings.csv", &tables.phi_readings),
+        ("slope_profiles.csv", &tables.slope_profiles),
     ] {
         std::fs::write(out.join(name), table::render(table, Format::Csv))?;
     }

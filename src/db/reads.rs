@@ -471,6 +471,11 @@ pub struct ExportTables {
     pub results: QueryResult,
     /// Each penetration's energy balance (`job_energy`).
     pub job_energy: QueryResult,
+    /// Each job's φ readings, with the window of h̃ each was read over (`phi_readings`).
+    pub phi_readings: QueryResult,
+    /// Each job's local-slope profile in h_s, from which its regime C (and so its φ window)
+    /// starts (`slope_profiles`).
+    pub slope_profiles: QueryResult,
 }
 
 /// The paper's single-frame φ recorded when a job finished (estimator `paper`, threshold 0.995,
@@ -587,6 +592,20 @@ impl Db {
             )?,
             job_energy: self.select(
                 &format!("SELECT * FROM job_energy WHERE {IN_CAMPAIGN} ORDER BY job_key"),
+                &[&campaign],
+            )?,
+            phi_readings: self.select(
+                "SELECT subject AS job_key, reading, estimator, width_d, strain_rate_threshold,
+                        configurations, all_configurations, phi_deg, error_deg, zone_cells,
+                        zone_connected, frames, lode, misalignment_deg, inertial_number,
+                        regime_c_reached, window_h_min, window_h_max, converged, note
+                 FROM phi_readings WHERE subject_kind = 'job' AND (?1 IS NULL OR subject IN
+                     (SELECT job_key FROM campaign_jobs WHERE campaign = ?1))
+                 ORDER BY subject, estimator, reading, strain_rate_threshold, configurations",
+                &[&campaign],
+            )?,
+            slope_profiles: self.select(
+                &format!("SELECT * FROM slope_profiles WHERE {IN_CAMPAIGN} ORDER BY job_key, h_s"),
                 &[&campaign],
             )?,
         })
