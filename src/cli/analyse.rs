@@ -208,6 +208,32 @@ fn pool_points(
                 None => "unknown",
             }
         );
+        // Over a chosen window, each replica's own reading too (printed, not stored: a job's
+        // stored readings stay those of its own window), so the window's effect is seen per job.
+        if phi_window.is_some() {
+            for (job, blob) in jobs.iter().zip(&blobs) {
+                let rows = crate::pipeline::pool::pooled_readings(
+                    &scene,
+                    std::slice::from_ref(blob),
+                    reached,
+                    phi_window,
+                );
+                let mc = rows.ok().and_then(|rows| {
+                    rows.into_iter().find(|r| {
+                        r.reading == "mohr-coulomb"
+                            && r.estimator == "gauss-w0.500d"
+                            && r.strain_rate_threshold == 0.02
+                            && r.configurations == r.all_configurations
+                    })
+                });
+                println!(
+                    "  job {:<10} {:>8} {:>16}",
+                    &job[..12.min(job.len())],
+                    mc.as_ref().map(|r| r.all_configurations).unwrap_or(0),
+                    show(mc.as_ref())
+                );
+            }
+        }
     }
     Ok(0)
 }

@@ -160,12 +160,29 @@ pub fn mark_convergence(rows: &mut [PhiReadingRow]) {
     }
 }
 
+/// Where a job's φ window starts (depth of travel, m) and whether regime C was reached: regime C's
+/// start by the slope profile, never before the K_φ fit's own start, so that φ and K_φ describe
+/// the same part of the travel; without regime C, the last third. On single `reduced` seeds the
+/// profile rule called regime C from h̃ ≈ 0.1, and the one configuration before h̃ ≈ 0.4 read φ
+/// 1.0–1.4° below the rest (six jobs; from h̃ 0.4 to 1.2 the start moved φ by ≤ 0.4°).
+pub fn phi_window_start(
+    regime_c_start: Option<f64>,
+    fit_start: Option<f64>,
+    final_depth: f64,
+) -> (f64, bool) {
+    match regime_c_start {
+        Some(start) => (start.max(fit_start.unwrap_or(start)), true),
+        None => (2.0 / 3.0 * final_depth, false),
+    }
+}
+
 /// Slope profile and φ readings of one job. `fdr` carries h_s; `frames` are the decoded field
-/// frames in depth order.
+/// frames in depth order; `fit_start_depth` is where the automatic K_φ fit starts (m of travel).
 pub fn measure_job(
     scene: &SceneDescription,
     frames: &[FieldFrame],
     fdr: &[FdrRow],
+    fit_start_depth: Option<f64>,
 ) -> JobMeasurement {
     let radius = scene.intruder_radius();
     let d = scene.grain_diameter;
@@ -191,10 +208,11 @@ pub fn measure_job(
         .and_then(|r| r.h_s.map(|hs| hs - r.h))
         .unwrap_or(0.0);
     let final_depth = fdr.last().map(|r| r.depth_m).unwrap_or(0.0);
-    let (window_start, reached) = match regime_c_start_hs {
-        Some(hs) => ((hs - offset) * radius, true),
-        None => (2.0 / 3.0 * final_depth, false),
-    };
+    let (window_start, reached) = phi_window_start(
+        regime_c_start_hs.map(|hs| (hs - offset) * radius),
+        fit_start_depth,
+        final_depth,
+    );
     let pressure_at = |depth: f64| -> Option<f64> {
         let nearest = fdr.iter().min_by(|a, b| {
             (a.depth_m - depth)
@@ -305,5 +323,28 @@ pub fn measure_job(
         slope_profile,
         phi_readings,
         comoving,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::phi_window_start;
+
+    #[test]
+    fn the_phi_window_starts_at_regime_c_but_never_before_the_k_phi_fit() {
+        // Regime C called early (h̃ 0.1 of R = 15 mm) and the fit from h̃_B = 0.37: the fit wins.
+        let (start, reached) = phi_window_start(Some(0.0015), Some(0.0055), 0.025);
+        assert_eq!((start, reached), (0.0055, true));
+        // Regime C after the fit's start: regime C.
+        assert_eq!(
+            phi_window_start(Some(0.012), Some(0.0055), 0.025),
+            (0.012, true)
+        );
+        // No fit: regime C as found.
+        assert_eq!(phi_window_start(Some(0.0015), None, 0.025), (0.0015, true));
+        // Not reached: the last third of the travel, whatever the fit.
+        let (start, reached) = phi_window_start(None, Some(0.0055), 0.024);
+        assert!(!reached);
+        assert!((start - 0.016).abs() < 1e-15);
     }
 }

@@ -122,7 +122,8 @@ pub fn record_from_result(
         auto.phi_spread_deg = Some(phi.spread_deg);
         auto.k_theory = phi.k_theory;
     }
-    let measurement = measurement::measure_job(scene, &decoded, &fdr);
+    let fit_start_depth = steady.as_ref().map(|f| f.h_min * radius);
+    let measurement = measurement::measure_job(scene, &decoded, &fdr, fit_start_depth);
     if let (Some(auto), Some(chosen)) = (
         fits.first(),
         measurement.chosen(&measurement::default_estimator_label(scene)),
