@@ -3,7 +3,9 @@
 //! the single-frame spread of κ seen in the simulations (≈ 0.13 per cell):
 //! * a planted 28° yield zone is recovered by the averaged-field readings within ±1.5°;
 //! * a field with no yield zone at all (κ = 1/3 everywhere, 19.47°) reads its own value;
-//! * the paper's single-frame κ_max rule fails that no-yield case (the motivating test).
+//! * the paper's single-frame κ_max rule fails that no-yield case (the motivating test);
+//! * one job's reading (≈ 5 configurations) is biased high by the noise, and the jackknife's
+//!   bias estimate removes it.
 
 use kphi::analysis::coarse_grain::{CellField, Estimator, FieldGrid, RingGrid};
 use kphi::analysis::comoving::{accumulate_configurations, ComovingFrame, ComovingSums};
@@ -182,12 +184,22 @@ fn experiment_in(
     background: f64,
     replicas: u64,
 ) -> (Vec<ComovingSums>, FieldGrid) {
+    experiment_seeded(flow, yield_kappa, background, replicas, 100)
+}
+
+fn experiment_seeded(
+    flow: Flow,
+    yield_kappa: f64,
+    background: f64,
+    replicas: u64,
+    seed: u64,
+) -> (Vec<ComovingSums>, FieldGrid) {
     let g = grid();
     let frames_per_run = 16;
     let mut configurations = Vec::new();
     let mut last = None;
     for replica in 0..replicas {
-        let mut rng = ChaCha8Rng::seed_from_u64(100 + replica);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + replica);
         let mut fields = Vec::new();
         let mut config_noise = Vec::new();
         let mut config_of_noise = usize::MAX;
@@ -293,6 +305,11 @@ fn a_field_without_a_yield_zone_reads_its_own_value() {
         (mk.phi_deg - truth).abs() <= 1.5,
         "mean κ {mk:?} vs {truth}"
     );
+    let debiased = r.mohr_coulomb_debiased.unwrap();
+    assert!(
+        (debiased.phi_deg - truth).abs() <= 1.5,
+        "debiased {debiased:?} vs {truth}"
+    );
 }
 
 /// The motivating case, kept: one frame of the no-yield field, read by the paper's rule, comes
@@ -348,4 +365,53 @@ fn a_bed_at_rest_has_no_plastic_zone_and_no_reading() {
     let r = readings(&configurations);
     assert_eq!(r.zone_cells, 0, "{r:?}");
     assert!(r.mohr_coulomb.is_none() && r.mean_kappa.is_none(), "{r:?}");
+    assert!(r.mohr_coulomb_debiased.is_none(), "{r:?}");
+}
+
+/// The noise bias of one job's reading, and its removal. q is the length of a noisy deviator, so
+/// a field pooled from few configurations reads φ high; the jackknife's bias estimate takes that
+/// out. A hundred independent single-replica experiments (≈ 5 configurations each, as one `reduced`
+/// job has 2–5) against the planted 24°.
+#[test]
+fn one_jobs_reading_is_biased_high_by_noise_and_the_jackknife_removes_it() {
+    let truth = 24.0;
+    let yield_kappa = f64::to_radians(truth).sin();
+    let (mut plain, mut debiased, mut errors) = (Vec::new(), Vec::new(), Vec::new());
+    for seed in 0..100 {
+        let (configurations, _) = experiment_seeded(
+            Flow::new(),
+            yield_kappa,
+            15f64.to_radians().sin(),
+            1,
+            1000 + 10 * seed,
+        );
+        let r = readings(&configurations);
+        plain.push(r.mohr_coulomb.unwrap().phi_deg);
+        let d = r.mohr_coulomb_debiased.unwrap();
+        debiased.push(d.phi_deg);
+        errors.push(d.error_deg.unwrap());
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let standard_error = |v: &[f64]| {
+        let m = mean(v);
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0) / v.len() as f64)
+            .sqrt()
+    };
+    let (bias_plain, bias_debiased) = (mean(&plain) - truth, mean(&debiased) - truth);
+    eprintln!(
+        "plain {:.3} ± {:.3}, debiased {:.3} ± {:.3}, mean jackknife error {:.3}",
+        bias_plain,
+        standard_error(&plain),
+        bias_debiased,
+        standard_error(&debiased),
+        mean(&errors)
+    );
+    // The plain reading is high, beyond its own scatter of the mean.
+    assert!(bias_plain > 3.0 * standard_error(&plain), "{bias_plain}");
+    // The debiased one is on the truth within two standard errors of the mean.
+    assert!(
+        bias_debiased.abs() <= 2.0 * standard_error(&debiased),
+        "{bias_debiased} ± {}",
+        standard_error(&debiased)
+    );
 }

@@ -78,15 +78,19 @@ mode = "one-at-a-time"
         .collect();
     assert!(!mc.is_empty());
     for fit in &mc {
-        let chosen = readings
-            .iter()
-            .find(|r| {
+        // The debiased reading where the job has one, else the plain fit.
+        let find = |reading: &str| {
+            readings.iter().find(|r| {
                 r["job_key"] == fit["job_key"]
-                    && r["reading"] == "mohr-coulomb"
+                    && r["reading"] == reading
                     && r["estimator"] == "gauss-w0.500d"
                     && r["strain_rate_threshold"] == "0.02"
                     && r["configurations"] == r["all_configurations"]
+                    && !r["phi_deg"].is_empty()
             })
+        };
+        let chosen = find("mohr-coulomb-debiased")
+            .or_else(|| find("mohr-coulomb"))
             .unwrap_or_else(|| panic!("no reading for {}", fit["job_key"]));
         assert_eq!(chosen["phi_deg"], fit["phi_deg"]);
         assert!(!chosen["window_h_min"].is_empty());

@@ -15,7 +15,11 @@
 //! * `kappa-max` — the paper's rule (mean κ of the cells within 0.5 % of κ_max) on the averaged
 //!   field over all admissible cells, with its band's size and place;
 //! * `mohr-coulomb-unscaled` — the fit on the tensors not divided by the intruder pressure, to
-//!   show that normalisation does not move φ.
+//!   show that normalisation does not move φ;
+//! * `mohr-coulomb-debiased` — the Mohr–Coulomb sin φ less its jackknife estimate of bias,
+//!   n·s − (n − 1)·mean(s₋ᵢ). q is the length of a noisy deviator, so noise adds to it in
+//!   quadrature: a field pooled from n configurations of per-component noise σ (relative to p)
+//!   reads sin φ high by about σ²/(n sin φ), a bias of order 1/n that the jackknife removes.
 //!
 //! Also, over the zone: the Lode parameter b = (σ₂ − σ₃)/(σ₁ − σ₃), the angle between the major
 //! principal stress and the most compressive principal strain rate, and the inertial number
@@ -327,6 +331,8 @@ pub struct PhiReadings {
     pub mean_kappa: Option<Reading>,
     pub mohr_coulomb: Option<Reading>,
     pub mohr_coulomb_unscaled: Option<Reading>,
+    /// The Mohr–Coulomb reading less its jackknife bias (None below two configurations).
+    pub mohr_coulomb_debiased: Option<Reading>,
     pub kappa_max: Option<BandReading>,
     pub zone_cells: usize,
     pub zone_connected: usize,
@@ -398,6 +404,18 @@ pub fn read_phi(
             error_deg,
         })
     };
+    // The jackknife's bias estimate of sin φ, with the same jackknife error as the plain reading.
+    let debiased = |which: usize| -> Option<Reading> {
+        let plain = reading(which)?;
+        let error_deg = plain.error_deg?;
+        let n = jackknife.len() as f64;
+        let leave_one_out = jackknife.iter().map(|j| j[which]).sum::<f64>() / n;
+        let s = n * full?[which] - (n - 1.0) * leave_one_out;
+        Some(Reading {
+            phi_deg: asin_deg(s),
+            error_deg: Some(error_deg),
+        })
+    };
     let kappa_max = admissible
         .iter()
         .map(|c| c.kappa)
@@ -441,6 +459,7 @@ pub fn read_phi(
         mean_kappa: reading(0),
         mohr_coulomb: reading(1),
         mohr_coulomb_unscaled: reading(2),
+        mohr_coulomb_debiased: debiased(1),
         kappa_max: band_reading,
         zone_cells: zone.len(),
         zone_connected: largest_connected(&field.grid, &mask),

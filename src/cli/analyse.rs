@@ -77,16 +77,8 @@ pub(super) fn analyse(
         "steady"
     );
     for (key, h, p) in curves {
-        let phi_mc = db
-            .job_readings(&key)?
-            .into_iter()
-            .find(|r| {
-                r.reading == crate::pipeline::measurement::CHOSEN_READING
-                    && r.estimator == "gauss-w0.500d"
-                    && r.strain_rate_threshold
-                        == crate::pipeline::measurement::STRAIN_RATE_THRESHOLDS[0]
-                    && r.configurations == r.all_configurations
-            })
+        let readings = db.job_readings(&key)?;
+        let phi_mc = crate::pipeline::measurement::chosen_reading(&readings, "gauss-w0.500d")
             .and_then(|r| r.phi_deg.map(|phi| (phi, r.error_deg)));
         let inputs = RefitInputs {
             h: &h,
@@ -158,8 +150,16 @@ fn pool_points(
     }
     println!();
     println!(
-        "{:<14} {:>8} {:>8} {:>16} {:>16} {:>9} {:>6} {:>10}",
-        "point", "replicas", "configs", "φ Mohr–Coulomb", "φ mean κ", "zone", "regime", "converged"
+        "{:<14} {:>8} {:>8} {:>16} {:>16} {:>16} {:>9} {:>6} {:>10}",
+        "point",
+        "replicas",
+        "configs",
+        "φ Mohr–Coulomb",
+        "φ MC debiased",
+        "φ mean κ",
+        "zone",
+        "regime",
+        "converged"
     );
     for (point, (scene, jobs)) in points {
         let mut blobs = Vec::new();
@@ -193,16 +193,18 @@ fn pool_points(
             None => "-".into(),
         };
         let mc = pick("mohr-coulomb");
+        let debiased = pick("mohr-coulomb-debiased");
         println!(
-            "{:<14} {:>8} {:>8} {:>16} {:>16} {:>9} {:>6} {:>10}",
+            "{:<14} {:>8} {:>8} {:>16} {:>16} {:>16} {:>9} {:>6} {:>10}",
             &point[..12],
             jobs.len(),
             mc.map(|r| r.all_configurations).unwrap_or(0),
             show(mc),
+            show(debiased),
             show(pick("mean-kappa")),
             mc.map(|r| r.zone_cells.to_string()).unwrap_or("-".into()),
             if reached { "C" } else { "not C" },
-            match mc.and_then(|r| r.converged) {
+            match debiased.or(mc).and_then(|r| r.converged) {
                 Some(true) => "yes",
                 Some(false) => "no",
                 None => "unknown",
@@ -218,19 +220,22 @@ fn pool_points(
                     reached,
                     phi_window,
                 );
-                let mc = rows.ok().and_then(|rows| {
-                    rows.into_iter().find(|r| {
-                        r.reading == "mohr-coulomb"
+                let rows = rows.unwrap_or_default();
+                let find = |reading: &str| {
+                    rows.iter().find(|r| {
+                        r.reading == reading
                             && r.estimator == "gauss-w0.500d"
                             && r.strain_rate_threshold == 0.02
                             && r.configurations == r.all_configurations
                     })
-                });
+                };
+                let mc = find("mohr-coulomb");
                 println!(
-                    "  job {:<10} {:>8} {:>16}",
+                    "  job {:<10} {:>8} {:>16} {:>16}",
                     &job[..12.min(job.len())],
-                    mc.as_ref().map(|r| r.all_configurations).unwrap_or(0),
-                    show(mc.as_ref())
+                    mc.map(|r| r.all_configurations).unwrap_or(0),
+                    show(mc),
+                    show(find("mohr-coulomb-debiased"))
                 );
             }
         }

@@ -21,8 +21,26 @@ pub const CONFIGURATION_SUBSETS: [usize; 3] = [1, 4, 16];
 /// "Converged": φ(w) within ±1° for w from d/2 to d, with a zone of this many connected cells.
 pub const MIN_CONNECTED_CELLS: usize = 20;
 pub const PLATEAU_HALF_WIDTH_DEG: f64 = 1.0;
-/// The reading Fig. 7 uses (see the README for why).
-pub const CHOSEN_READING: &str = "mohr-coulomb";
+/// The reading Fig. 7 uses (see the README for why): the Mohr–Coulomb fit less its jackknife
+/// bias; where that cannot be formed (one configuration, or a job measured before it existed),
+/// [`FALLBACK_READING`].
+pub const CHOSEN_READING: &str = "mohr-coulomb-debiased";
+pub const FALLBACK_READING: &str = "mohr-coulomb";
+
+/// The chosen reading among `rows` at the estimator `label`, the default threshold and all
+/// configurations: [`CHOSEN_READING`] when it has a value, else [`FALLBACK_READING`].
+pub fn chosen_reading<'a>(rows: &'a [PhiReadingRow], label: &str) -> Option<&'a PhiReadingRow> {
+    let find = |reading: &str| {
+        rows.iter().find(|r| {
+            r.reading == reading
+                && r.estimator == label
+                && r.strain_rate_threshold == STRAIN_RATE_THRESHOLDS[0]
+                && r.configurations == r.all_configurations
+                && r.phi_deg.is_some()
+        })
+    };
+    find(CHOSEN_READING).or_else(|| find(FALLBACK_READING))
+}
 
 pub struct JobMeasurement {
     pub slope_profile: Vec<SlopeRow>,
@@ -33,12 +51,7 @@ pub struct JobMeasurement {
 impl JobMeasurement {
     /// The chosen φ reading at the default width and threshold over all configurations.
     pub fn chosen(&self, grain_diameter_label: &str) -> Option<&PhiReadingRow> {
-        self.phi_readings.iter().find(|r| {
-            r.reading == CHOSEN_READING
-                && r.estimator == grain_diameter_label
-                && r.strain_rate_threshold == STRAIN_RATE_THRESHOLDS[0]
-                && r.configurations == r.all_configurations
-        })
+        chosen_reading(&self.phi_readings, grain_diameter_label)
     }
 }
 
@@ -82,6 +95,7 @@ pub fn reading_rows(
         ("mean-kappa", readings.mean_kappa),
         ("mohr-coulomb", readings.mohr_coulomb),
         ("mohr-coulomb-unscaled", readings.mohr_coulomb_unscaled),
+        ("mohr-coulomb-debiased", readings.mohr_coulomb_debiased),
     ] {
         rows.push(PhiReadingRow {
             reading: name.into(),
@@ -312,7 +326,9 @@ pub fn measure_job(
                         reached,
                     )
                     .into_iter()
-                    .filter(|row| row.reading == CHOSEN_READING),
+                    .filter(|row| {
+                        [CHOSEN_READING, FALLBACK_READING].contains(&row.reading.as_str())
+                    }),
                 );
             }
         }

@@ -3,7 +3,8 @@
 //! error over every configuration of every replica.
 
 use super::measurement::{
-    mark_convergence, reading_rows, CHOSEN_READING, CONFIGURATION_SUBSETS, STRAIN_RATE_THRESHOLDS,
+    mark_convergence, reading_rows, CHOSEN_READING, CONFIGURATION_SUBSETS, FALLBACK_READING,
+    STRAIN_RATE_THRESHOLDS,
 };
 use crate::analysis::comoving::{decode_configurations, in_depth_window, ComovingSums};
 use crate::analysis::phi_readings::{read_phi, FlowScales, ReadingSettings};
@@ -100,7 +101,9 @@ pub fn pooled_readings(
                         regime_c_reached,
                     )
                     .into_iter()
-                    .filter(|row| row.reading == CHOSEN_READING),
+                    .filter(|row| {
+                        [CHOSEN_READING, FALLBACK_READING].contains(&row.reading.as_str())
+                    }),
                 );
             }
         }
@@ -151,7 +154,7 @@ pub fn field_figure_cells(
         })
         .collect();
     let phi = read_phi(configurations, &scales, &settings)?
-        .and_then(|r| r.mohr_coulomb)
+        .and_then(|r| r.mohr_coulomb_debiased.or(r.mohr_coulomb))
         .map(|r| r.phi_deg);
     Ok(Some((cells, field.grid.dr, field.grid.dz, phi)))
 }
