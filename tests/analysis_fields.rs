@@ -290,8 +290,22 @@ fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
     }
     let svg = std::fs::read_to_string(fig.join("fig7.svg")).unwrap();
     assert!(svg.contains("MALT"), "the legend text is rendered");
+    // `analyse` measures φ again from the stored configurations; a job this build stored reads
+    // back to the same readings, windows and slope profile, bit for bit.
+    let measurement = |db: &str| {
+        common::query_csv(
+            std::path::Path::new(db),
+            "SELECT subject, reading, estimator, strain_rate_threshold, configurations, quote(phi_deg), quote(error_deg), zone_cells, quote(window_h_min), quote(window_h_max), regime_c_reached, converged FROM phi_readings WHERE subject_kind = 'job' ORDER BY 1, 2, 3, 4, 5",
+        ) + &common::query_csv(
+            std::path::Path::new(db),
+            "SELECT job_key, quote(h_s), quote(slope), quote(stderr), points FROM slope_profiles ORDER BY 1, 2",
+        )
+    };
+    let before = measurement(db);
+    assert!(before.contains("mohr-coulomb"), "{before}");
     // A user-chosen fit range is stored beside the automatic fit, with the same φ.
     let out = kphi(&["--db", db, "analyse", "--fit-range", "0.3,1.2"]);
+    assert_eq!(measurement(db), before);
     assert!(
         out.status.success(),
         "{}",

@@ -76,7 +76,49 @@ pub(super) fn analyse(
         "window h_s",
         "steady"
     );
+    let scenes: std::collections::HashMap<String, crate::dem::scene::SceneDescription> = db
+        .done_penetration_jobs(campaign)?
+        .into_iter()
+        .filter_map(|(key, json)| {
+            let params = crate::sweep::params::params_from_json(&json).ok()?;
+            Some((key, crate::sweep::params::scene_from_params(&params)))
+        })
+        .collect();
+    let mut remeasured = 0usize;
     for (key, h, p) in curves {
+        // φ is measured again from the stored configurations by today's window rule and
+        // readings, so an analysis change reaches φ as it reaches K_φ.
+        if let Some(scene) = scenes.get(&key) {
+            let stored = db.comoving_sums(&key)?;
+            if !stored.is_empty() {
+                let radius = scene.intruder_radius();
+                let fdr: Vec<crate::db::FdrRow> = db
+                    .fdr_with_hs(&key)?
+                    .into_iter()
+                    .map(|(h, h_s, p)| crate::db::FdrRow {
+                        depth_m: h * radius,
+                        h,
+                        h_s,
+                        p,
+                        ..Default::default()
+                    })
+                    .collect();
+                let fit_start = crate::analysis::fdr_fit::fit_steady_state(&h, &p, None)
+                    .map(|f| f.h_min * radius);
+                match crate::pipeline::measurement::remeasure_job(scene, &fdr, fit_start, &stored) {
+                    Ok(m) => {
+                        db.replace_job_measurement(
+                            &key,
+                            &m.slope_profile,
+                            &m.phi_readings,
+                            &m.comoving,
+                        )?;
+                        remeasured += 1;
+                    }
+                    Err(e) => eprintln!("warning: job {}: φ not measured again: {e}", &key[..12]),
+                }
+            }
+        }
         let readings = db.job_readings(&key)?;
         let phi_mc = crate::pipeline::measurement::chosen_reading(&readings, "gauss-w0.500d")
             .and_then(|r| r.phi_deg.map(|phi| (phi, r.error_deg)));
@@ -121,6 +163,7 @@ pub(super) fn analyse(
             db.store_fit(&key, &row)?;
         }
     }
+    println!("\nφ measured again from the stored co-moving configurations for {remeasured} job(s)");
     pool_points(&mut db, campaign, phi_window)
 }
 

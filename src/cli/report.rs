@@ -125,7 +125,7 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
             }
         );
     }
-    println!("\nK_φ: method `auto` (correlation-aware linear fit); φ: averaged-field Mohr–Coulomb reading (`auto-mc`); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ; |R|/W_int = the energy balance's residual over the intruder's work (flagged above 1 %).");
+    println!("\nK_φ: method `auto` (correlation-aware linear fit); φ: averaged-field Mohr–Coulomb reading (`auto-mc`: less its jackknife bias for jobs measured since 2026-12-22, window from regime C but not before the K_φ fit's start); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ; |R|/W_int = the energy balance's residual over the intruder's work (flagged above 1 %).");
     Ok(0)
 }
 

@@ -75,6 +75,34 @@ pub(super) fn insert_job_measurements(
 }
 
 impl Db {
+    /// Replaces a finished job's measurement (slope profile, φ readings, co-moving sums), as
+    /// `kphi analyse` measures it again from what is stored.
+    pub fn replace_job_measurement(
+        &mut self,
+        job_key: &str,
+        slope_profile: &[SlopeRow],
+        readings: &[PhiReadingRow],
+        comoving: &[(String, Vec<u8>)],
+    ) -> Result<()> {
+        self.write(|tx| {
+            tx.execute("DELETE FROM slope_profiles WHERE job_key = ?1", [job_key])?;
+            tx.execute("DELETE FROM comoving_fields WHERE job_key = ?1", [job_key])?;
+            let mut slope = tx.prepare(
+                "INSERT INTO slope_profiles (job_key, h_s, slope, stderr, points) VALUES (?1, ?2, ?3, ?4, ?5)",
+            )?;
+            for s in slope_profile {
+                slope.execute(params![job_key, s.h_s, s.slope, s.stderr, s.points])?;
+            }
+            let mut sums = tx.prepare(
+                "INSERT INTO comoving_fields (job_key, estimator, sums) VALUES (?1, ?2, ?3)",
+            )?;
+            for (estimator, blob) in comoving {
+                sums.execute(params![job_key, estimator, blob])?;
+            }
+            insert_readings(tx, job_key, "job", readings)
+        })
+    }
+
     /// Replaces the pooled readings of a parameter point.
     pub fn store_point_readings(&mut self, point_key: &str, rows: &[PhiReadingRow]) -> Result<()> {
         self.write(|tx| insert_readings(tx, point_key, "point", rows))

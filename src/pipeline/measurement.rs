@@ -7,7 +7,10 @@
 //! reached", as at the `reduced` scale), the last third of the travel.
 
 use crate::analysis::coarse_grain::Estimator;
-use crate::analysis::comoving::{accumulate_configurations, encode_configurations, ComovingFrame};
+use crate::analysis::comoving::{
+    accumulate_configurations, decode_configurations, encode_configurations, ComovingFrame,
+    ComovingSums,
+};
 use crate::analysis::field_frame::FieldFrame;
 use crate::analysis::phi_readings::{read_phi, FlowScales, PhiReadings, ReadingSettings};
 use crate::analysis::slope_profile::{local_slopes, steady_start, PROFILE_STEP, PROFILE_WINDOW};
@@ -190,16 +193,14 @@ pub fn phi_window_start(
     }
 }
 
-/// Slope profile and φ readings of one job. `fdr` carries h_s; `frames` are the decoded field
-/// frames in depth order; `fit_start_depth` is where the automatic K_φ fit starts (m of travel).
-pub fn measure_job(
+/// A job's slope profile, where its φ window starts (m of travel) and whether regime C was
+/// reached.
+fn job_window(
     scene: &SceneDescription,
-    frames: &[FieldFrame],
     fdr: &[FdrRow],
     fit_start_depth: Option<f64>,
-) -> JobMeasurement {
+) -> (Vec<SlopeRow>, f64, bool) {
     let radius = scene.intruder_radius();
-    let d = scene.grain_diameter;
     let h_s: Vec<f64> = fdr.iter().filter_map(|r| r.h_s).collect();
     let p: Vec<f64> = fdr.iter().map(|r| r.p).collect();
     let profile = if h_s.len() == p.len() {
@@ -227,6 +228,20 @@ pub fn measure_job(
         fit_start_depth,
         final_depth,
     );
+    (slope_profile, window_start, reached)
+}
+
+/// Slope profile and φ readings of one job. `fdr` carries h_s; `frames` are the decoded field
+/// frames in depth order; `fit_start_depth` is where the automatic K_φ fit starts (m of travel).
+pub fn measure_job(
+    scene: &SceneDescription,
+    frames: &[FieldFrame],
+    fdr: &[FdrRow],
+    fit_start_depth: Option<f64>,
+) -> JobMeasurement {
+    let radius = scene.intruder_radius();
+    let d = scene.grain_diameter;
+    let (slope_profile, window_start, reached) = job_window(scene, fdr, fit_start_depth);
     let pressure_at = |depth: f64| -> Option<f64> {
         let nearest = fdr.iter().min_by(|a, b| {
             (a.depth_m - depth)
@@ -235,12 +250,6 @@ pub fn measure_job(
         })?;
         let pressure = nearest.force_n / (std::f64::consts::PI * radius * radius);
         (pressure > 0.0).then_some(pressure)
-    };
-    let scales = FlowScales {
-        intruder_speed: scene.intruder_speed,
-        intruder_radius: radius,
-        grain_diameter: d,
-        grain_density: scene.material.density,
     };
     let mut labels: Vec<(String, f64)> = Vec::new();
     for frame in frames {
@@ -286,52 +295,13 @@ pub fn measure_job(
             c.in_window = false;
         }
         all_configurations.extend(configurations.iter().cloned());
-        let window = (
-            configurations.first().map(|c| c.first_depth / radius),
-            configurations.last().map(|c| c.last_depth / radius),
-        );
-        let width_d = width / d;
-        for threshold in STRAIN_RATE_THRESHOLDS {
-            let settings = ReadingSettings {
-                strain_rate_threshold: threshold,
-                ..ReadingSettings::default()
-            };
-            if let Ok(Some(r)) = read_phi(&configurations, &scales, &settings) {
-                phi_readings.extend(reading_rows(
-                    &r,
-                    label,
-                    width_d,
-                    threshold,
-                    configurations.len(),
-                    window,
-                    reached,
-                ));
-            }
-        }
-        for n in CONFIGURATION_SUBSETS {
-            if n >= configurations.len() {
-                continue;
-            }
-            if let Ok(Some(r)) =
-                read_phi(&configurations[..n], &scales, &ReadingSettings::default())
-            {
-                phi_readings.extend(
-                    reading_rows(
-                        &r,
-                        label,
-                        width_d,
-                        STRAIN_RATE_THRESHOLDS[0],
-                        configurations.len(),
-                        window,
-                        reached,
-                    )
-                    .into_iter()
-                    .filter(|row| {
-                        [CHOSEN_READING, FALLBACK_READING].contains(&row.reading.as_str())
-                    }),
-                );
-            }
-        }
+        phi_readings.extend(configuration_readings(
+            scene,
+            label,
+            width / d,
+            &configurations,
+            reached,
+        ));
         comoving.push((label.clone(), encode_configurations(&all_configurations)));
     }
     mark_convergence(&mut phi_readings);
@@ -340,6 +310,107 @@ pub fn measure_job(
         phi_readings,
         comoving,
     }
+}
+
+/// The φ readings of one estimator's in-window configurations: every threshold over all of
+/// them, and the chosen readings over the first 1, 4 and 16 (the convergence table).
+fn configuration_readings(
+    scene: &SceneDescription,
+    label: &str,
+    width_d: f64,
+    configurations: &[ComovingSums],
+    reached: bool,
+) -> Vec<PhiReadingRow> {
+    let radius = scene.intruder_radius();
+    let scales = FlowScales {
+        intruder_speed: scene.intruder_speed,
+        intruder_radius: radius,
+        grain_diameter: scene.grain_diameter,
+        grain_density: scene.material.density,
+    };
+    let window = (
+        configurations.first().map(|c| c.first_depth / radius),
+        configurations.last().map(|c| c.last_depth / radius),
+    );
+    let mut rows = Vec::new();
+    for threshold in STRAIN_RATE_THRESHOLDS {
+        let settings = ReadingSettings {
+            strain_rate_threshold: threshold,
+            ..ReadingSettings::default()
+        };
+        if let Ok(Some(r)) = read_phi(configurations, &scales, &settings) {
+            rows.extend(reading_rows(
+                &r,
+                label,
+                width_d,
+                threshold,
+                configurations.len(),
+                window,
+                reached,
+            ));
+        }
+    }
+    for n in CONFIGURATION_SUBSETS {
+        if n >= configurations.len() {
+            continue;
+        }
+        if let Ok(Some(r)) = read_phi(&configurations[..n], &scales, &ReadingSettings::default()) {
+            rows.extend(
+                reading_rows(
+                    &r,
+                    label,
+                    width_d,
+                    STRAIN_RATE_THRESHOLDS[0],
+                    configurations.len(),
+                    window,
+                    reached,
+                )
+                .into_iter()
+                .filter(|row| [CHOSEN_READING, FALLBACK_READING].contains(&row.reading.as_str())),
+            );
+        }
+    }
+    rows
+}
+
+/// A finished job measured again from what is stored (`kphi analyse`): its slope profile from
+/// the FDR, its φ window by today's rule, and its readings over the stored configurations that
+/// start inside that window (each configuration's `in_window` flag rewritten, so the point
+/// pooling follows). A job stored by this build re-reads to the same numbers; one stored under an
+/// earlier window rule re-reads over whole stored configurations, which were grouped from its
+/// old window's start, so its new window begins at the first of them inside. Blobs from before
+/// configurations carried depths keep their own flags.
+pub fn remeasure_job(
+    scene: &SceneDescription,
+    fdr: &[FdrRow],
+    fit_start_depth: Option<f64>,
+    stored: &[(String, Vec<u8>)],
+) -> Result<JobMeasurement, String> {
+    let (slope_profile, window_start, reached) = job_window(scene, fdr, fit_start_depth);
+    let mut phi_readings = Vec::new();
+    let mut comoving = Vec::new();
+    for (label, blob) in stored {
+        let mut all = decode_configurations(blob)?;
+        if all.iter().all(|c| c.first_depth.is_finite()) {
+            for c in &mut all {
+                c.in_window = c.first_depth >= window_start;
+            }
+        }
+        let inside: Vec<ComovingSums> = all.iter().filter(|c| c.in_window).cloned().collect();
+        let width_d = super::pool::width_d_of_label(label);
+        if !inside.is_empty() {
+            phi_readings.extend(configuration_readings(
+                scene, label, width_d, &inside, reached,
+            ));
+        }
+        comoving.push((label.clone(), encode_configurations(&all)));
+    }
+    mark_convergence(&mut phi_readings);
+    Ok(JobMeasurement {
+        slope_profile,
+        phi_readings,
+        comoving,
+    })
 }
 
 #[cfg(test)]

@@ -11,6 +11,15 @@ use crate::analysis::phi_readings::{read_phi, FlowScales, ReadingSettings};
 use crate::db::PhiReadingRow;
 use crate::dem::scene::SceneDescription;
 
+/// The Gaussian width in d of an estimator label (`gauss-w0.500d` → 0.5; NaN for another).
+pub fn width_d_of_label(label: &str) -> f64 {
+    label
+        .strip_prefix("gauss-w")
+        .and_then(|s| s.strip_suffix('d'))
+        .and_then(|s| s.parse::<f64>().ok())
+        .unwrap_or(f64::NAN)
+}
+
 /// The configurations of one stored blob that a reading uses: those of the job's own window,
 /// or, given `window` (depths in m), those whose frames all lie in it.
 pub fn windowed(blob: &[u8], window: Option<(f64, f64)>) -> Result<Vec<ComovingSums>, String> {
@@ -63,11 +72,7 @@ pub fn pooled_readings(
         // Configurations of one job before and inside its window, and of different replicas,
         // differ only in their row range; other differences are an error.
         let configurations = crate::analysis::comoving::align(&configurations)?;
-        let width_d = label
-            .strip_prefix("gauss-w")
-            .and_then(|s| s.strip_suffix('d'))
-            .and_then(|s| s.parse::<f64>().ok())
-            .unwrap_or(f64::NAN);
+        let width_d = width_d_of_label(&label);
         for threshold in STRAIN_RATE_THRESHOLDS {
             let settings = ReadingSettings {
                 strain_rate_threshold: threshold,
