@@ -96,6 +96,29 @@ mode = "one-at-a-time"
         assert!(!chosen["window_h_min"].is_empty());
     }
     assert!(!rows("slope_profiles.csv").is_empty());
+    // K_φ over a common window of the travel, recomputed from the stored curves: the database
+    // and its export give the same table, and a window beyond the travel is named, not fitted.
+    let windowed = |source: &str, flag: &str, window: &str| {
+        kphi(
+            dir.path(),
+            &["report", "convergence", "--campaign", source, flag, window],
+        )
+    };
+    let (code, from_db, err) = windowed("mini", "--k-window", "0.3,0.9");
+    assert_eq!(code, 0, "{err}");
+    assert!(from_db.contains("linear fit over h̃ 0.3–0.9"), "{from_db}");
+    assert_ne!(from_db, out);
+    let (code, from_dir, _) = windowed("mini@exported", "--k-window", "0.3,0.9");
+    assert_eq!(code, 0);
+    assert_eq!(from_dir, from_db);
+    let (code, hs_db, err) = windowed("mini", "--k-window-hs", "0.6,1.2");
+    assert_eq!(code, 0, "{err}");
+    let (_, hs_dir, _) = windowed("mini@exported", "--k-window-hs", "0.6,1.2");
+    assert_eq!(hs_dir, hs_db);
+    let (_, _, err) = windowed("mini", "--k-window", "0.3,40");
+    assert!(err.contains("does not cover h̃ 0.3–40"), "{err}");
+    let (code, _, err) = windowed("mini", "--k-window", "0.9,0.3");
+    assert_eq!(code, 2, "{err}");
     let (code, from_export, err) = kphi(
         dir.path(),
         &["report", "convergence", "--campaign", "mini@exported"],

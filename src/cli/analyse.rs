@@ -5,7 +5,7 @@ use super::*;
 use crate::pipeline::refit::{refit_curve, RefitInputs};
 
 /// "a,b" with finite a < b (and a ≥ `min`), in units of R.
-fn parse_window(flag: &str, text: &str, min: f64) -> Result<(f64, f64), UsageError> {
+pub(super) fn parse_window(flag: &str, text: &str, min: f64) -> Result<(f64, f64), UsageError> {
     let parts: Vec<Option<f64>> = text
         .split(',')
         .map(|x| x.trim().parse::<f64>().ok())

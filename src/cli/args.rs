@@ -39,6 +39,15 @@ pub(super) enum ReportCommand {
         /// part being skipped.
         #[arg(long)]
         campaign: String,
+        /// Fit every job's K_φ over this common window of its travel h̃ (in R), e.g. "0.8,1.6",
+        /// from its stored curve, instead of its own automatic window; jobs whose curve does not
+        /// cover it are left out and named.
+        #[arg(long, conflicts_with = "k_window_hs")]
+        k_window: Option<String>,
+        /// As --k-window, in h_s (depth of the intruder bottom below the settled surface, in R),
+        /// e.g. "1.0,2.0": for knobs that keep the immersion.
+        #[arg(long)]
+        k_window_hs: Option<String>,
     },
     /// The error of one run of each preset against its predicted wall time, from the knob
     /// tables of one-at-a-time campaigns, with the Pareto front.
@@ -57,6 +66,14 @@ pub(super) enum ReportCommand {
         /// Write budget.csv, budget.svg/.png and the caption here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// K_φ of every job over this common window of h̃ (in R), as for `report convergence
+        /// --k-window`.
+        #[arg(long, conflicts_with = "k_window_hs")]
+        k_window: Option<String>,
+        /// K_φ of every job over this common window of h_s (in R), as for `report convergence
+        /// --k-window-hs`.
+        #[arg(long)]
+        k_window_hs: Option<String>,
     },
     /// Per penetration job of a campaign: its time step, steps, dt·ω (largest, and the 99.9th
     /// percentiles of the grain–grain contacts), steps per contact half-period, overlap

@@ -41,11 +41,19 @@ impl Gathered {
     }
 }
 
-fn gather(db_path: &Path, specs: &[String]) -> anyhow::Result<Result<Gathered, String>> {
+fn gather(
+    db_path: &Path,
+    specs: &[String],
+    k_window: Option<crate::pipeline::k_window::KWindow>,
+) -> anyhow::Result<Result<Gathered, String>> {
     let mut g = Gathered::default();
     for spec in specs {
-        let rows = match crate::pipeline::campaign_source::load_rows(spec, db_path)? {
-            Ok(rows) => rows,
+        let rows = match crate::pipeline::campaign_source::load_rows_with(spec, db_path, k_window)?
+        {
+            Ok((rows, notes)) => {
+                g.notes.extend(notes);
+                rows
+            }
             Err(message) => return Ok(Err(message)),
         };
         let intruder_diameter = rows
@@ -168,8 +176,16 @@ pub(super) fn budget(
     presets: &[String],
     error_budget: Option<f64>,
     out: Option<&Path>,
+    k_window: (Option<&str>, Option<&str>),
 ) -> anyhow::Result<i32> {
-    let g = match gather(db_path, campaigns)? {
+    let window = match super::report::k_window_arg(k_window) {
+        Ok(w) => w,
+        Err(UsageError(message)) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
+    let g = match gather(db_path, campaigns, window)? {
         Ok(g) => g,
         Err(message) => {
             eprintln!("error: {message}");
@@ -312,9 +328,13 @@ pub(super) fn budget(
         std::fs::write(
             out.join("budget.caption.txt"),
             format!(
-                "Error budget of one run per preset against its predicted wall time per job (bed and penetration, this database's recorded rates). Campaigns: {}. Commit: {COMMIT}. Date: {}.\nE = √(b² + Σσ_Δ² + σ_stat²), b = Σ_k Δ_k at the preset's value of each knob relative to the finest studied value (kphi report convergence), interpolated, never extrapolated. Filled: every studied knob covers the preset and its scatter was measured; hollow with an arrow (≥): a lower bound (knobs not studied: {}). Presets outside a studied knob's range are not drawn ({}). Line: the Pareto front.\n",
+                "Error budget of one run per preset against its predicted wall time per job (bed and penetration, this database's recorded rates). Campaigns: {}. Commit: {COMMIT}. Date: {}.\nE = √(b² + Σσ_Δ² + σ_stat²), b = Σ_k Δ_k at the preset's value of each knob relative to the finest studied value (kphi report convergence), interpolated, never extrapolated. K_φ: {}. Filled: every studied knob covers the preset and its scatter was measured; hollow with an arrow (≥): a lower bound (knobs not studied: {}). Presets outside a studied knob's range are not drawn ({}). Line: the Pareto front.\n",
                 g.sources.join(", "),
                 today(),
+                match window {
+                    Some(w) => format!("every job's linear fit over {}", w.label()),
+                    None => "each job's automatic fit".to_string(),
+                },
                 rows.first().map_or(String::new(), |r| r.2.missing.join(", ")),
                 if off_front.is_empty() {
                     "none".to_string()

@@ -315,8 +315,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             command: DbCommand::Check,
         } => db_check::check(&db_path),
         Command::Report {
-            command: ReportCommand::Convergence { campaign },
-        } => report::convergence(&db_path, &campaign),
+            command:
+                ReportCommand::Convergence {
+                    campaign,
+                    k_window,
+                    k_window_hs,
+                },
+        } => report::convergence(
+            &db_path,
+            &campaign,
+            (k_window.as_deref(), k_window_hs.as_deref()),
+        ),
         Command::Report {
             command: ReportCommand::Numerics { campaign },
         } => report::numerics(&db_path, &campaign),
@@ -330,8 +339,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                     presets,
                     error_budget,
                     out,
+                    k_window,
+                    k_window_hs,
                 },
-        } => budget::budget(&db_path, &campaigns, &presets, error_budget, out.as_deref()),
+        } => budget::budget(
+            &db_path,
+            &campaigns,
+            &presets,
+            error_budget,
+            out.as_deref(),
+            (k_window.as_deref(), k_window_hs.as_deref()),
+        ),
         Command::Explain { job } => {
             let db = Db::open_read_only(&db_path)?;
             let found = db.explain(&job)?;

@@ -50,9 +50,43 @@ fn delta_text(d: &Option<Difference>, digits: usize) -> String {
     }
 }
 
-pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32> {
-    let rows = match crate::pipeline::campaign_source::load_rows(campaign, db_path)? {
-        Ok(rows) => rows,
+/// The common K_φ window of `--k-window` (h̃) or `--k-window-hs` (h_s), if either is given.
+pub(super) fn k_window_arg(
+    (travel, below_surface): (Option<&str>, Option<&str>),
+) -> Result<Option<crate::pipeline::k_window::KWindow>, UsageError> {
+    use crate::pipeline::k_window::KWindow;
+    Ok(match (travel, below_surface) {
+        (Some(t), _) => {
+            let (a, b) = super::analyse::parse_window("--k-window", t, 0.0)?;
+            Some(KWindow::Travel(a, b))
+        }
+        (None, Some(t)) => {
+            let (a, b) = super::analyse::parse_window("--k-window-hs", t, -10.0)?;
+            Some(KWindow::BelowSurface(a, b))
+        }
+        (None, None) => None,
+    })
+}
+
+pub(super) fn convergence(
+    db_path: &Path,
+    campaign: &str,
+    k_window: (Option<&str>, Option<&str>),
+) -> anyhow::Result<i32> {
+    let window = match k_window_arg(k_window) {
+        Ok(w) => w,
+        Err(UsageError(message)) => {
+            eprintln!("error: {message}");
+            return Ok(2);
+        }
+    };
+    let rows = match crate::pipeline::campaign_source::load_rows_with(campaign, db_path, window)? {
+        Ok((rows, notes)) => {
+            for note in notes {
+                eprintln!("note: {note}");
+            }
+            rows
+        }
         Err(message) => {
             eprintln!("error: {message}");
             return Ok(2);
@@ -125,7 +159,14 @@ pub(super) fn convergence(db_path: &Path, campaign: &str) -> anyhow::Result<i32>
             }
         );
     }
-    println!("\nK_φ: method `auto` (correlation-aware linear fit); φ: averaged-field Mohr–Coulomb reading (`auto-mc`: less its jackknife bias for jobs measured since 2026-12-22, window from regime C but not before the K_φ fit's start); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ; |R|/W_int = the energy balance's residual over the intruder's work (flagged above 1 %).");
+    let k_method = match window {
+        Some(w) => format!(
+            "linear fit over {} for every job (correlation-aware error)",
+            w.label()
+        ),
+        None => "method `auto` (correlation-aware linear fit)".to_string(),
+    };
+    println!("\nK_φ: {k_method}; φ: averaged-field Mohr–Coulomb reading (`auto-mc`: less its jackknife bias for jobs measured since 2026-12-22, window from regime C but not before the K_φ fit's start); ± = standard error over seeds; resolved = |Δ| > 2σ_Δ; |R|/W_int = the energy balance's residual over the intruder's work (flagged above 1 %).");
     Ok(0)
 }
 

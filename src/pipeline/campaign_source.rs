@@ -6,6 +6,7 @@
 //! `NAME@DIR` (an export directory); the parts' rows are merged, a job already given by an
 //! earlier part being skipped (the same job key is the same run).
 
+use super::k_window::{self, KWindow};
 use crate::db::{ConvergenceRow, Db};
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -46,6 +47,17 @@ pub fn load_rows(
     spec: &str,
     default_db: &Path,
 ) -> anyhow::Result<Result<Vec<ConvergenceRow>, String>> {
+    Ok(load_rows_with(spec, default_db, None)?.map(|(rows, _)| rows))
+}
+
+/// As [`load_rows`], with every job's K_φ refitted over `k_window` from its stored curve when
+/// given (`pipeline::k_window`); the notes name the jobs whose curve does not cover it.
+pub fn load_rows_with(
+    spec: &str,
+    default_db: &Path,
+    k_window: Option<KWindow>,
+) -> anyhow::Result<Result<(Vec<ConvergenceRow>, Vec<String>), String>> {
+    let mut notes = Vec::new();
     let mut merged: Vec<ConvergenceRow> = Vec::new();
     let mut seen: HashSet<String> = HashSet::new();
     let parts = parse_source(spec, default_db);
@@ -61,7 +73,7 @@ pub fn load_rows(
                 part.path.display()
             )));
         }
-        let rows = if part.is_export() {
+        let mut rows = if part.is_export() {
             match rows_from_export(&part.path, &part.campaign) {
                 Ok(rows) => rows,
                 Err(message) => return Ok(Err(format!("--campaign {spec}: {message}"))),
@@ -69,6 +81,46 @@ pub fn load_rows(
         } else {
             Db::open_read_only(&part.path)?.convergence_rows(&part.campaign)?
         };
+        if let Some(window) = k_window {
+            let travel = matches!(window, KWindow::Travel(..));
+            if part.is_export() {
+                let curves = match curves_from_export(&part.path) {
+                    Ok(curves) => curves,
+                    Err(message) => return Ok(Err(format!("--campaign {spec}: {message}"))),
+                };
+                notes.extend(k_window::refit_rows(&mut rows, window, |r| {
+                    curves
+                        .get(&r.job_key)
+                        .map(|(h, offset, p)| k_window::Curve {
+                            h_s: h
+                                .iter()
+                                .map(|x| if travel { *x } else { x + offset })
+                                .collect(),
+                            p: p.clone(),
+                        })
+                }));
+            } else {
+                let db = Db::open_read_only(&part.path)?;
+                let mut failure = None;
+                notes.extend(k_window::refit_rows(&mut rows, window, |r| {
+                    let samples = db
+                        .fdr_with_hs(&r.job_key)
+                        .map_err(|e| failure = Some(e))
+                        .ok()?;
+                    let h_s: Option<Vec<f64>> = samples
+                        .iter()
+                        .map(|s| if travel { Some(s.0) } else { s.1 })
+                        .collect();
+                    Some(k_window::Curve {
+                        h_s: h_s?,
+                        p: samples.iter().map(|s| s.2).collect(),
+                    })
+                }));
+                if let Some(e) = failure {
+                    return Err(e.into());
+                }
+            }
+        }
         if rows.is_empty() {
             return Ok(Err(format!(
                 "--campaign {spec}: campaign {:?} has no finished penetration jobs in {}",
@@ -88,7 +140,51 @@ pub fn load_rows(
     merged.sort_by(|a, b| {
         (&a.parameter, &a.value, a.replica).cmp(&(&b.parameter, &b.value, b.replica))
     });
-    Ok(Ok(merged))
+    Ok(Ok((merged, notes)))
+}
+
+/// Each exported job's curve as (h̃, the h_s offset, p̃): `fdr_samples.csv` gives h̃ and p̃ per
+/// sample, `results.csv` the settled surface and the intruder's start, h_s = h̃ + (surface −
+/// start)/R (as the database stores it), R from the job's parameters.
+#[allow(clippy::type_complexity)]
+fn curves_from_export(dir: &Path) -> Result<BTreeMap<String, (Vec<f64>, f64, Vec<f64>)>, String> {
+    let mut offsets: BTreeMap<String, (i64, f64)> = BTreeMap::new();
+    for row in read_csv(&dir.join("results.csv"))? {
+        let key = cell(&row, "job_key", "results.csv")?.to_string();
+        let attempt: i64 = cell(&row, "attempt", "results.csv")?.parse().unwrap_or(0);
+        let (Some(surface), Some(start)) = (
+            number(&row, "surface_height_m", "results.csv")?,
+            number(&row, "intruder_start_m", "results.csv")?,
+        ) else {
+            continue;
+        };
+        let params =
+            crate::sweep::params::params_from_json(cell(&row, "params_json", "results.csv")?)
+                .map_err(|e| format!("results.csv: job {key}: {e}"))?;
+        let radius = crate::sweep::params::scene_from_params(&params).intruder_radius();
+        if offsets.get(&key).is_none_or(|(a, _)| attempt > *a) {
+            offsets.insert(key, (attempt, (surface - start) / radius));
+        }
+    }
+    let mut curves: BTreeMap<String, (Vec<f64>, f64, Vec<f64>)> = BTreeMap::new();
+    for row in read_csv(&dir.join("fdr_samples.csv"))? {
+        let key = cell(&row, "job_key", "fdr_samples.csv")?;
+        let Some((_, offset)) = offsets.get(key) else {
+            continue;
+        };
+        let (Some(h), Some(p)) = (
+            number(&row, "h", "fdr_samples.csv")?,
+            number(&row, "p", "fdr_samples.csv")?,
+        ) else {
+            continue;
+        };
+        let curve = curves
+            .entry(key.to_string())
+            .or_insert_with(|| (Vec::new(), *offset, Vec::new()));
+        curve.0.push(h);
+        curve.2.push(p);
+    }
+    Ok(curves)
 }
 
 /// A CSV file of an export directory as rows of named cells.

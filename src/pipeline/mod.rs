@@ -10,6 +10,7 @@ pub mod cost;
 pub mod cost_model;
 pub mod element;
 mod fields;
+pub mod k_window;
 pub mod measurement;
 pub mod pool;
 pub mod refit;
