@@ -92,17 +92,7 @@ pub(super) fn analyse(
             let stored = db.comoving_sums(&key)?;
             if !stored.is_empty() {
                 let radius = scene.intruder_radius();
-                let fdr: Vec<crate::db::FdrRow> = db
-                    .fdr_with_hs(&key)?
-                    .into_iter()
-                    .map(|(h, h_s, p)| crate::db::FdrRow {
-                        depth_m: h * radius,
-                        h,
-                        h_s,
-                        p,
-                        ..Default::default()
-                    })
-                    .collect();
+                let fdr = db.fdr_rows(&key)?;
                 let fit_start = crate::analysis::fdr_fit::fit_steady_state(&h, &p, None)
                     .map(|f| f.h_min * radius);
                 match crate::pipeline::measurement::remeasure_job(scene, &fdr, fit_start, &stored) {

@@ -140,6 +140,33 @@ impl Db {
         Ok(rows)
     }
 
+    /// A job's stored FDR as rows (depth, force, h̃, p̃, h_s; the force components left out),
+    /// for measuring it again.
+    pub fn fdr_rows(&self, job_key: &str) -> Result<Vec<FdrRow>> {
+        let w = self.err();
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT depth_m, force_n, h, p, h_s FROM fdr_samples WHERE job_key = ?1 ORDER BY sample",
+            )
+            .map_err(&w)?;
+        let rows = stmt
+            .query_map([job_key], |r| {
+                Ok(FdrRow {
+                    depth_m: r.get(0)?,
+                    force_n: r.get(1)?,
+                    h: r.get(2)?,
+                    p: r.get(3)?,
+                    h_s: r.get(4)?,
+                    ..Default::default()
+                })
+            })
+            .map_err(&w)?
+            .collect::<rusqlite::Result<Vec<_>>>()
+            .map_err(&w)?;
+        Ok(rows)
+    }
+
     /// Done penetration jobs of a campaign with their parameters (JSON), for pooling.
     pub fn done_penetration_jobs(&self, campaign: Option<&str>) -> Result<Vec<(String, String)>> {
         let w = self.err();
