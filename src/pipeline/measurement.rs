@@ -295,13 +295,17 @@ pub fn measure_job(
             c.in_window = false;
         }
         all_configurations.extend(configurations.iter().cloned());
-        phi_readings.extend(configuration_readings(
-            scene,
-            label,
-            width / d,
-            &configurations,
-            reached,
-        ));
+        phi_readings.extend(
+            configuration_readings(
+                scene,
+                label,
+                width / d,
+                &configurations,
+                span_of(scene, &configurations),
+                reached,
+            )
+            .unwrap_or_default(),
+        );
         comoving.push((label.clone(), encode_configurations(&all_configurations)));
     }
     mark_convergence(&mut phi_readings);
@@ -312,33 +316,30 @@ pub fn measure_job(
     }
 }
 
-/// The φ readings of one estimator's in-window configurations: every threshold over all of
-/// them, and the chosen readings over the first 1, 4 and 16 (the convergence table).
-fn configuration_readings(
+/// The φ readings of one estimator's configurations: every threshold over all of them, and the
+/// chosen readings over the first 1, 4 and 16 (the convergence table), each row stating
+/// `window` (h̃) and whether regime C was reached.
+pub fn configuration_readings(
     scene: &SceneDescription,
     label: &str,
     width_d: f64,
     configurations: &[ComovingSums],
+    window: (Option<f64>, Option<f64>),
     reached: bool,
-) -> Vec<PhiReadingRow> {
-    let radius = scene.intruder_radius();
+) -> Result<Vec<PhiReadingRow>, String> {
     let scales = FlowScales {
         intruder_speed: scene.intruder_speed,
-        intruder_radius: radius,
+        intruder_radius: scene.intruder_radius(),
         grain_diameter: scene.grain_diameter,
         grain_density: scene.material.density,
     };
-    let window = (
-        configurations.first().map(|c| c.first_depth / radius),
-        configurations.last().map(|c| c.last_depth / radius),
-    );
     let mut rows = Vec::new();
     for threshold in STRAIN_RATE_THRESHOLDS {
         let settings = ReadingSettings {
             strain_rate_threshold: threshold,
             ..ReadingSettings::default()
         };
-        if let Ok(Some(r)) = read_phi(configurations, &scales, &settings) {
+        if let Some(r) = read_phi(configurations, &scales, &settings)? {
             rows.extend(reading_rows(
                 &r,
                 label,
@@ -354,7 +355,7 @@ fn configuration_readings(
         if n >= configurations.len() {
             continue;
         }
-        if let Ok(Some(r)) = read_phi(&configurations[..n], &scales, &ReadingSettings::default()) {
+        if let Some(r) = read_phi(&configurations[..n], &scales, &ReadingSettings::default())? {
             rows.extend(
                 reading_rows(
                     &r,
@@ -370,7 +371,19 @@ fn configuration_readings(
             );
         }
     }
-    rows
+    Ok(rows)
+}
+
+/// The window in h̃ that a job's configurations span.
+fn span_of(
+    scene: &SceneDescription,
+    configurations: &[ComovingSums],
+) -> (Option<f64>, Option<f64>) {
+    let radius = scene.intruder_radius();
+    (
+        configurations.first().map(|c| c.first_depth / radius),
+        configurations.last().map(|c| c.last_depth / radius),
+    )
 }
 
 /// A finished job measured again from what is stored (`kphi analyse`): its slope profile from
@@ -399,9 +412,17 @@ pub fn remeasure_job(
         let inside: Vec<ComovingSums> = all.iter().filter(|c| c.in_window).cloned().collect();
         let width_d = super::pool::width_d_of_label(label);
         if !inside.is_empty() {
-            phi_readings.extend(configuration_readings(
-                scene, label, width_d, &inside, reached,
-            ));
+            phi_readings.extend(
+                configuration_readings(
+                    scene,
+                    label,
+                    width_d,
+                    &inside,
+                    span_of(scene, &inside),
+                    reached,
+                )
+                .unwrap_or_default(),
+            );
         }
         comoving.push((label.clone(), encode_configurations(&all)));
     }

@@ -2,10 +2,7 @@
 //! so the point's averaged field is the sum of all of them, and its φ readings carry a jackknife
 //! error over every configuration of every replica.
 
-use super::measurement::{
-    mark_convergence, reading_rows, CHOSEN_READING, CONFIGURATION_SUBSETS, FALLBACK_READING,
-    STRAIN_RATE_THRESHOLDS,
-};
+use super::measurement::{configuration_readings, mark_convergence};
 use crate::analysis::comoving::{decode_configurations, in_depth_window, ComovingSums};
 use crate::analysis::phi_readings::{read_phi, FlowScales, ReadingSettings};
 use crate::db::PhiReadingRow;
@@ -43,13 +40,6 @@ pub fn pooled_readings(
     let radius = scene.intruder_radius();
     let window_rows = window.map_or((None, None), |(a, b)| (Some(a), Some(b)));
     let window = window.map(|(a, b)| (a * radius, b * radius));
-    let d = scene.grain_diameter;
-    let scales = FlowScales {
-        intruder_speed: scene.intruder_speed,
-        intruder_radius: scene.intruder_radius(),
-        grain_diameter: d,
-        grain_density: scene.material.density,
-    };
     let mut labels: Vec<String> = jobs
         .iter()
         .flat_map(|j| j.iter().map(|(l, _)| l.clone()))
@@ -72,46 +62,14 @@ pub fn pooled_readings(
         // Configurations of one job before and inside its window, and of different replicas,
         // differ only in their row range; other differences are an error.
         let configurations = crate::analysis::comoving::align(&configurations)?;
-        let width_d = width_d_of_label(&label);
-        for threshold in STRAIN_RATE_THRESHOLDS {
-            let settings = ReadingSettings {
-                strain_rate_threshold: threshold,
-                ..ReadingSettings::default()
-            };
-            if let Some(r) = read_phi(&configurations, &scales, &settings)? {
-                rows.extend(reading_rows(
-                    &r,
-                    &label,
-                    width_d,
-                    threshold,
-                    configurations.len(),
-                    window_rows,
-                    regime_c_reached,
-                ));
-            }
-        }
-        for n in CONFIGURATION_SUBSETS {
-            if n >= configurations.len() {
-                continue;
-            }
-            if let Some(r) = read_phi(&configurations[..n], &scales, &ReadingSettings::default())? {
-                rows.extend(
-                    reading_rows(
-                        &r,
-                        &label,
-                        width_d,
-                        STRAIN_RATE_THRESHOLDS[0],
-                        configurations.len(),
-                        window_rows,
-                        regime_c_reached,
-                    )
-                    .into_iter()
-                    .filter(|row| {
-                        [CHOSEN_READING, FALLBACK_READING].contains(&row.reading.as_str())
-                    }),
-                );
-            }
-        }
+        rows.extend(configuration_readings(
+            scene,
+            &label,
+            width_d_of_label(&label),
+            &configurations,
+            window_rows,
+            regime_c_reached,
+        )?);
     }
     mark_convergence(&mut rows);
     Ok(rows)
