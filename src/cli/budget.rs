@@ -321,7 +321,8 @@ pub(super) fn budget(
         }
         std::fs::write(out.join("budget.csv"), csv)?;
         let title = format!(
-            "Error of one run against its cost, kphi {COMMIT}, {}",
+            "Error of one run against its cost{}, kphi {COMMIT}, {}",
+            window.map_or(String::new(), |w| format!(" (K_φ over {})", w.label())),
             today()
         );
         budget_figure(&out.join("budget"), &title, &points, (&k_front, &phi_front))?;
