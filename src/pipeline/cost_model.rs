@@ -4,7 +4,8 @@
 //!
 //! Each phase's **CPU time** (of the job's own threads) is proportional to a regressor computed
 //! from the job's parameters — grains × estimated preparation steps for pouring and settling,
-//! grains × penetration steps for lowering and penetrating, grains × field frames for the
+//! grains × penetration steps for penetrating and (protocol `insert` only) lowering, grains ×
+//! field frames for the
 //! frames and the analysis, grains × steps for an element test — with the CPU seconds per unit
 //! fitted as Σ CPU / Σ regressor over recent finished attempts that ran from scratch (a resumed
 //! attempt did only part of its job). CPU time, not wall time, because the machine is shared:
@@ -29,6 +30,9 @@ use super::cost::{ANALYSIS, FIELD_FRAMES, TRIAXIAL};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Regressor {
     Preparation,
+    /// Grains × penetration steps for an `insert` job's lowering, 0 for `paper` (no lowering):
+    /// a rate fitted to `insert` jobs must not be charged to `paper` ones.
+    Lowering,
     Penetration,
     Frames,
     ElementTest,
@@ -37,7 +41,8 @@ enum Regressor {
 fn regressor_of(phase: &str) -> Option<Regressor> {
     Some(match phase {
         "pour" | "settle" => Regressor::Preparation,
-        "lower" | "penetrate" => Regressor::Penetration,
+        "lower" => Regressor::Lowering,
+        "penetrate" => Regressor::Penetration,
         FIELD_FRAMES | ANALYSIS => Regressor::Frames,
         TRIAXIAL => Regressor::ElementTest,
         _ => return None,
@@ -70,9 +75,15 @@ fn regressors(kind: &str, params_json: &str) -> Option<BTreeMap<Regressor, f64>>
         Regressor::Preparation,
         grains * scene.preparation_steps() as f64,
     );
+    let penetration = grains * scene.penetration_steps() as f64;
+    out.insert(Regressor::Penetration, penetration);
     out.insert(
-        Regressor::Penetration,
-        grains * scene.penetration_steps() as f64,
+        Regressor::Lowering,
+        if scene.protocol == crate::dem::scene::Protocol::Insert {
+            penetration
+        } else {
+            0.0
+        },
     );
     out.insert(
         Regressor::Frames,
@@ -395,6 +406,41 @@ mod tests {
         assert!(!p.uses_defaults, "lower and analysis have no default cost");
         let bed = CostModel::fit(&[]).predict("bed", &job.bed_json);
         assert!(bed.is_some_and(|b| b.uses_defaults && b.seconds() > 0.0));
+    }
+
+    #[test]
+    fn lowering_is_charged_to_insert_jobs_only() {
+        let parse = |protocol: &str| {
+            let text = format!(
+                "name = \"c\"\n[base]\npreset = \"smoke\"\nseed = 1\npreparation.protocol = \"{protocol}\"\n"
+            );
+            crate::sweep::parse("c.toml", &text, crate::sweep::ExpandOptions::default())
+                .unwrap()
+                .jobs[0]
+                .canonical_json
+                .clone()
+        };
+        let (insert, paper) = (parse("insert"), parse("paper"));
+        let x = regressors("penetration", &insert).unwrap()[&Regressor::Lowering];
+        assert!(x > 0.0);
+        assert_eq!(
+            regressors("penetration", &paper).unwrap()[&Regressor::Lowering],
+            0.0
+        );
+        // An insert job lowered at 3 µs per unit: the paper job is charged nothing for it.
+        let model = CostModel::fit(&[observation("i", &insert, "lower", 1, 3e-6 * x, 3e-6 * x)]);
+        let lower = |json: &str| {
+            model
+                .predict("penetration", json)
+                .unwrap()
+                .phases
+                .into_iter()
+                .find(|(p, _)| p == "lower")
+                .unwrap()
+                .1
+        };
+        assert!((lower(&insert) - 3e-6 * x).abs() < 1e-9 * x);
+        assert_eq!(lower(&paper), 0.0);
     }
 
     #[test]
