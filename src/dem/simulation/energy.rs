@@ -23,11 +23,14 @@
 //! Every velocity-dependent term is weighted by the velocities and spins the step's second
 //! half kick leaves. In velocity Verlet a force F_{n+1} acts on the half steps either side of
 //! step n+1, and ½m(v_{n+3/2}² − v_{n+1/2}²)-type sums telescope to F_{n+1} · v_{n+1} dt exactly,
-//! so each dissipative force is booked with exactly the kinetic energy it removes. The gather
-//! recovers each contact's dissipative forces ([`ContactDissipation`]) from its force and spring
-//! (the pair pass keeps only its normal damping force and whether it slid), sums them per grain as
-//! the coefficients of its velocity and spin ([`DissipationWeights`]) and books them after the
-//! kick (clump members after their body's kick). What is left, R, is the elastic
+//! so each dissipative force is booked with exactly the kinetic energy it removes. A listed
+//! pair's dissipative forces ([`ContactDissipation`]) are recovered from its force and spring (the
+//! pair pass keeps only its normal damping force and whether it slid) and booked by a pass of
+//! their own over the pairs once every grain and body is kicked
+//! ([`Simulation::book_pair_dissipation`]): each contact once, its data read in pair order. A
+//! boundary contact and a grain's rolling torque are summed per grain as the coefficients of its
+//! velocity and spin ([`DissipationWeights`]) and booked after its kick (clump members after
+//! their body's). What is left, R, is the elastic
 //! forces' work less ΔU (the integrator's error, and the stored energy of contacts that open
 //! between two steps) and must shrink as dt does.
 //!
@@ -364,6 +367,57 @@ impl Simulation {
             terms: t,
             residual,
         })
+    }
+
+    /// Books every listed contact's dissipation with the velocities and spins the step's kicks
+    /// left (run after the gather and the bodies' kick): the pair's forces f on its first grain
+    /// a and −f on b meet v_a − v_b, and its moment n̂ × f_t meets −(l_a ω_a + l_b ω_b). Pairs in
+    /// chunk order, so the sum is the same for any thread count.
+    pub(super) fn book_pair_dissipation(&self, dt: f64) -> EnergyTerms {
+        let p = &self.particles;
+        let nl = &self.neighbours;
+        let (outputs, overlaps) = (&self.pair_output, &self.pair_overlap);
+        let (slid, normal_damping) = (&self.pair_sliding, &self.pair_normal_damping);
+        let partial: Vec<EnergyTerms> = map_chunks(nl.len(), |range| {
+            let mut booked = EnergyTerms::default();
+            for q in range {
+                let overlap = overlaps[q];
+                if overlap <= 0.0 {
+                    continue;
+                }
+                let (a, b) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
+                // The pair pass's normal, bit for bit (first minus second member).
+                let d = vec3::sub(p.position[a], p.position[b]);
+                let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
+                let dissipation = ContactDissipation::of_pair(
+                    &outputs[q],
+                    normal,
+                    nl.history[q],
+                    normal_damping[q],
+                    slid[q],
+                );
+                let relative = vec3::sub(p.velocity[a], p.velocity[b]);
+                let spin_sum = vec3::add(
+                    vec3::scale(p.angular_velocity[a], p.radius[a] - 0.5 * overlap),
+                    vec3::scale(p.angular_velocity[b], p.radius[b] - 0.5 * overlap),
+                );
+                booked.normal_damping -= vec3::dot(dissipation.normal, relative) * dt;
+                let tangential = (vec3::dot(dissipation.tangential, relative)
+                    - vec3::dot(dissipation.moment, spin_sum))
+                    * dt;
+                if dissipation.sliding {
+                    booked.sliding -= tangential;
+                } else {
+                    booked.tangential_damping -= tangential;
+                }
+            }
+            booked
+        });
+        let mut total = EnergyTerms::default();
+        for part in &partial {
+            total.add(part);
+        }
+        total
     }
 
     /// Books each clump member's dissipation with the velocity and spin its body's kick left

@@ -51,7 +51,6 @@ impl Simulation {
         let intruder = self.intruder.as_ref();
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let record = self.record_boundary_contacts;
-        let (slid, normal_damping) = (&self.pair_sliding, &self.pair_normal_damping);
         let member_weights = DisjointSlice::new(&mut self.member_dissipation[..]);
         let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
             let mut sums = GatherSums::default();
@@ -73,8 +72,9 @@ impl Simulation {
                 // of its transposed pairs; the pair's force and CDT torque act on the second
                 // member with the opposite sign (an exact negation, so the sum is unchanged).
                 // A macro, not a closure: a closure called from both loops below was not
-                // inlined once the energy books made it large, and every accumulator then
-                // went through memory (1.5–1.7× the step's gather).
+                // inlined once it grew, and every accumulator then went through memory. The
+                // pairs' dissipation is booked by its own pass after the kick
+                // (`book_pair_dissipation`), each contact once, not here twice.
                 macro_rules! pair_term {
                     ($q:expr, $i_is_first:expr) => {{
                         let q: usize = $q;
@@ -86,21 +86,6 @@ impl Simulation {
                             let lever = r - 0.5 * overlap;
                             vec3::add_assign(&mut force, vec3::scale(out.force, sign));
                             torque = vec3::axpy(torque, -lever, out.moment);
-                            if ENERGY {
-                                // The pair pass's normal, bit for bit (first minus second member).
-                                let (a, b) =
-                                    (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
-                                let d = vec3::sub(position[a], position[b]);
-                                let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
-                                let dissipation = energy::ContactDissipation::of_pair(
-                                    out,
-                                    normal,
-                                    nl.history[q],
-                                    normal_damping[q],
-                                    slid[q],
-                                );
-                                weights.add_contact(&dissipation, sign, lever);
-                            }
                             let rolling_lever = if member {
                                 let j = if i_is_first {
                                     nl.pair_second[q]

@@ -547,6 +547,9 @@ impl Simulation {
                 self.book_members(k.dt, &mut body_terms);
             }
         }
+        if ENERGY {
+            body_terms.add(&self.book_pair_dissipation(k.dt));
+        }
         self.section_seconds.gather += pairs_done.elapsed().as_secs_f64();
         (pair_stats, sums, body_terms)
     }
