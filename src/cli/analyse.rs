@@ -2,6 +2,7 @@
 //! window in h_s, unified) and pools the φ readings of each parameter point over its replicas.
 
 use super::*;
+use crate::pipeline::measurement;
 use crate::pipeline::refit::{refit_curve, RefitInputs};
 
 /// "a,b" with finite a < b (and a ≥ `min`), in units of R.
@@ -110,7 +111,7 @@ pub(super) fn analyse(
             }
         }
         let readings = db.job_readings(&key)?;
-        let phi_mc = crate::pipeline::measurement::chosen_reading(&readings, "gauss-w0.500d")
+        let phi_mc = measurement::chosen_reading(&readings, measurement::DEFAULT_ESTIMATOR)
             .and_then(|r| r.phi_deg.map(|phi| (phi, r.error_deg)));
         let inputs = RefitInputs {
             h: &h,
@@ -211,12 +212,7 @@ fn pool_points(
         };
         db.store_point_readings(&point, &rows)?;
         let pick = |reading: &str| {
-            rows.iter().find(|r| {
-                r.reading == reading
-                    && r.estimator == "gauss-w0.500d"
-                    && r.strain_rate_threshold == 0.02
-                    && r.configurations == r.all_configurations
-            })
+            measurement::default_reading(&rows, reading, measurement::DEFAULT_ESTIMATOR)
         };
         let show = |r: Option<&crate::db::PhiReadingRow>| match r
             .and_then(|r| r.phi_deg.map(|p| (p, r.error_deg)))
@@ -225,8 +221,8 @@ fn pool_points(
             Some((p, None)) => format!("{p:.2}°"),
             None => "-".into(),
         };
-        let mc = pick("mohr-coulomb");
-        let debiased = pick("mohr-coulomb-debiased");
+        let mc = pick(measurement::FALLBACK_READING);
+        let debiased = pick(measurement::CHOSEN_READING);
         println!(
             "{:<14} {:>8} {:>8} {:>16} {:>16} {:>16} {:>9} {:>6} {:>10}",
             &point[..12],
@@ -255,20 +251,15 @@ fn pool_points(
                 );
                 let rows = rows.unwrap_or_default();
                 let find = |reading: &str| {
-                    rows.iter().find(|r| {
-                        r.reading == reading
-                            && r.estimator == "gauss-w0.500d"
-                            && r.strain_rate_threshold == 0.02
-                            && r.configurations == r.all_configurations
-                    })
+                    measurement::default_reading(&rows, reading, measurement::DEFAULT_ESTIMATOR)
                 };
-                let mc = find("mohr-coulomb");
+                let mc = find(measurement::FALLBACK_READING);
                 println!(
                     "  job {:<10} {:>8} {:>16} {:>16}",
                     &job[..12.min(job.len())],
                     mc.map(|r| r.all_configurations).unwrap_or(0),
                     show(mc),
-                    show(find("mohr-coulomb-debiased"))
+                    show(find(measurement::CHOSEN_READING))
                 );
             }
         }

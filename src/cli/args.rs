@@ -341,7 +341,7 @@ pub(super) enum PlotCommand {
         pooled: bool,
         /// The coarse-graining estimator of the field (gauss-w0.250d … gauss-w1.000d when the
         /// job ran with --field-sensitivity).
-        #[arg(long, default_value = "gauss-w0.500d")]
+        #[arg(long, default_value = crate::pipeline::measurement::DEFAULT_ESTIMATOR)]
         estimator: String,
         /// Output folder.
         #[arg(long, default_value = "figures")]

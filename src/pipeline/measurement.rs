@@ -30,19 +30,30 @@ pub const PLATEAU_HALF_WIDTH_DEG: f64 = 1.0;
 pub const CHOSEN_READING: &str = "mohr-coulomb-debiased";
 pub const FALLBACK_READING: &str = "mohr-coulomb";
 
+/// The estimator every default reading is taken at: the Gaussian coarse-graining at w = d/2.
+pub const DEFAULT_ESTIMATOR: &str = "gauss-w0.500d";
+
+/// The row of `reading` among `rows` at the estimator `label`, the default strain-rate threshold
+/// and all configurations (with or without a value).
+pub fn default_reading<'a>(
+    rows: &'a [PhiReadingRow],
+    reading: &str,
+    label: &str,
+) -> Option<&'a PhiReadingRow> {
+    rows.iter().find(|r| {
+        r.reading == reading
+            && r.estimator == label
+            && r.strain_rate_threshold == STRAIN_RATE_THRESHOLDS[0]
+            && r.configurations == r.all_configurations
+    })
+}
+
 /// The chosen reading among `rows` at the estimator `label`, the default threshold and all
 /// configurations: [`CHOSEN_READING`] when it has a value, else [`FALLBACK_READING`].
 pub fn chosen_reading<'a>(rows: &'a [PhiReadingRow], label: &str) -> Option<&'a PhiReadingRow> {
-    let find = |reading: &str| {
-        rows.iter().find(|r| {
-            r.reading == reading
-                && r.estimator == label
-                && r.strain_rate_threshold == STRAIN_RATE_THRESHOLDS[0]
-                && r.configurations == r.all_configurations
-                && r.phi_deg.is_some()
-        })
-    };
-    find(CHOSEN_READING).or_else(|| find(FALLBACK_READING))
+    let with_value =
+        |reading: &str| default_reading(rows, reading, label).filter(|r| r.phi_deg.is_some());
+    with_value(CHOSEN_READING).or_else(|| with_value(FALLBACK_READING))
 }
 
 pub struct JobMeasurement {
