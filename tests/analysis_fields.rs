@@ -290,6 +290,87 @@ fn a_smoke_job_yields_phi_field_exports_and_the_fig7_files() {
     }
     let svg = std::fs::read_to_string(fig.join("fig7.svg")).unwrap();
     assert!(svg.contains("MALT"), "the legend text is rendered");
+    // Over a common window of the travel, each job's K_φ is the least-squares slope of its
+    // stored curve there, computed here by hand.
+    let curve: Vec<(f64, f64)> = common::query_csv(
+        std::path::Path::new(db),
+        &format!(
+            "SELECT quote(h), quote(p) FROM fdr_samples WHERE job_key = '{job}' ORDER BY sample"
+        ),
+    )
+    .lines()
+    .skip(1)
+    .map(|l| {
+        let (h, p) = l.split_once(',').unwrap();
+        (h.parse().unwrap(), p.parse().unwrap())
+    })
+    .collect();
+    let (h_first, h_last) = (curve[0].0, curve[curve.len() - 1].0);
+    let (lo, hi) = (
+        h_first + 0.31 * (h_last - h_first),
+        h_first + 0.87 * (h_last - h_first),
+    );
+    let inside: Vec<(f64, f64)> = curve
+        .iter()
+        .copied()
+        .filter(|&(h, _)| h >= lo && h <= hi)
+        .collect();
+    let n = inside.len() as f64;
+    let (mh, mp) = (
+        inside.iter().map(|x| x.0).sum::<f64>() / n,
+        inside.iter().map(|x| x.1).sum::<f64>() / n,
+    );
+    let slope = inside.iter().map(|x| (x.0 - mh) * (x.1 - mp)).sum::<f64>()
+        / inside.iter().map(|x| (x.0 - mh).powi(2)).sum::<f64>();
+    let windowed = dir.path().join("fig7-window");
+    let window = format!("{lo},{hi}");
+    let out = kphi(&[
+        "--db",
+        db,
+        "fig7",
+        "--out",
+        windowed.to_str().unwrap(),
+        "--k-window",
+        &window,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(windowed.join("fig7_points.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let column = header.iter().position(|c| *c == "k_phi_window").unwrap();
+    let k_window: f64 = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(column)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (k_window - slope).abs() <= 1e-6 * slope.abs().max(1.0),
+        "K_φ over h̃ {lo}–{hi}: {k_window} against the slope by hand {slope} ({} samples)",
+        inside.len()
+    );
+    let caption = std::fs::read_to_string(windowed.join("fig7.caption.txt")).unwrap();
+    assert!(caption.contains("common window"), "{caption}");
+    // A reversed window is refused, naming the option, and writes nothing.
+    let refused = dir.path().join("fig7-refused");
+    let out = kphi(&[
+        "--db",
+        db,
+        "fig7",
+        "--out",
+        refused.to_str().unwrap(),
+        "--k-window",
+        "1.6,0.8",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--k-window"));
+    assert!(!refused.exists());
     // `analyse` measures φ again from the stored configurations; a job this build stored reads
     // back to the same readings, windows and slope profile, bit for bit.
     let measurement = |db: &str| {

@@ -242,6 +242,14 @@ pub(super) enum Command {
         /// Output folder (created if missing).
         #[arg(long, default_value = "fig7")]
         out: PathBuf,
+        /// Also fit every job's K_φ over this common window of its travel h̃ (in R), e.g.
+        /// "0.8,1.6", from its stored curve, and plot that K_φ instead of the automatic fit's
+        /// (both are in fig7_points.csv); jobs whose curve does not cover it are not plotted.
+        #[arg(long, conflicts_with = "k_window_hs")]
+        k_window: Option<String>,
+        /// As --k-window, in h_s (depth of the intruder bottom below the settled surface, in R).
+        #[arg(long)]
+        k_window_hs: Option<String>,
     },
     /// Triaxial element tests (jobs of a sweep with test = "triaxial"): a table per test, φ_cs
     /// extrapolated to I → 0 per study, material and σ₃, element_tests.csv, element_limits.csv

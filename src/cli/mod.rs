@@ -401,7 +401,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             }
         }
         Command::Theory { what } => theory(what),
-        Command::Fig7 { campaign, out } => fig7(&db_path, campaign.as_deref(), &out),
+        Command::Fig7 {
+            campaign,
+            out,
+            k_window,
+            k_window_hs,
+        } => fig7(
+            &db_path,
+            campaign.as_deref(),
+            &out,
+            (k_window.as_deref(), k_window_hs.as_deref()),
+        ),
         Command::Elements { campaign, out } => {
             elements::elements(&db_path, campaign.as_deref(), &out)
         }
