@@ -126,6 +126,10 @@ impl Prediction {
 /// Rates used before anything was recorded on this machine (one thread, the README's `reduced`
 /// runs): the kernel at 3 M particle-steps/s, a default field frame at 20 µs a grain.
 const DEFAULT_SECONDS_PER_PARTICLE_STEP: f64 = 1.0 / 3.0e6;
+/// The penetration keeps the energy books and pushes the densest contacts: a `reduced` baseline
+/// penetration (38 175 grains, 29 400 steps) took 8m37s–9m01s of CPU in
+/// `results/convergence-protocol/report_cost.txt`, 2.1 M particle-steps per CPU second.
+const DEFAULT_SECONDS_PER_PENETRATION_STEP: f64 = 1.0 / 2.1e6;
 const DEFAULT_SECONDS_PER_GRAIN_FRAME: f64 = 2.0e-5;
 /// The highest recorded CPU shares averaged as "the machine to itself".
 const QUIET_RECORDS: usize = 3;
@@ -147,6 +151,7 @@ fn default_rate(phase: &str) -> f64 {
         FIELD_FRAMES => DEFAULT_SECONDS_PER_GRAIN_FRAME,
         // Pouring and settling each take about half of the preparation estimate.
         "pour" | "settle" => 0.5 * DEFAULT_SECONDS_PER_PARTICLE_STEP,
+        "penetrate" => DEFAULT_SECONDS_PER_PENETRATION_STEP,
         _ => DEFAULT_SECONDS_PER_PARTICLE_STEP,
     }
 }
