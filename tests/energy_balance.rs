@@ -1,10 +1,13 @@
 //! The energy ledger against hand-derived numbers: a normal collision dissipates
 //! (1 − e²)·½ m* v² with the realised e; an elastic frictionless one dissipates nothing; the
 //! residual R of a frictional, rolling, intruder-driven pack is a small fraction of the
-//! intruder's work and shrinks when dt is halved (it is integration error, not bookkeeping).
+//! intruder's work and shrinks when dt is halved (it is integration error, not bookkeeping), and
+//! a pushed pack of dimers balances its books too.
 
 mod common;
 use common::*;
+use kphi::dem::rigid_body::Quaternion;
+use kphi::dem::shapes::GrainShape;
 use kphi::dem::timestep::hertz_collision_time;
 use kphi::dem::*;
 
@@ -76,8 +79,28 @@ fn an_elastic_frictionless_collision_dissipates_nothing() {
 /// balance over the push. Friction, tangential damping, sliding, rolling resistance and the
 /// stiffness term all take part.
 fn pushed_pack(dt_scale: f64, rolling_model: RollingModel) -> EnergyBalance {
+    pushed_pack_of(dt_scale, rolling_model, 0.1, None)
+}
+
+/// Member radius of the clump pack over RADIUS: a dimer (3 member radii long) fits its lattice
+/// cell whichever way it is turned.
+const MEMBER: f64 = 0.42;
+
+/// The pack of spheres, or of clumps of `shape` (members of MEMBER × RADIUS, turned at random,
+/// stepped at `dt_scale` × 0.2 of the member's Rayleigh time and pushed as far in member radii).
+fn pushed_pack_of(
+    dt_scale: f64,
+    rolling_model: RollingModel,
+    rolling_friction: f64,
+    shape: Option<GrainShape>,
+) -> EnergyBalance {
+    let dt_scale = if shape.is_some() {
+        MEMBER * dt_scale
+    } else {
+        dt_scale
+    };
     let mat = material(1.0e6, 0.6);
-    let mut c = contact(mat, 0.5, 0.1);
+    let mut c = contact(mat, 0.5, rolling_friction);
     c.rolling_model = rolling_model;
     let d = 2.0 * RADIUS;
     let t_r = kphi::dem::timestep::rayleigh_time(RADIUS, 2500.0, 1.0e6, 0.3);
@@ -102,15 +125,21 @@ fn pushed_pack(dt_scale: f64, rolling_model: RollingModel) -> EnergyBalance {
                     .wrapping_mul(6364136223846793005)
                     .wrapping_add(1442695040888963407);
                 let jitter = ((k >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.1 * d;
-                sim.add_sphere(
-                    [
-                        -half + (ix as f64 + 0.6) * 1.15 * d + jitter,
-                        -half + (iy as f64 + 0.6) * 1.15 * d - jitter,
-                        (layer as f64 + 0.6) * 1.1 * d,
-                    ],
-                    [0.0; 3],
-                    RADIUS * (1.0 + 0.1 * jitter / d),
-                );
+                let at = [
+                    -half + (ix as f64 + 0.6) * 1.15 * d + jitter,
+                    -half + (iy as f64 + 0.6) * 1.15 * d - jitter,
+                    (layer as f64 + 0.6) * 1.1 * d,
+                ];
+                match shape {
+                    None => {
+                        sim.add_sphere(at, [0.0; 3], RADIUS * (1.0 + 0.1 * jitter / d));
+                    }
+                    Some(shape) => {
+                        let axis = [jitter / d, 1.0 - jitter / d, 0.3 + jitter / d];
+                        let turn = Quaternion::from_axis_angle(axis, 20.0 * jitter / d + 1.0);
+                        sim.add_clump(at, turn, shape, MEMBER * RADIUS);
+                    }
+                }
             }
         }
     }
@@ -124,15 +153,21 @@ fn pushed_pack(dt_scale: f64, rolling_model: RollingModel) -> EnergyBalance {
         .iter()
         .map(|x| x[2])
         .fold(0.0f64, f64::max);
+    let top_radius = if shape.is_some() {
+        MEMBER * RADIUS
+    } else {
+        RADIUS
+    };
     sim.set_intruder(Intruder {
-        bottom_centre: [0.0, 0.0, top + RADIUS],
+        bottom_centre: [0.0, 0.0, top + top_radius],
         radius: 1.5 * d,
         length: 4.0 * d,
         velocity: [0.0, 0.0, -0.02],
     });
     sim.start_intruder_motion();
     sim.start_energy_accounting();
-    for _ in 0..(0.03 / dt) as usize {
+    let push = if shape.is_some() { 0.03 * MEMBER } else { 0.03 };
+    for _ in 0..(push / dt) as usize {
         sim.step().unwrap();
     }
     sim.energy_balance().unwrap()
@@ -164,6 +199,33 @@ fn the_residual_of_a_pushed_pack_is_a_small_fraction_of_the_intruders_work() {
                 b.relative_residual()
             );
         }
+    }
+}
+
+#[test]
+fn the_books_of_a_pushed_dimer_pack_balance() {
+    // Members' contacts are booked with the velocities and spins their body's kick left them; a
+    // contact booked with another leaves its dissipation in R. (With relative-cdt rolling
+    // resistance on clumps the residual is large and shrinks with dt: see the README's
+    // limitations; here the CDT model runs without it.)
+    for (model, rolling_friction) in [
+        (RollingModel::OwnSpin, 0.1),
+        (RollingModel::RelativeCdt, 0.0),
+    ] {
+        let b = pushed_pack_of(1.0, model, rolling_friction, Some(GrainShape::Dimer));
+        eprintln!(
+            "dimers, {model:?}, μ_r {rolling_friction}: |R| / W_int = {:.2e}",
+            b.relative_residual()
+        );
+        let t = &b.terms;
+        assert!(t.intruder_work > 0.0, "the intruder pushes: {b:?}");
+        assert!(t.sliding > 0.0 && t.tangential_damping > 0.0 && t.normal_damping > 0.0);
+        assert_eq!(t.rolling > 0.0, rolling_friction > 0.0, "{b:?}");
+        assert!(
+            b.relative_residual() < 0.005,
+            "dimers, {model:?}: |R| / W_int = {:.2e} ({b:?})",
+            b.relative_residual()
+        );
     }
 }
 
