@@ -176,15 +176,8 @@ pub(super) fn budget(
     presets: &[String],
     error_budget: Option<f64>,
     out: Option<&Path>,
-    k_window: (Option<&str>, Option<&str>),
+    window: Option<crate::pipeline::k_window::KWindow>,
 ) -> anyhow::Result<i32> {
-    let window = match super::report::k_window_arg(k_window) {
-        Ok(w) => w,
-        Err(UsageError(message)) => {
-            eprintln!("error: {message}");
-            return Ok(2);
-        }
-    };
     let g = match gather(db_path, campaigns, window)? {
         Ok(g) => g,
         Err(message) => {

@@ -6,18 +6,11 @@ pub(super) fn fig7(
     db_path: &Path,
     campaign: Option<&str>,
     out: &Path,
-    k_window: (Option<&str>, Option<&str>),
+    window: Option<crate::pipeline::k_window::KWindow>,
 ) -> anyhow::Result<i32> {
     use crate::db::Cell;
     use crate::pipeline::k_window::{k_in_window, KWindow};
     use crate::plots::{Curve, PhiKPoint};
-    let window = match super::report::k_window_arg(k_window) {
-        Ok(w) => w,
-        Err(UsageError(message)) => {
-            eprintln!("error: {message}");
-            return Ok(2);
-        }
-    };
     let db = Db::open_read_only(db_path)?;
     if !campaign_known(&db, campaign, db_path)? {
         return Ok(2);

@@ -321,11 +321,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                     k_window,
                     k_window_hs,
                 },
-        } => report::convergence(
-            &db_path,
-            &campaign,
-            (k_window.as_deref(), k_window_hs.as_deref()),
-        ),
+        } => report::with_k_window((k_window.as_deref(), k_window_hs.as_deref()), |window| {
+            report::convergence(&db_path, &campaign, window)
+        }),
         Command::Report {
             command: ReportCommand::Numerics { campaign },
         } => report::numerics(&db_path, &campaign),
@@ -342,14 +340,16 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
                     k_window,
                     k_window_hs,
                 },
-        } => budget::budget(
-            &db_path,
-            &campaigns,
-            &presets,
-            error_budget,
-            out.as_deref(),
-            (k_window.as_deref(), k_window_hs.as_deref()),
-        ),
+        } => report::with_k_window((k_window.as_deref(), k_window_hs.as_deref()), |window| {
+            budget::budget(
+                &db_path,
+                &campaigns,
+                &presets,
+                error_budget,
+                out.as_deref(),
+                window,
+            )
+        }),
         Command::Explain { job } => {
             let db = Db::open_read_only(&db_path)?;
             let found = db.explain(&job)?;
@@ -406,12 +406,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             out,
             k_window,
             k_window_hs,
-        } => fig7(
-            &db_path,
-            campaign.as_deref(),
-            &out,
-            (k_window.as_deref(), k_window_hs.as_deref()),
-        ),
+        } => report::with_k_window((k_window.as_deref(), k_window_hs.as_deref()), |window| {
+            fig7(&db_path, campaign.as_deref(), &out, window)
+        }),
         Command::Elements { campaign, out } => {
             elements::elements(&db_path, campaign.as_deref(), &out)
         }

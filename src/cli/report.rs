@@ -68,18 +68,26 @@ pub(super) fn k_window_arg(
     })
 }
 
+/// Runs a command with its parsed `--k-window`/`--k-window-hs`, or refuses a bad one with exit 2
+/// before anything is read or written.
+pub(super) fn with_k_window(
+    k_window: (Option<&str>, Option<&str>),
+    command: impl FnOnce(Option<crate::pipeline::k_window::KWindow>) -> anyhow::Result<i32>,
+) -> anyhow::Result<i32> {
+    match k_window_arg(k_window) {
+        Ok(window) => command(window),
+        Err(UsageError(message)) => {
+            eprintln!("error: {message}");
+            Ok(2)
+        }
+    }
+}
+
 pub(super) fn convergence(
     db_path: &Path,
     campaign: &str,
-    k_window: (Option<&str>, Option<&str>),
+    window: Option<crate::pipeline::k_window::KWindow>,
 ) -> anyhow::Result<i32> {
-    let window = match k_window_arg(k_window) {
-        Ok(w) => w,
-        Err(UsageError(message)) => {
-            eprintln!("error: {message}");
-            return Ok(2);
-        }
-    };
     let rows = match crate::pipeline::campaign_source::load_rows_with(campaign, db_path, window)? {
         Ok((rows, notes)) => {
             for note in notes {
