@@ -9,7 +9,6 @@ use crate::dem::rigid_body::Quaternion;
 use crate::dem::shapes::GrainShape;
 use crate::dem::{
     ContactParams, GrainMaterial, NumericsParams, RollingModel, Simulation, SurfaceFriction, Wall,
-    WallMaterial, WallShape,
 };
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
@@ -59,19 +58,9 @@ pub(super) fn bench_container(diameter: f64) -> Simulation {
         spatial_sort_min_grains: crate::dem::params::DEFAULT_SPATIAL_SORT_MIN_GRAINS,
     };
     let mut sim = Simulation::new(contact(RollingModel::OwnSpin), numerics);
-    sim.add_wall(Wall::plane(
-        [0.0; 3],
-        [0.0, 0.0, 1.0],
-        WallMaterial::Container,
-    ));
-    sim.add_wall(Wall {
-        shape: WallShape::CylinderInner {
-            axis_xy: [0.0, 0.0],
-            radius: 0.5 * diameter,
-        },
-        material: WallMaterial::Container,
-        velocity: [0.0; 3],
-    });
+    for wall in Wall::cylindrical_container(0.5 * diameter) {
+        sim.add_wall(wall);
+    }
     sim
 }
 

@@ -59,6 +59,22 @@ impl Wall {
         }
     }
 
+    /// The penetration scene's container: the floor z = 0 and the inner side of a vertical
+    /// cylinder of `radius` about the z axis, both fixed, with the container's friction.
+    pub fn cylindrical_container(radius: f64) -> [Wall; 2] {
+        [
+            Wall::plane([0.0; 3], [0.0, 0.0, 1.0], WallMaterial::Container),
+            Wall {
+                shape: WallShape::CylinderInner {
+                    axis_xy: [0.0, 0.0],
+                    radius,
+                },
+                material: WallMaterial::Container,
+                velocity: vec3::ZERO,
+            },
+        ]
+    }
+
     #[inline]
     pub fn contact(&self, position: Vec3, radius: f64) -> Option<BoundaryContact> {
         match &self.shape {

@@ -6,7 +6,7 @@
 //! identically. Wall-clock time only decides *when* checkpoints and progress reports happen,
 //! never what is computed.
 
-use super::boundaries::{Intruder, Wall, WallMaterial, WallShape};
+use super::boundaries::{Intruder, Wall};
 use super::checkpoint::CheckpointError;
 use super::measure::BedMeasurement;
 use super::params::{ContactParams, NumericsParams, SurfaceFriction};
@@ -302,19 +302,9 @@ impl SceneRun {
         };
         let mut sim = Simulation::new(contact, numerics);
         let container_radius = 0.5 * scene.container_diameter;
-        sim.add_wall(Wall::plane(
-            [0.0; 3],
-            [0.0, 0.0, 1.0],
-            WallMaterial::Container,
-        ));
-        sim.add_wall(Wall {
-            shape: WallShape::CylinderInner {
-                axis_xy: [0.0, 0.0],
-                radius: container_radius,
-            },
-            material: WallMaterial::Container,
-            velocity: [0.0; 3],
-        });
+        for wall in Wall::cylindrical_container(container_radius) {
+            sim.add_wall(wall);
+        }
         let intruder_start = scene.bed_height - scene.immersion_target * scene.grain_diameter;
         if scene.protocol == Protocol::Paper {
             sim.set_intruder(Intruder {
