@@ -392,3 +392,54 @@ fn elastic_gas_conserves_energy_to_second_order() {
     assert!(fine < 2e-4, "0.05 T_R: {fine}");
     assert!(half < coarse / 2.0, "halving dt: {coarse} → {half}");
 }
+
+/// The force passes index without bounds checks once `check_indices` has passed for a list:
+/// a list that points past its particles or pairs must be refused, not stepped.
+#[test]
+fn check_indices_refuses_a_list_pointing_past_its_particles_or_pairs() {
+    let mat = material(1.0e6, 0.5);
+    let r = 0.5e-3;
+    let dt = 0.2 * rayleigh_time(r, 2500.0, 1.0e6, 0.3);
+    let mut sim = simulation(contact(mat, 0.5, 0.01), dt, [0.0, 0.0, -9.81], 0.2 * r);
+    sim.add_wall(floor());
+    for k in 0..40 {
+        let (x, y, z) = ((k % 4) as f64, ((k / 4) % 4) as f64, (k / 16) as f64);
+        sim.add_sphere(
+            [x * 1.05e-3, y * 1.05e-3, 0.6e-3 + z * 0.98e-3],
+            [0.0; 3],
+            r,
+        );
+    }
+    sim.step().unwrap();
+    let n = sim.particles().len();
+    let list = sim.neighbours().clone();
+    assert!(list.len() > 10, "only {} pairs listed", list.len());
+    list.check_indices(n);
+    let refused = |corrupt: &dyn Fn(&mut kphi::dem::neighbours::NeighbourList)| {
+        let mut bad = list.clone();
+        corrupt(&mut bad);
+        std::panic::catch_unwind(|| bad.check_indices(n)).is_err()
+    };
+    assert!(
+        refused(&|l| l.pair_second[0] = n as u32),
+        "member past the particles"
+    );
+    assert!(
+        refused(&|l| l.pair_first[3] = u32::MAX),
+        "first member past the particles"
+    );
+    assert!(
+        refused(&|l| l.transposed_pairs[1] = l.len() as u32),
+        "slot past the pairs"
+    );
+    assert!(refused(&|l| l.row_start[n] += 1), "rows past the pairs");
+    assert!(
+        refused(&|l| l.transposed_start.pop().map(|_| ()).unwrap()),
+        "short index"
+    );
+    assert!(
+        refused(&|l| l.history.truncate(2)),
+        "history shorter than the pairs"
+    );
+    assert!(!refused(&|_| {}), "the list as built");
+}

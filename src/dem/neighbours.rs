@@ -137,6 +137,30 @@ impl NeighbourList {
         self.builds += 1;
     }
 
+    /// Panics unless every index the force passes follow is in range for `n` particles: pair
+    /// members below `n`, rows and transposed rows covering the pairs in order, transposed
+    /// entries below the pair count. The passes index without bounds checks after this.
+    pub fn check_indices(&self, n: usize) {
+        let pairs = self.len();
+        let rows_ok = |starts: &[u32]| {
+            starts.len() == n + 1
+                && starts[0] == 0
+                && starts[n] as usize == pairs
+                && starts.windows(2).all(|w| w[0] <= w[1])
+        };
+        assert!(
+            self.pair_second.len() == pairs
+                && self.history.len() == pairs
+                && self.transposed_pairs.len() == pairs
+                && rows_ok(&self.row_start)
+                && rows_ok(&self.transposed_start)
+                && self.pair_first.iter().all(|&i| (i as usize) < n)
+                && self.pair_second.iter().all(|&j| (j as usize) < n)
+                && self.transposed_pairs.iter().all(|&q| (q as usize) < pairs),
+            "neighbour list inconsistent with {n} particles"
+        );
+    }
+
     /// Renumbers pairs after the particles were reordered: `new_index[old] = new`. A pair whose
     /// members swap order gets its history negated (it is the force on the first member), and
     /// the pairs are re-sorted so the next rebuild can merge them.

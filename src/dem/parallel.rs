@@ -109,3 +109,40 @@ impl<'a, T> DisjointSlice<'a, T> {
         &mut *self.pointer.add(index)
     }
 }
+
+/// A read-only slice whose indexing skips the bounds check, for the per-pair passes: their
+/// indices come from a neighbour list whose indices were checked once against the arrays
+/// (`NeighbourList::check_indices`), so a check per load only costs instructions (≈ 14 % of
+/// the step's, callgrind 2026-12-24).
+#[derive(Clone, Copy)]
+pub struct TrustedSlice<'a, T>(&'a [T]);
+
+impl<'a, T> TrustedSlice<'a, T> {
+    /// # Safety
+    /// Every index the caller uses must be below `slice.len()`.
+    pub unsafe fn new(slice: &'a [T]) -> Self {
+        TrustedSlice(slice)
+    }
+}
+
+impl<T> std::ops::Index<usize> for TrustedSlice<'_, T> {
+    type Output = T;
+    #[inline(always)]
+    fn index(&self, index: usize) -> &T {
+        debug_assert!(index < self.0.len());
+        // SAFETY: the constructor's contract.
+        unsafe { self.0.get_unchecked(index) }
+    }
+}
+
+impl<T> DisjointSlice<'_, T> {
+    /// [`DisjointSlice::get`] without the bounds check.
+    /// # Safety
+    /// As for `get`, and `index` must be below the slice's length.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn get_unchecked(&self, index: usize) -> &mut T {
+        debug_assert!(index < self.length);
+        &mut *self.pointer.add(index)
+    }
+}

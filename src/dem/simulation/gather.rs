@@ -4,7 +4,7 @@
 use super::super::boundaries::WallMaterial;
 use super::super::clumps::NO_BODY;
 use super::super::hertz_mindlin::{hertz_mindlin, rotate_history, ContactProperties};
-use super::super::parallel::{map_chunks, DisjointSlice};
+use super::super::parallel::{map_chunks, DisjointSlice, TrustedSlice};
 use super::super::params::{RollingModel, SurfaceFriction};
 use super::super::vec3::{self, Vec3};
 use super::*;
@@ -34,9 +34,24 @@ impl Simulation {
         let use_cdt = k.rolling_model == RollingModel::RelativeCdt;
         let p = &mut self.particles;
         let nl = &self.neighbours;
-        let outputs = &self.pair_output;
-        let overlaps = &self.pair_overlap;
-        let rolling_pairs = &self.pair_rolling_torque;
+        // SAFETY: the step checked this list (`check_indices`) and sized the per-pair buffers
+        // to its pairs (the CDT torques when `use_cdt`, the only case they are read).
+        let (outputs, overlaps, rolling_pairs) = unsafe {
+            (
+                TrustedSlice::new(&self.pair_output),
+                TrustedSlice::new(&self.pair_overlap),
+                TrustedSlice::new(&self.pair_rolling_torque),
+            )
+        };
+        let (pair_first, pair_second, row_start, transposed_start, transposed_pairs) = unsafe {
+            (
+                TrustedSlice::new(&nl.pair_first),
+                TrustedSlice::new(&nl.pair_second),
+                TrustedSlice::new(&nl.row_start),
+                TrustedSlice::new(&nl.transposed_start),
+                TrustedSlice::new(&nl.transposed_pairs),
+            )
+        };
         let forces = DisjointSlice::new(&mut p.force);
         let torques = DisjointSlice::new(&mut p.torque);
         let velocities = DisjointSlice::new(&mut p.velocity);
@@ -88,9 +103,9 @@ impl Simulation {
                             torque = vec3::axpy(torque, -lever, out.moment);
                             let rolling_lever = if member {
                                 let j = if i_is_first {
-                                    nl.pair_second[q]
+                                    pair_second[q]
                                 } else {
-                                    nl.pair_first[q]
+                                    pair_first[q]
                                 } as usize;
                                 let towards = vec3::sub(position[j], position[i]);
                                 member_lever(vec3::scale(towards, lever / vec3::norm(towards)))
@@ -108,11 +123,11 @@ impl Simulation {
                         }
                     }};
                 }
-                for q in nl.row_start[i] as usize..nl.row_start[i + 1] as usize {
+                for q in row_start[i] as usize..row_start[i + 1] as usize {
                     pair_term!(q, true);
                 }
-                for t in nl.transposed_start[i] as usize..nl.transposed_start[i + 1] as usize {
-                    pair_term!(nl.transposed_pairs[t] as usize, false);
+                for t in transposed_start[i] as usize..transposed_start[i + 1] as usize {
+                    pair_term!(transposed_pairs[t] as usize, false);
                 }
                 let x = position[i];
                 // A fixed grain feels no boundary (its m* would be infinite).

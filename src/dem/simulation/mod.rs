@@ -136,6 +136,9 @@ pub struct Simulation {
     /// passes over non-touching pairs read 8 bytes, not a cache line.
     pair_overlap: Vec<f64>,
     pair_rolling_torque: Vec<Vec3>,
+    /// (builds, grains, pairs, array addresses) of the neighbour list last checked by
+    /// `NeighbourList::check_indices`.
+    checked_list: Option<(u64, usize, usize, usize, usize)>,
     pub(in crate::dem) step_count: u64,
     pub(in crate::dem) intruder_load: IntruderLoad,
     /// Force of each wall on the grains in the last step.
@@ -230,6 +233,7 @@ impl Simulation {
             pair_output: Vec::new(),
             pair_overlap: Vec::new(),
             pair_rolling_torque: Vec::new(),
+            checked_list: None,
             step_count: 0,
             intruder_load: IntruderLoad::default(),
             wall_totals: [[0.0; 3]; MAX_WALLS],
@@ -421,6 +425,19 @@ impl Simulation {
             self.particles
                 .reference_position
                 .clone_from(&self.particles.position);
+        }
+
+        // The force passes index without bounds checks: check the list once per build.
+        let list_identity = (
+            self.neighbours.builds,
+            n,
+            self.neighbours.len(),
+            self.neighbours.pair_second.as_ptr() as usize,
+            self.neighbours.transposed_pairs.as_ptr() as usize,
+        );
+        if self.checked_list != Some(list_identity) {
+            self.neighbours.check_indices(n);
+            self.checked_list = Some(list_identity);
         }
 
         let t2 = Instant::now();

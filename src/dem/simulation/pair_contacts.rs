@@ -6,7 +6,7 @@
 use super::super::hertz_mindlin::{
     hertz_frictionless, hertz_mindlin, rotate_history, ContactProperties,
 };
-use super::super::parallel::{map_chunks, DisjointSlice};
+use super::super::parallel::{map_chunks, DisjointSlice, TrustedSlice};
 use super::super::vec3::{self};
 use super::*;
 
@@ -25,9 +25,17 @@ impl Simulation {
     ) -> PassStats {
         let dt = k.dt;
         let n_pairs = self.neighbours.len();
-        let p = &self.particles;
+        let particles = &self.particles;
         let nl = &mut self.neighbours;
-        let (first, second) = (&nl.pair_first, &nl.pair_second);
+        // SAFETY: the pair members are below the particle count and the pairs below the
+        // arrays' length (`check_indices`, run for this list by the step).
+        let (first, second, p) = unsafe {
+            (
+                TrustedSlice::new(&nl.pair_first),
+                TrustedSlice::new(&nl.pair_second),
+                TrustedParticles::of(particles),
+            )
+        };
         let histories = DisjointSlice::new(&mut nl.history);
         let outputs = DisjointSlice::new(&mut self.pair_output);
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
@@ -54,7 +62,8 @@ impl Simulation {
             let mut stats = PassStats::default();
             for q in range {
                 // SAFETY: each pair index is handled by exactly one chunk.
-                let (history, pair_overlap) = unsafe { (histories.get(q), overlaps.get(q)) };
+                let (history, pair_overlap) =
+                    unsafe { (histories.get_unchecked(q), overlaps.get_unchecked(q)) };
                 let i = first[q] as usize;
                 let j = second[q] as usize;
                 let d = vec3::sub(p.position[i], p.position[j]);
@@ -71,7 +80,7 @@ impl Simulation {
                     }
                     continue;
                 }
-                let out = unsafe { outputs.get(q) };
+                let out = unsafe { outputs.get_unchecked(q) };
                 let dist = dist2.sqrt();
                 let overlap = reach - dist;
                 let normal = vec3::scale(d, 1.0 / dist);
@@ -133,8 +142,9 @@ impl Simulation {
                     );
                     // SAFETY: as for the pair's output.
                     unsafe {
-                        *slid.get(q) = cf.sliding;
-                        *normal_damping.get(q) = cf.normal_force - cf.elastic_normal_force;
+                        *slid.get_unchecked(q) = cf.sliding;
+                        *normal_damping.get_unchecked(q) =
+                            cf.normal_force - cf.elastic_normal_force;
                     }
                 }
                 if CDT {
@@ -151,7 +161,7 @@ impl Simulation {
                     } else {
                         vec3::ZERO
                     };
-                    unsafe { *rolling.get(q) = torque_rolling };
+                    unsafe { *rolling.get_unchecked(q) = torque_rolling };
                 }
                 let overlap_fraction = if UNIFORM {
                     overlap * uniform_inverse_radius
@@ -174,5 +184,30 @@ impl Simulation {
             stats
         });
         PassStats::combine(partial)
+    }
+}
+
+/// The particle arrays the pair pass reads, indexed without bounds checks.
+struct TrustedParticles<'a> {
+    position: TrustedSlice<'a, Vec3>,
+    velocity: TrustedSlice<'a, Vec3>,
+    angular_velocity: TrustedSlice<'a, Vec3>,
+    radius: TrustedSlice<'a, f64>,
+    mass: TrustedSlice<'a, f64>,
+    inertia: TrustedSlice<'a, f64>,
+}
+
+impl<'a> TrustedParticles<'a> {
+    /// # Safety
+    /// Every index used must be below `p.len()`.
+    unsafe fn of(p: &'a Particles) -> Self {
+        TrustedParticles {
+            position: TrustedSlice::new(&p.position),
+            velocity: TrustedSlice::new(&p.velocity),
+            angular_velocity: TrustedSlice::new(&p.angular_velocity),
+            radius: TrustedSlice::new(&p.radius),
+            mass: TrustedSlice::new(&p.mass),
+            inertia: TrustedSlice::new(&p.inertia),
+        }
     }
 }
