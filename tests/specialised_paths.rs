@@ -9,8 +9,15 @@ use kphi::dem::penetration::{Phase, SceneRun};
 use kphi::dem::RollingModel;
 
 fn frictionless_bed(polydisperse: bool) -> std::path::PathBuf {
+    smoke_bed(Some(0.0), polydisperse)
+}
+
+/// The smoke bed, prepared with grain–grain μ `friction` (the preset's when `None`).
+fn smoke_bed(friction: Option<f64>, polydisperse: bool) -> std::path::PathBuf {
     let mut scene = kphi::dem::scene::preset("smoke").unwrap();
-    scene.friction_grain_grain = 0.0;
+    if let Some(mu) = friction {
+        scene.friction_grain_grain = mu;
+    }
     if polydisperse {
         let d = scene.grain_diameter;
         scene.size_distribution = Some(
@@ -26,7 +33,7 @@ fn frictionless_bed(polydisperse: bool) -> std::path::PathBuf {
     assert!(run_scene(&mut run, true).is_none());
     assert_eq!(run.phase, Phase::Penetrate);
     let dir = std::env::temp_dir().join(format!(
-        "kphi-specialised-{}-{polydisperse}",
+        "kphi-specialised-{}-{polydisperse}-{friction:?}",
         std::process::id()
     ));
     std::fs::create_dir_all(&dir).unwrap();
@@ -78,6 +85,32 @@ fn the_frictionless_path_is_bitwise_the_general_path() {
         assert!(
             results[0] == results[1],
             "{model:?}, polydisperse {polydisperse}: the frictionless path differs"
+        );
+    }
+}
+
+/// Identical frictional grains take the four-wide pair pass; it must give the scalar pass's
+/// state bit for bit (signs of zeros included), with the books open, for both rolling models
+/// (own-spin runs the scalar pass's uniform path, relative-cdt its general one).
+#[test]
+fn the_four_wide_pair_pass_is_bitwise_the_scalar_pass() {
+    let bed = smoke_bed(None, false);
+    for model in [RollingModel::OwnSpin, RollingModel::RelativeCdt] {
+        let mut results = Vec::new();
+        for vector in [true, false] {
+            let mut run = SceneRun::load(&bed).unwrap();
+            run.sim.contact_mut().rolling_model = model;
+            run.sim.set_vector_pair_pass(vector);
+            run.sim.set_threads(2);
+            for _ in 0..1500 {
+                run.sim.step().unwrap();
+            }
+            let bits: Vec<u64> = state(&run).iter().map(|x| x.to_bits()).collect();
+            results.push(bits);
+        }
+        assert!(
+            results[0] == results[1],
+            "{model:?}: the four-wide pass differs"
         );
     }
 }

@@ -33,6 +33,8 @@ mod integrator;
 mod observables;
 mod overlaps;
 mod pair_contacts;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+mod pair_simd;
 mod rolling;
 
 /// Why a run stopped early. The step loop never panics on bad numbers; it returns one of these.
@@ -170,6 +172,9 @@ pub struct Simulation {
     member_dissipation: Vec<energy::DissipationWeights>,
     /// Frictionless contact classes take their own path (see `pair_contacts.rs`).
     specialise_contacts: bool,
+    /// Identical frictional grains take the four-wide pair pass (bitwise the scalar one's);
+    /// off only to compare the two.
+    vector_pair_pass: bool,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -254,6 +259,7 @@ impl Simulation {
             pair_normal_damping: Vec::new(),
             member_dissipation: Vec::new(),
             specialise_contacts: true,
+            vector_pair_pass: true,
         }
     }
 
@@ -579,6 +585,15 @@ impl Simulation {
         diagnose: bool,
         cdt: bool,
     ) -> PassStats {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        if self.vector_pair_pass_applies(FRICTIONLESS) {
+            return match (diagnose, cdt) {
+                (false, false) => self.pair_pass_equal_grains::<false, false, ENERGY>(k),
+                (true, false) => self.pair_pass_equal_grains::<true, false, ENERGY>(k),
+                (false, true) => self.pair_pass_equal_grains::<false, true, ENERGY>(k),
+                (true, true) => self.pair_pass_equal_grains::<true, true, ENERGY>(k),
+            };
+        }
         let u = self.uniform_grains;
         match (u.is_some(), diagnose, cdt) {
             (true, false, false) => {
@@ -600,6 +615,12 @@ impl Simulation {
     /// compare it with the general path).
     pub fn set_contact_specialisation(&mut self, on: bool) {
         self.specialise_contacts = on;
+    }
+
+    /// Whether identical frictional grains take the four-wide pair pass (default, when the
+    /// build has AVX2; off only to compare it with the scalar pass, which it equals bit for bit).
+    pub fn set_vector_pair_pass(&mut self, on: bool) {
+        self.vector_pair_pass = on;
     }
 }
 
