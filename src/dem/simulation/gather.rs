@@ -36,10 +36,9 @@ impl Simulation {
         let nl = &self.neighbours;
         // SAFETY: the step checked this list (`check_indices`) and sized the per-pair buffers
         // to its pairs (the CDT torques when `use_cdt`, the only case they are read).
-        let (outputs, overlaps, rolling_pairs) = unsafe {
+        let (outputs, rolling_pairs) = unsafe {
             (
                 TrustedSlice::new(&self.pair_output),
-                TrustedSlice::new(&self.pair_overlap),
                 TrustedSlice::new(&self.pair_rolling_torque),
             )
         };
@@ -94,9 +93,9 @@ impl Simulation {
                     ($q:expr, $i_is_first:expr) => {{
                         let q: usize = $q;
                         let i_is_first: bool = $i_is_first;
-                        let overlap = overlaps[q];
+                        let out = &outputs[q];
+                        let overlap = out.overlap;
                         if overlap > 0.0 {
-                            let out = &outputs[q];
                             let sign = if i_is_first { 1.0 } else { -1.0 };
                             let lever = r - 0.5 * overlap;
                             vec3::add_assign(&mut force, vec3::scale(out.force, sign));

@@ -96,13 +96,19 @@ pub struct Diagnostics {
     pub spatial_sorts: u64,
 }
 
+/// One cache line per pair: the gather reads a grain's transposed pairs at scattered places,
+/// and each such visit then costs one line, not the two or three a 56-byte record and a
+/// separate overlap array straddled.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(64))]
 pub(crate) struct PairOutput {
     /// Force on the pair's first grain.
     pub force: Vec3,
     /// n × F_t (torques follow with each grain's lever).
     pub moment: Vec3,
     pub elastic_normal_force: f64,
+    /// The pair's overlap, 0 when apart (as `pair_overlap`; the gather reads it here).
+    pub overlap: f64,
 }
 
 /// The prescribed motion of the intruder: position = start + velocity·(step − start_step)·dt.

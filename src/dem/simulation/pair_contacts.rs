@@ -75,6 +75,8 @@ impl Simulation {
                 let dist2 = vec3::norm2(d);
                 if dist2 >= reach * reach {
                     *pair_overlap = 0.0;
+                    // SAFETY: as for the pair's history.
+                    unsafe { outputs.get_unchecked(q).overlap = 0.0 };
                     if history[0] != 0.0 || history[1] != 0.0 || history[2] != 0.0 {
                         *history = vec3::ZERO;
                     }
@@ -128,6 +130,7 @@ impl Simulation {
                     vec3::cross(normal, cf.tangential_force)
                 };
                 out.elastic_normal_force = cf.elastic_normal_force;
+                out.overlap = overlap;
                 *pair_overlap = overlap;
                 if ENERGY {
                     // The centres drifted by dt·v (half-step velocities) into this step: the

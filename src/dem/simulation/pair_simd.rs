@@ -398,6 +398,7 @@ impl Simulation {
                             force: lane3(&lanes.force, l),
                             moment: lane3(&lanes.moment, l),
                             elastic_normal_force: cf.elastic_normal_force,
+                            overlap,
                         };
                         *overlaps.get_unchecked(q) = overlap;
                     }
@@ -459,7 +460,10 @@ impl Simulation {
                 if dist2 >= reach2 {
                     // SAFETY: pair q belongs to this chunk.
                     let history = unsafe { histories.get_unchecked(q) };
-                    unsafe { *overlaps.get_unchecked(q) = 0.0 };
+                    unsafe {
+                        *overlaps.get_unchecked(q) = 0.0;
+                        outputs.get_unchecked(q).overlap = 0.0;
+                    }
                     if history[0] != 0.0 || history[1] != 0.0 || history[2] != 0.0 {
                         *history = vec3::ZERO;
                     }
