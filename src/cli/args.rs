@@ -311,7 +311,9 @@ pub(super) enum Command {
         export_lammps: Option<PathBuf>,
         /// Time a window of one phase of a real job instead of the bench bed: the preset's job
         /// (relative-cdt rolling) resumed from a cached state of that phase (--grains, --shape,
-        /// --rolling and the contact options do not apply).
+        /// --rolling and the contact options do not apply); `whole` times the job end to end
+        /// from nothing (--steps does not apply; with --export-lammps the job is stepped once,
+        /// untimed, and its events written as a LIGGGHTS replay `DIR/whole.in`).
         #[arg(long, value_enum)]
         job: Option<super::bench_job::JobPhase>,
         /// The preset whose job --job runs.

@@ -26,6 +26,8 @@ pub enum JobPhase {
     Pour,
     Settle,
     Penetrate,
+    /// The whole job from nothing to its end, timed once (`super::bench_whole_job`).
+    Whole,
 }
 
 impl JobPhase {
@@ -34,6 +36,7 @@ impl JobPhase {
             JobPhase::Pour => "pour",
             JobPhase::Settle => "settle",
             JobPhase::Penetrate => "penetrate",
+            JobPhase::Whole => "whole",
         }
     }
 }
@@ -95,6 +98,7 @@ fn build_states(preset_name: &str, threads: usize) -> anyhow::Result<()> {
                 run.phase == Phase::Settle && run.sim.step_count() >= s + SETTLE_STATE_STEPS
             }),
             JobPhase::Penetrate => run.phase == Phase::Penetrate && penetration_reached(&run),
+            JobPhase::Whole => unreachable!("the whole job has no cached state"),
         };
         if due {
             let phase = pending.remove(0);
@@ -136,12 +140,30 @@ fn export_lammps(run: &SceneRun, phase: JobPhase, dir: &Path) -> anyhow::Result<
     )?;
     super::bench::write_lammps_grains(&mut out, p, scene.material.density)?;
     std::fs::write(dir.join(format!("{}.data", phase.name())), out)?;
+    let intruder = run.sim.intruder();
+    let text = lammps_vars(
+        scene,
+        n,
+        intruder.map(|b| b.bottom_centre[2]),
+        phase == JobPhase::Penetrate,
+    );
+    std::fs::write(dir.join(format!("{}.vars", phase.name())), text)?;
+    Ok(())
+}
+
+/// The scene's numbers as `name value` lines for LIGGGHTS' `-var` (benches/liggghts/*): grains,
+/// step, container, materials, kphi's skin, and the intruder (its bottom's height when present,
+/// its speed when `moving`).
+pub(super) fn lammps_vars(
+    scene: &SceneDescription,
+    grains: usize,
+    intruder_z: Option<f64>,
+    moving: bool,
+) -> String {
     let material = &scene.material;
     let youngs = 2.0 * material.shear_modulus * (1.0 + material.poisson_ratio);
-    let intruder = run.sim.intruder();
-    let moving = phase == JobPhase::Penetrate;
     let vars = [
-        ("grains", n.to_string()),
+        ("grains", grains.to_string()),
         ("dt", format!("{:e}", scene.dt())),
         (
             "container_radius",
@@ -159,12 +181,9 @@ fn export_lammps(run: &SceneRun, phase: JobPhase, dir: &Path) -> anyhow::Result<
         ),
         (
             "intruder",
-            if intruder.is_some() { "1" } else { "0" }.into(),
+            if intruder_z.is_some() { "1" } else { "0" }.into(),
         ),
-        (
-            "intruder_z",
-            format!("{:e}", intruder.map_or(0.0, |b| b.bottom_centre[2])),
-        ),
+        ("intruder_z", format!("{:e}", intruder_z.unwrap_or(0.0))),
         ("intruder_radius", format!("{:e}", scene.intruder_radius())),
         ("intruder_length", format!("{:e}", scene.intruder_length)),
         (
@@ -172,9 +191,7 @@ fn export_lammps(run: &SceneRun, phase: JobPhase, dir: &Path) -> anyhow::Result<
             format!("{:e}", if moving { scene.intruder_speed } else { 0.0 }),
         ),
     ];
-    let text: String = vars.iter().map(|(k, v)| format!("{k} {v}\n")).collect();
-    std::fs::write(dir.join(format!("{}.vars", phase.name())), text)?;
-    Ok(())
+    vars.iter().map(|(k, v)| format!("{k} {v}\n")).collect()
 }
 
 /// What one window measured.
@@ -249,6 +266,9 @@ pub fn run(
             crate::dem::scene::PRESET_NAMES.join(", ")
         );
         return Ok(2);
+    }
+    if phase == JobPhase::Whole {
+        return super::bench_whole_job::run(preset_name, threads, export);
     }
     let rate = time_window(preset_name, phase, steps, threads, export)?;
     println!(

@@ -8,6 +8,7 @@ mod args;
 mod bench;
 mod bench_job;
 mod bench_tiled;
+mod bench_whole_job;
 mod budget;
 mod cost_report;
 mod db_check;
