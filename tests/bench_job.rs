@@ -128,3 +128,117 @@ fn an_unknown_preset_is_refused_by_name() {
     );
     assert!(!dir.path().join("target").exists(), "nothing written");
 }
+
+/// The `run N` lengths and `create_atoms` lines of a replay, and its move/mesh velocities.
+fn replay_summary(script: &str) -> (u64, usize, Vec<f64>) {
+    let mut steps = 0;
+    let mut created = 0;
+    let mut moves = Vec::new();
+    for line in script.lines() {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        match words.as_slice() {
+            ["run", n] => steps += n.parse::<u64>().unwrap(),
+            ["create_atoms", ..] => created += 1,
+            ["fix", name, "all", "move/mesh", "mesh", "cyl", "linear", _, _, vz]
+                if name.starts_with("mv") =>
+            {
+                moves.push(vz.parse().unwrap())
+            }
+            _ => {}
+        }
+    }
+    (steps, created, moves)
+}
+
+#[test]
+fn the_whole_job_is_timed_end_to_end_and_its_replay_does_the_same_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let timed = kphi_in(
+        dir.path(),
+        &[
+            "bench",
+            "--job",
+            "whole",
+            "--preset",
+            "crash",
+            "--threads",
+            "1",
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&timed.stdout);
+    assert_eq!(timed.status.code(), Some(0), "{stdout}");
+    let field = |key: &str| -> f64 {
+        stdout
+            .lines()
+            .find_map(|l| l.strip_prefix(&format!("{key}=")))
+            .unwrap_or_else(|| panic!("{key} in {stdout}"))
+            .parse()
+            .unwrap()
+    };
+    let steps = field("steps") as u64;
+    assert!(field("particle_steps_per_s") > 0.0, "{stdout}");
+    for phase in ["pour", "settle", "penetrate"] {
+        assert!(stdout.contains(&format!("phase {phase}: ")), "{stdout}");
+    }
+
+    // The replay, written from a two-thread run: the kernel is bitwise the same on any thread
+    // count, so the job's events fall on the same steps.
+    let export = dir.path().join("replay");
+    let out = kphi_in(
+        dir.path(),
+        &[
+            "bench",
+            "--job",
+            "whole",
+            "--preset",
+            "crash",
+            "--threads",
+            "2",
+            "--export-lammps",
+            export.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let script = std::fs::read_to_string(export.join("whole.in")).unwrap();
+    let (replayed, created, moves) = replay_summary(&script);
+    assert_eq!(
+        replayed, steps,
+        "LIGGGHTS steps as many steps as the timed job"
+    );
+    let sidecar = vars(&export.join("whole.vars"));
+    let grains = var(&sidecar, "grains") as usize;
+    assert!(
+        grains > 100 && created >= grains,
+        "{created} created, {grains} at the end"
+    );
+    // The intruder stands until the penetration, then moves down at the scene's speed.
+    // The paper's 2 cm/s, which the crash preset keeps.
+    let speed = 0.02;
+    assert_eq!(moves.len(), 1, "{moves:?}");
+    assert!(
+        (moves[0] + speed).abs() < 1e-12 * speed,
+        "{moves:?} against {speed}"
+    );
+    let placed = script.find("fix cyl all mesh/surface/stress").unwrap();
+    assert!(placed < script.find("fix mv0").unwrap());
+    // Every poured grain inside the container and below the box top.
+    let radius = var(&sidecar, "container_radius");
+    let top = var(&sidecar, "zhi");
+    for line in script.lines().filter(|l| l.starts_with("create_atoms")) {
+        let x: Vec<f64> = line
+            .split_whitespace()
+            .skip(3)
+            .take(3)
+            .map(|w| w.parse().unwrap())
+            .collect();
+        assert!(
+            x[0].hypot(x[1]) < radius && x[2] > 0.0 && x[2] < top,
+            "{line}"
+        );
+    }
+}
