@@ -114,3 +114,37 @@ fn the_four_wide_pair_pass_is_bitwise_the_scalar_pass() {
         );
     }
 }
+
+/// The gather sums each grain's pairs with lane blends instead of a branch per pair; it must
+/// give the scalar loop's state bit for bit (signs of zeros included), with the books open, for
+/// both rolling models, on equal and on unequal grains (the latter take the scalar pair pass, so
+/// the blended gather is checked against the same pair outputs either way). A change of one
+/// term's order or sign in the blended sum shows here within the 1 500 steps.
+#[test]
+fn the_branch_free_gather_is_bitwise_the_scalar_gather() {
+    let equal_grains = smoke_bed(None, false);
+    let unequal_grains = smoke_bed(None, true);
+    for (model, bed) in [
+        (RollingModel::OwnSpin, &equal_grains),
+        (RollingModel::RelativeCdt, &equal_grains),
+        (RollingModel::RelativeCdt, &unequal_grains),
+    ] {
+        let mut results = Vec::new();
+        for vector in [true, false] {
+            let mut run = SceneRun::load(bed).unwrap();
+            run.sim.contact_mut().rolling_model = model;
+            run.sim.set_vector_gather(vector);
+            run.sim.set_threads(2);
+            for _ in 0..1500 {
+                run.sim.step().unwrap();
+            }
+            let bits: Vec<u64> = state(&run).iter().map(|x| x.to_bits()).collect();
+            results.push(bits);
+        }
+        assert!(
+            results[0] == results[1],
+            "{model:?} on {}: the blended gather differs",
+            bed.display()
+        );
+    }
+}

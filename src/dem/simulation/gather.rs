@@ -66,6 +66,7 @@ impl Simulation {
         let intruder_histories = DisjointSlice::new(&mut self.intruder_history);
         let record = self.record_boundary_contacts;
         let member_weights = DisjointSlice::new(&mut self.member_dissipation[..]);
+        let vector_gather = self.vector_gather;
         let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
             let mut sums = GatherSums::default();
             let mut records = Vec::new();
@@ -122,11 +123,54 @@ impl Simulation {
                         }
                     }};
                 }
-                for q in row_start[i] as usize..row_start[i + 1] as usize {
-                    pair_term!(q, true);
+                let row = row_start[i] as usize..row_start[i + 1] as usize;
+                let transposed = transposed_start[i] as usize..transposed_start[i + 1] as usize;
+                #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+                let summed = vector_gather && !member;
+                #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+                let summed = {
+                    let _ = vector_gather;
+                    false
+                };
+                #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+                if summed {
+                    let rolling = k.grain_grain.rolling;
+                    // SAFETY: as for the scalar loops below (the list was checked).
+                    let sums = unsafe {
+                        if use_cdt {
+                            super::gather_simd::sum_pairs::<true>(
+                                r,
+                                rolling,
+                                outputs,
+                                rolling_pairs,
+                                row.clone(),
+                                transposed_pairs,
+                                transposed.clone(),
+                            )
+                        } else {
+                            super::gather_simd::sum_pairs::<false>(
+                                r,
+                                rolling,
+                                outputs,
+                                rolling_pairs,
+                                row.clone(),
+                                transposed_pairs,
+                                transposed.clone(),
+                            )
+                        }
+                    };
+                    force = sums.force;
+                    torque = sums.torque;
+                    rolling_capacity = sums.rolling_capacity;
+                    cdt_torque = sums.cdt_torque;
                 }
-                for t in transposed_start[i] as usize..transposed_start[i + 1] as usize {
-                    pair_term!(transposed_pairs[t] as usize, false);
+                if !summed {
+                    for q in row {
+                        pair_term!(q, true);
+                    }
+                    for t in transposed {
+                        pair_term!(transposed_pairs[t] as usize, false);
+                    }
                 }
                 let x = position[i];
                 // A fixed grain feels no boundary (its m* would be infinite).

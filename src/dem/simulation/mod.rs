@@ -28,6 +28,8 @@ use std::time::Instant;
 mod cost;
 mod energy;
 mod gather;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+mod gather_simd;
 mod grain_set;
 mod integrator;
 mod observables;
@@ -181,6 +183,8 @@ pub struct Simulation {
     /// Identical frictional grains take the four-wide pair pass (bitwise the scalar one's);
     /// off only to compare the two.
     vector_pair_pass: bool,
+    /// Whether the gather sums pairs with lane blends (`gather_simd`) instead of a branch.
+    vector_gather: bool,
 }
 
 /// One grain–boundary contact of the last recorded step.
@@ -266,6 +270,7 @@ impl Simulation {
             member_dissipation: Vec::new(),
             specialise_contacts: true,
             vector_pair_pass: true,
+            vector_gather: true,
         }
     }
 
@@ -627,6 +632,12 @@ impl Simulation {
     /// build has AVX2; off only to compare it with the scalar pass, which it equals bit for bit).
     pub fn set_vector_pair_pass(&mut self, on: bool) {
         self.vector_pair_pass = on;
+    }
+
+    /// Whether the gather sums each grain's pairs without a branch per pair (default, when the
+    /// build has AVX2; off only to compare it with the scalar loop, which it equals bit for bit).
+    pub fn set_vector_gather(&mut self, on: bool) {
+        self.vector_gather = on;
     }
 }
 
