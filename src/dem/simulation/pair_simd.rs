@@ -457,18 +457,12 @@ impl Simulation {
                 let (i, j) = (first[q] as usize, second[q] as usize);
                 let d = vec3::sub(position[i], position[j]);
                 let dist2 = vec3::norm2(d);
-                if dist2 >= reach2 {
-                    // SAFETY: pair q belongs to this chunk.
-                    let history = unsafe { histories.get_unchecked(q) };
-                    unsafe {
-                        *overlaps.get_unchecked(q) = 0.0;
-                        outputs.get_unchecked(q).overlap = 0.0;
-                    }
-                    if history[0] != 0.0 || history[1] != 0.0 || history[2] != 0.0 {
-                        *history = vec3::ZERO;
-                    }
-                    continue;
-                }
+                // Without a branch on the contact test (as unpredictable as the bed's contacts):
+                // every pair is written into the group's next slot and the slot is kept (the
+                // length grows) only for a contact; every pair's overlap is written 0 first, a
+                // contact's then overwritten by `finish`. The same writes end in memory as with
+                // the branch.
+                let apart = dist2 >= reach2;
                 let l = group.len;
                 group.pair[l] = q;
                 group.first[l] = i;
@@ -477,7 +471,24 @@ impl Simulation {
                 for (lanes_of_axis, component) in group.d.iter_mut().zip(d) {
                     lanes_of_axis[l] = component;
                 }
-                group.len += 1;
+                group.len += std::hint::select_unpredictable(apart, 0, 1);
+                // SAFETY: pair q belongs to this chunk; `finish` reads its history only after
+                // this reference is gone.
+                unsafe {
+                    *overlaps.get_unchecked(q) = 0.0;
+                    outputs.get_unchecked(q).overlap = 0.0;
+                    // A pair that has come apart forgets its spring: zeroed when apart and
+                    // wound, kept otherwise (a −0 component of an apart pair included). The
+                    // masked value is stored unconditionally: a plain store LLVM turns back
+                    // into a branch on the contact test and a conditional store.
+                    let history = histories.get_unchecked(q);
+                    let wound = (history[0] != 0.0) | (history[1] != 0.0) | (history[2] != 0.0);
+                    let keep = !(u64::from(apart & wound).wrapping_neg());
+                    for component in history.iter_mut() {
+                        let kept = f64::from_bits(component.to_bits() & keep);
+                        std::ptr::write_volatile(component, kept);
+                    }
+                }
                 if group.len == 4 {
                     finish(&mut group, &mut stats);
                 }
