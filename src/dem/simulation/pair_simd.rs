@@ -471,7 +471,7 @@ impl Simulation {
                 for (lanes_of_axis, component) in group.d.iter_mut().zip(d) {
                     lanes_of_axis[l] = component;
                 }
-                group.len += std::hint::select_unpredictable(apart, 0, 1);
+                group.len += usize::from(!apart);
                 // SAFETY: pair q belongs to this chunk; `finish` reads its history only after
                 // this reference is gone.
                 unsafe {
