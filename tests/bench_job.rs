@@ -204,6 +204,15 @@ fn the_whole_job_is_timed_end_to_end_and_its_replay_does_the_same_steps() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let printed = String::from_utf8_lossy(&out.stdout);
+    let count = |key: &str| -> usize {
+        printed
+            .lines()
+            .find_map(|l| l.strip_prefix(&format!("{key}=")))
+            .unwrap_or_else(|| panic!("{key} in {printed}"))
+            .parse()
+            .unwrap()
+    };
     let script = std::fs::read_to_string(export.join("whole.in")).unwrap();
     let (replayed, created, moves) = replay_summary(&script);
     assert_eq!(
@@ -212,10 +221,10 @@ fn the_whole_job_is_timed_end_to_end_and_its_replay_does_the_same_steps() {
     );
     let sidecar = vars(&export.join("whole.vars"));
     let grains = var(&sidecar, "grains") as usize;
-    assert!(
-        grains > 100 && created >= grains,
-        "{created} created, {grains} at the end"
-    );
+    assert!(grains > 100, "{grains} grains at the end");
+    // Every grain the job poured is created once, and what the cuts removed is what is missing.
+    assert_eq!(created, count("poured"), "{printed}");
+    assert_eq!(count("poured") - count("removed"), grains, "{printed}");
     // The intruder stands until the penetration, then moves down at the scene's speed.
     // The paper's 2 cm/s, which the crash preset keeps.
     let speed = 0.02;

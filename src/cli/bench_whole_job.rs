@@ -94,6 +94,9 @@ struct Replay {
     written_to_step: u64,
     move_fixes: usize,
     events: usize,
+    /// Grains poured and cut, summed over the events.
+    poured: usize,
+    removed: usize,
 }
 
 impl Replay {
@@ -138,12 +141,13 @@ fn export_replay(preset_name: &str, threads: usize, dir: &Path) -> anyhow::Resul
         written_to_step: 0,
         move_fixes: 0,
         events: 0,
+        poured: 0,
+        removed: 0,
     };
     let mut placed_z = run.sim.intruder().map(|b| b.bottom_centre[2]);
     if placed_z.is_some() {
         replay.place_intruder()?;
     }
-    let mut highest_id = run.sim.particles().id().iter().copied().max();
     let started = Instant::now();
     loop {
         let before = scene_state(&run);
@@ -170,8 +174,7 @@ fn export_replay(preset_name: &str, threads: usize, dir: &Path) -> anyhow::Resul
             } else if !after.intruder_present && before.intruder_present {
                 anyhow::bail!("the intruder was removed: the replay cannot follow");
             }
-            write_events(&mut replay, &run, &before, &after, highest_id, density)?;
-            highest_id = run.sim.particles().id().iter().copied().max();
+            write_events(&mut replay, &run, &before, &after, density)?;
         }
         if finished {
             break;
@@ -197,6 +200,8 @@ fn export_replay(preset_name: &str, threads: usize, dir: &Path) -> anyhow::Resul
         replay.events,
         started.elapsed().as_secs_f64()
     );
+    println!("poured={}", replay.poured);
+    println!("removed={}", replay.removed);
     println!("replay written to {}/whole.in and .vars", dir.display());
     Ok(0)
 }
@@ -207,17 +212,13 @@ fn write_events(
     run: &SceneRun,
     before: &SceneState,
     after: &SceneState,
-    highest_id: Option<u32>,
     density: f64,
 ) -> anyhow::Result<()> {
     let p = run.sim.particles();
     let out = &mut replay.script;
     if after.grains > before.grains {
-        // New grains carry ids above every earlier one; they are placed where kphi holds them
-        // after their first step, at rest (as kphi inserts them).
-        let new: Vec<usize> = (0..p.len())
-            .filter(|&i| highest_id.is_none_or(|h| p.id()[i] > h))
-            .collect();
+        let new = poured_grains(p.position(), after.grains - before.grains);
+        replay.poured += new.len();
         writeln!(out, "group old type 1")?;
         for &i in &new {
             let x = p.position()[i];
@@ -236,6 +237,7 @@ fn write_events(
         )?;
         replay.events += 1;
     } else if after.grains < before.grains {
+        replay.removed += before.grains - after.grains;
         // kphi cut every grain above a height; LIGGGHTS cuts above the highest grain kphi kept.
         let kept_top = p
             .position()
@@ -273,4 +275,38 @@ fn write_events(
         replay.events += 1;
     }
     Ok(())
+}
+
+/// The `added` grains of a batch just poured: the highest ones, since a batch is placed above
+/// every grain present (after one step, and perhaps a spatial sort that scattered them through
+/// the arrays; grain ids cannot tell them, as `push_sphere` numbers from the last grain's id).
+/// Placed where kphi holds them after that step, at rest as kphi inserts them.
+fn poured_grains(positions: &[crate::dem::vec3::Vec3], added: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..positions.len()).collect();
+    order.sort_by(|&a, &b| positions[b][2].total_cmp(&positions[a][2]).then(a.cmp(&b)));
+    order.truncate(added);
+    order.sort_unstable();
+    order
+}
+
+#[cfg(test)]
+mod tests {
+    use super::poured_grains;
+
+    #[test]
+    fn the_poured_batch_is_found_wherever_a_sort_put_it() {
+        // A bed of five grains below 0.1 m and a batch of three above it, shuffled.
+        let positions = [
+            [0.0, 0.0, 0.02],
+            [0.0, 0.0, 0.31],
+            [0.0, 0.0, 0.05],
+            [0.0, 0.0, 0.30],
+            [0.0, 0.0, 0.01],
+            [0.0, 0.0, 0.08],
+            [0.0, 0.0, 0.32],
+            [0.0, 0.0, 0.07],
+        ];
+        assert_eq!(poured_grains(&positions, 3), vec![1, 3, 6]);
+        assert!(poured_grains(&positions, 0).is_empty());
+    }
 }
