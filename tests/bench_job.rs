@@ -129,6 +129,16 @@ fn an_unknown_preset_is_refused_by_name() {
     assert!(!dir.path().join("target").exists(), "nothing written");
 }
 
+/// The value of a `key=value` line kphi printed.
+fn printed_value(printed: &str, key: &str) -> f64 {
+    printed
+        .lines()
+        .find_map(|l| l.strip_prefix(&format!("{key}=")))
+        .unwrap_or_else(|| panic!("{key} in {printed}"))
+        .parse()
+        .unwrap()
+}
+
 /// The `run N` lengths and `create_atoms` lines of a replay, and its move/mesh velocities.
 fn replay_summary(script: &str) -> (u64, usize, Vec<f64>) {
     let mut steps = 0;
@@ -167,16 +177,11 @@ fn the_whole_job_is_timed_end_to_end_and_its_replay_does_the_same_steps() {
     );
     let stdout = String::from_utf8_lossy(&timed.stdout);
     assert_eq!(timed.status.code(), Some(0), "{stdout}");
-    let field = |key: &str| -> f64 {
-        stdout
-            .lines()
-            .find_map(|l| l.strip_prefix(&format!("{key}=")))
-            .unwrap_or_else(|| panic!("{key} in {stdout}"))
-            .parse()
-            .unwrap()
-    };
-    let steps = field("steps") as u64;
-    assert!(field("particle_steps_per_s") > 0.0, "{stdout}");
+    let steps = printed_value(&stdout, "steps") as u64;
+    assert!(
+        printed_value(&stdout, "particle_steps_per_s") > 0.0,
+        "{stdout}"
+    );
     for phase in ["pour", "settle", "penetrate"] {
         assert!(stdout.contains(&format!("phase {phase}: ")), "{stdout}");
     }
@@ -205,14 +210,7 @@ fn the_whole_job_is_timed_end_to_end_and_its_replay_does_the_same_steps() {
         String::from_utf8_lossy(&out.stderr)
     );
     let printed = String::from_utf8_lossy(&out.stdout);
-    let count = |key: &str| -> usize {
-        printed
-            .lines()
-            .find_map(|l| l.strip_prefix(&format!("{key}=")))
-            .unwrap_or_else(|| panic!("{key} in {printed}"))
-            .parse()
-            .unwrap()
-    };
+    let count = |key: &str| printed_value(&printed, key) as usize;
     let script = std::fs::read_to_string(export.join("whole.in")).unwrap();
     let (replayed, created, moves) = replay_summary(&script);
     assert_eq!(
