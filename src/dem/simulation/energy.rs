@@ -37,7 +37,7 @@
 //! Off by default: the books cost a few flops per contact, paid only by runs that start them.
 
 use super::super::hertz_mindlin::ContactForce;
-use super::super::parallel::map_chunks;
+use super::super::parallel::{map_chunks, TrustedSlice, REDUCTION_CHUNK};
 use super::super::vec3::{self, Vec3};
 use super::Simulation;
 use serde::{Deserialize, Serialize};
@@ -376,40 +376,71 @@ impl Simulation {
     pub(super) fn book_pair_dissipation(&self, dt: f64) -> EnergyTerms {
         let p = &self.particles;
         let nl = &self.neighbours;
-        let (outputs, overlaps) = (&self.pair_output, &self.pair_overlap);
-        let (slid, normal_damping) = (&self.pair_sliding, &self.pair_normal_damping);
+        // SAFETY: the step checked this list's members against the particle count and sized
+        // the per-pair buffers to its pairs before the pair pass wrote them.
+        let (first, second, position, velocity, spin, radius) = unsafe {
+            (
+                TrustedSlice::new(&nl.pair_first),
+                TrustedSlice::new(&nl.pair_second),
+                TrustedSlice::new(&p.position),
+                TrustedSlice::new(&p.velocity),
+                TrustedSlice::new(&p.angular_velocity),
+                TrustedSlice::new(&p.radius),
+            )
+        };
+        let (outputs, overlaps, springs, slid, normal_damping) = unsafe {
+            (
+                TrustedSlice::new(&self.pair_output),
+                TrustedSlice::new(&self.pair_overlap),
+                TrustedSlice::new(&nl.history),
+                TrustedSlice::new(&self.pair_sliding),
+                TrustedSlice::new(&self.pair_normal_damping),
+            )
+        };
         let partial: Vec<EnergyTerms> = map_chunks(nl.len(), |range| {
-            let mut booked = EnergyTerms::default();
+            // The chunk's contacts first, in pair order and without a branch on the contact
+            // test (as unpredictable as the bed's contacts): the pairs apart book nothing, so
+            // the sums below see the same terms in the same order.
+            let mut contacts = [0u32; REDUCTION_CHUNK];
+            let mut count = 0;
             for q in range {
+                contacts[count] = q as u32;
+                count += usize::from(!(overlaps[q] <= 0.0));
+            }
+            let mut booked = EnergyTerms::default();
+            for &q in &contacts[..count] {
+                let q = q as usize;
                 let overlap = overlaps[q];
-                if overlap <= 0.0 {
-                    continue;
-                }
-                let (a, b) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
+                let (a, b) = (first[q] as usize, second[q] as usize);
                 // The pair pass's normal, bit for bit (first minus second member).
-                let d = vec3::sub(p.position[a], p.position[b]);
+                let d = vec3::sub(position[a], position[b]);
                 let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
                 let dissipation = ContactDissipation::of_pair(
                     &outputs[q],
                     normal,
-                    nl.history[q],
+                    springs[q],
                     normal_damping[q],
                     slid[q],
                 );
-                let relative = vec3::sub(p.velocity[a], p.velocity[b]);
+                let relative = vec3::sub(velocity[a], velocity[b]);
                 let spin_sum = vec3::add(
-                    vec3::scale(p.angular_velocity[a], p.radius[a] - 0.5 * overlap),
-                    vec3::scale(p.angular_velocity[b], p.radius[b] - 0.5 * overlap),
+                    vec3::scale(spin[a], radius[a] - 0.5 * overlap),
+                    vec3::scale(spin[b], radius[b] - 0.5 * overlap),
                 );
                 booked.normal_damping -= vec3::dot(dissipation.normal, relative) * dt;
                 let tangential = (vec3::dot(dissipation.tangential, relative)
                     - vec3::dot(dissipation.moment, spin_sum))
                     * dt;
-                if dissipation.sliding {
-                    booked.sliding -= tangential;
+                // The kind the contact did not book takes x − 0 = x (bitwise, −0 and NaN
+                // included), so choosing the term instead of the sum leaves both sums exact
+                // and the loop without a branch on sliding.
+                let (sliding, sticking) = if dissipation.sliding {
+                    (tangential, 0.0)
                 } else {
-                    booked.tangential_damping -= tangential;
-                }
+                    (0.0, tangential)
+                };
+                booked.sliding -= sliding;
+                booked.tangential_damping -= sticking;
             }
             booked
         });
