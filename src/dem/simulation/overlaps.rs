@@ -7,6 +7,7 @@
 //! dt √(k_t (1/m_i + 1/m_j + l_i²/I_i + l_j²/I_j)), k_t = 8G*a, l the levers (a boundary is
 //! rigid: its terms vanish) — the quantities whose largest value the step loop keeps.
 
+use super::super::parallel::map_collect;
 use super::Simulation;
 
 /// Contact classes, in the order of [`OverlapHistogram::classes`].
@@ -80,6 +81,14 @@ impl OverlapHistogram {
         }
     }
 
+    fn merge(&mut self, other: &OverlapHistogram) {
+        for (mine, theirs) in self.counts.iter_mut().zip(&other.counts) {
+            for (m, t) in mine.iter_mut().zip(theirs) {
+                *m += t;
+            }
+        }
+    }
+
     /// The summary of each class in [`CONTACT_CLASSES`] order.
     pub fn classes(&self, warning: f64) -> [OverlapSummary; 3] {
         let summary = |counts: &Vec<u64>| {
@@ -137,16 +146,40 @@ impl Simulation {
     }
 
     /// Adds the current step's contacts to the histogram: pairs from the pair pass's overlaps,
-    /// boundary contacts evaluated again (a few per cent of the contacts).
+    /// boundary contacts evaluated again (a few per cent of the contacts). Parts of the pairs and
+    /// grains are counted in parallel; counts are integers, so the merged histogram is the same
+    /// whatever the split.
     pub(super) fn sample_overlaps(&mut self) {
+        const PARTS: usize = 8;
+        let (n_pairs, n) = (self.pair_overlap.len(), self.particles.len());
+        let part_of = |len: usize, part: usize| len * part / PARTS..len * (part + 1) / PARTS;
+        let parts = map_collect(PARTS, |part| {
+            self.sample_part(part_of(n_pairs, part), part_of(n, part))
+        });
+        for (overlaps, stiffness) in parts {
+            self.overlap_histogram.merge(&overlaps);
+            self.stiffness_histograms.normal.merge(&stiffness.normal);
+            self.stiffness_histograms
+                .tangential
+                .merge(&stiffness.tangential);
+        }
+    }
+
+    /// The samples of the listed pairs `pairs` and of the boundary contacts of `grains`.
+    fn sample_part(
+        &self,
+        pairs: std::ops::Range<usize>,
+        grains: std::ops::Range<usize>,
+    ) -> (OverlapHistogram, StiffnessHistograms) {
         let k = self.precomputed();
         let dt2 = k.dt * k.dt;
         let p = &self.particles;
         let radius = &p.radius;
         let nl = &self.neighbours;
-        let histogram = &mut self.overlap_histogram;
-        let stiffness = &mut self.stiffness_histograms;
-        for (q, &overlap) in self.pair_overlap.iter().enumerate() {
+        let mut histogram = OverlapHistogram::default();
+        let mut stiffness = StiffnessHistograms::default();
+        for q in pairs {
+            let overlap = self.pair_overlap[q];
             if overlap > 0.0 {
                 let (i, j) = (nl.pair_first[q] as usize, nl.pair_second[q] as usize);
                 let (ri, rj) = (radius[i], radius[j]);
@@ -167,7 +200,8 @@ impl Simulation {
                 );
             }
         }
-        for (i, (&x, &r)) in p.position.iter().zip(radius).enumerate() {
+        for i in grains {
+            let (x, r) = (p.position[i], radius[i]);
             if !p.mass[i].is_finite() {
                 continue;
             }
@@ -197,6 +231,7 @@ impl Simulation {
                 sample(2, c.overlap);
             }
         }
+        (histogram, stiffness)
     }
 }
 
