@@ -136,6 +136,14 @@ impl<T> std::ops::Index<usize> for TrustedSlice<'_, T> {
 }
 
 impl<T> DisjointSlice<'_, T> {
+    pub fn len(&self) -> usize {
+        self.length
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.length == 0
+    }
+
     /// [`DisjointSlice::get`] without the bounds check.
     /// # Safety
     /// As for `get`, and `index` must be below the slice's length.

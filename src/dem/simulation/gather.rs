@@ -67,12 +67,24 @@ impl Simulation {
         let record = self.record_boundary_contacts;
         let member_weights = DisjointSlice::new(&mut self.member_dissipation[..]);
         let vector_gather = self.vector_gather;
+        // Every grain's index below is below n: its own entries skip their checks.
+        assert!(
+            forces.len() == n
+                && torques.len() == n
+                && velocities.len() == n
+                && spins.len() == n
+                && intruder_histories.len() == n
+                && wall_histories
+                    .iter()
+                    .take(walls.len())
+                    .all(|h| h.len() == n)
+        );
         let partial: Vec<(GatherSums, Vec<BoundaryContactRecord>)> = map_chunks(n, |range| {
             let mut sums = GatherSums::default();
             let mut records = Vec::new();
             for i in range {
                 // SAFETY: grain i is handled by exactly one chunk.
-                let (v, w) = unsafe { (velocities.get(i), spins.get(i)) };
+                let (v, w) = unsafe { (velocities.get_unchecked(i), spins.get_unchecked(i)) };
                 let r = radius[i];
                 let member = CLUMPS && body_of[i] != NO_BODY;
                 // Rolling lever of a clump member: R₀ = |x_c − x_com| (paper eq 4).
@@ -259,7 +271,7 @@ impl Simulation {
                     f
                 };
                 for (wi, wall) in walls.iter().enumerate() {
-                    let history = unsafe { wall_histories[wi].get(i) };
+                    let history = unsafe { wall_histories[wi].get_unchecked(i) };
                     match wall.contact(x, r).filter(|_| movable) {
                         Some(contact) => {
                             let surface = match wall.material {
@@ -290,7 +302,7 @@ impl Simulation {
                     }
                 }
                 if let Some(body) = intruder {
-                    let history = unsafe { intruder_histories.get(i) };
+                    let history = unsafe { intruder_histories.get_unchecked(i) };
                     match body.contact(x, r).filter(|_| movable) {
                         Some((contact, part)) => {
                             let f = boundary(
@@ -355,8 +367,8 @@ impl Simulation {
                     }
                 }
                 unsafe {
-                    *forces.get(i) = force;
-                    *torques.get(i) = torque;
+                    *forces.get_unchecked(i) = force;
+                    *torques.get_unchecked(i) = torque;
                 }
                 if ENERGY {
                     weights.add_rolling(rolling_applied);

@@ -26,14 +26,22 @@ impl Simulation {
             &p.reference_position,
         );
         let gravity = k.gravity;
+        // Every grain's index below is below n: the per-grain loads skip their checks.
+        assert!(positions.len() == n && velocities.len() == n && spins.len() == n);
         let partial: Vec<(f64, f64, usize, usize)> = map_chunks(n, |range| {
             let mut max_d2 = 0.0f64;
             let mut max_v2 = 0.0f64;
             let mut max_v_index = usize::MAX;
             let mut bad = usize::MAX;
             for i in range {
-                // SAFETY: index i belongs to this chunk only.
-                let (x, v, w) = unsafe { (positions.get(i), velocities.get(i), spins.get(i)) };
+                // SAFETY: index i belongs to this chunk only, and is below n (checked above).
+                let (x, v, w) = unsafe {
+                    (
+                        positions.get_unchecked(i),
+                        velocities.get_unchecked(i),
+                        spins.get_unchecked(i),
+                    )
+                };
                 let half_dt_over_m = 0.5 * dt / mass[i];
                 let half_dt_over_i = 0.5 * dt / inertia[i];
                 let half_dt_gravity = if mass[i].is_finite() { 0.5 * dt } else { 0.0 };
