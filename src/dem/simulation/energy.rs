@@ -39,6 +39,7 @@
 use super::super::hertz_mindlin::ContactForce;
 use super::super::parallel::{map_chunks, TrustedSlice, REDUCTION_CHUNK};
 use super::super::vec3::{self, Vec3};
+use super::pair_contacts::TrustedParticles;
 use super::Simulation;
 use serde::{Deserialize, Serialize};
 
@@ -374,22 +375,14 @@ impl Simulation {
     /// a and −f on b meet v_a − v_b, and its moment n̂ × f_t meets −(l_a ω_a + l_b ω_b). Pairs in
     /// chunk order, so the sum is the same for any thread count.
     pub(super) fn book_pair_dissipation(&self, dt: f64) -> EnergyTerms {
-        let p = &self.particles;
         let nl = &self.neighbours;
         // SAFETY: the step checked this list's members against the particle count and sized
         // the per-pair buffers to its pairs before the pair pass wrote them.
-        let (first, second, position, velocity, spin, radius) = unsafe {
+        let (p, first, second, outputs, overlaps, springs, slid, normal_damping) = unsafe {
             (
+                TrustedParticles::of(&self.particles),
                 TrustedSlice::new(&nl.pair_first),
                 TrustedSlice::new(&nl.pair_second),
-                TrustedSlice::new(&p.position),
-                TrustedSlice::new(&p.velocity),
-                TrustedSlice::new(&p.angular_velocity),
-                TrustedSlice::new(&p.radius),
-            )
-        };
-        let (outputs, overlaps, springs, slid, normal_damping) = unsafe {
-            (
                 TrustedSlice::new(&self.pair_output),
                 TrustedSlice::new(&self.pair_overlap),
                 TrustedSlice::new(&nl.history),
@@ -413,7 +406,7 @@ impl Simulation {
                 let overlap = overlaps[q];
                 let (a, b) = (first[q] as usize, second[q] as usize);
                 // The pair pass's normal, bit for bit (first minus second member).
-                let d = vec3::sub(position[a], position[b]);
+                let d = vec3::sub(p.position[a], p.position[b]);
                 let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
                 let dissipation = ContactDissipation::of_pair(
                     &outputs[q],
@@ -422,10 +415,10 @@ impl Simulation {
                     normal_damping[q],
                     slid[q],
                 );
-                let relative = vec3::sub(velocity[a], velocity[b]);
+                let relative = vec3::sub(p.velocity[a], p.velocity[b]);
                 let spin_sum = vec3::add(
-                    vec3::scale(spin[a], radius[a] - 0.5 * overlap),
-                    vec3::scale(spin[b], radius[b] - 0.5 * overlap),
+                    vec3::scale(p.angular_velocity[a], p.radius[a] - 0.5 * overlap),
+                    vec3::scale(p.angular_velocity[b], p.radius[b] - 0.5 * overlap),
                 );
                 booked.normal_damping -= vec3::dot(dissipation.normal, relative) * dt;
                 let tangential = (vec3::dot(dissipation.tangential, relative)

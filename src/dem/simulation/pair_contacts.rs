@@ -191,19 +191,19 @@ impl Simulation {
 }
 
 /// The particle arrays the pair pass reads, indexed without bounds checks.
-struct TrustedParticles<'a> {
-    position: TrustedSlice<'a, Vec3>,
-    velocity: TrustedSlice<'a, Vec3>,
-    angular_velocity: TrustedSlice<'a, Vec3>,
-    radius: TrustedSlice<'a, f64>,
-    mass: TrustedSlice<'a, f64>,
-    inertia: TrustedSlice<'a, f64>,
+pub(super) struct TrustedParticles<'a> {
+    pub position: TrustedSlice<'a, Vec3>,
+    pub velocity: TrustedSlice<'a, Vec3>,
+    pub angular_velocity: TrustedSlice<'a, Vec3>,
+    pub radius: TrustedSlice<'a, f64>,
+    pub mass: TrustedSlice<'a, f64>,
+    pub inertia: TrustedSlice<'a, f64>,
 }
 
 impl<'a> TrustedParticles<'a> {
     /// # Safety
     /// Every index used must be below `p.len()`.
-    unsafe fn of(p: &'a Particles) -> Self {
+    pub(super) unsafe fn of(p: &'a Particles) -> Self {
         TrustedParticles {
             position: TrustedSlice::new(&p.position),
             velocity: TrustedSlice::new(&p.velocity),
