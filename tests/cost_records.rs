@@ -96,7 +96,30 @@ fn attempts_record_their_cost_and_the_dry_run_predicts_from_it() {
             &db,
             &format!("SELECT name, wall_seconds FROM attempt_costs WHERE job_key = '{key}' AND scope = 'section'"),
         );
-        assert_eq!(sections.len(), 6, "{sections:?}");
+        let section_names: Vec<&str> = sections.iter().map(|s| s[0].as_str()).collect();
+        for name in [
+            "drift",
+            "neighbours",
+            "pairs",
+            "gather",
+            "books",
+            "checks",
+            "dispatch",
+        ] {
+            assert!(section_names.contains(&name), "{name} in {sections:?}");
+        }
+        assert_eq!(sections.len(), 7, "{sections:?}");
+        // Every penetration keeps the energy books, and only the penetration.
+        let books: f64 = sections
+            .iter()
+            .find(|s| s[0] == "books")
+            .map(|s| s[1].parse::<f64>().unwrap())
+            .unwrap();
+        assert_eq!(
+            books > 0.0,
+            names.contains(&"penetrate"),
+            "{kind}: books {books} s, phases {names:?}"
+        );
         let kernel: f64 = sections.iter().map(|s| s[1].parse::<f64>().unwrap()).sum();
         let stepping: f64 = phases
             .iter()

@@ -333,12 +333,7 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
     let n = sim.particles().len();
     println!("wall_seconds={seconds:.3}");
     let sections = sim.section_seconds().since(&sections_before);
-    let shares: Vec<String> = crate::dem::simulation::SectionSeconds::NAMES
-        .iter()
-        .zip(sections.values())
-        .map(|(name, s)| format!("{name} {:.1} %", 100.0 * s / seconds))
-        .collect();
-    println!("sections: {}", shares.join(", "));
+    println!("sections: {}", section_shares(&sections, seconds));
     println!(
         "contacts_per_grain={:.2}",
         sim.diagnostics().contacts_last_step as f64 / n as f64
@@ -367,4 +362,21 @@ pub fn run(options: BenchOptions) -> anyhow::Result<i32> {
         );
     }
     Ok(0)
+}
+
+/// Each kernel section's share of `seconds`, and what the step loop around the kernel took.
+pub(super) fn section_shares(
+    sections: &crate::dem::simulation::SectionSeconds,
+    seconds: f64,
+) -> String {
+    let mut shares: Vec<String> = crate::dem::simulation::SectionSeconds::NAMES
+        .iter()
+        .zip(sections.values())
+        .map(|(name, s)| format!("{name} {:.1} %", 100.0 * s / seconds))
+        .collect();
+    shares.push(format!(
+        "outside the kernel {:.1} %",
+        100.0 * (seconds - sections.total()) / seconds
+    ));
+    shares.join(", ")
 }

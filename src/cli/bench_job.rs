@@ -200,6 +200,8 @@ pub struct WindowRate {
     pub steps: u64,
     pub seconds: f64,
     pub particle_steps_per_s: f64,
+    /// The kernel's sections over the window; the rest of `seconds` is the job's own loop.
+    pub sections: crate::dem::simulation::SectionSeconds,
 }
 
 /// Resumes the cached `phase` state and runs `steps` steps of the job's own loop.
@@ -225,6 +227,7 @@ pub fn time_window(
     let grains = run.sim.grain_count();
     let particle_steps_before = run.particle_steps();
     let step_before = run.sim.step_count();
+    let sections_before = run.sim.section_seconds();
     let started = Instant::now();
     match run.run(&mut control) {
         Ok(RunStatus::Interrupted) => {}
@@ -235,6 +238,7 @@ pub fn time_window(
         Err(e) => anyhow::bail!("the {} window: {e}", phase.name()),
     }
     let seconds = started.elapsed().as_secs_f64();
+    let sections = run.sim.section_seconds().since(&sections_before);
     let stepped = run.sim.step_count() - step_before;
     let particle_steps = run.particle_steps() - particle_steps_before;
     if run.phase.name() != phase.name() {
@@ -249,6 +253,7 @@ pub fn time_window(
         steps: stepped,
         seconds,
         particle_steps_per_s: particle_steps as f64 / seconds,
+        sections,
     })
 }
 
@@ -285,6 +290,10 @@ pub fn run(
         );
     }
     println!("wall_seconds={:.3}", rate.seconds);
+    println!(
+        "sections: {}",
+        super::bench::section_shares(&rate.sections, rate.seconds)
+    );
     println!("particle_steps_per_s={:.0}", rate.particle_steps_per_s);
     Ok(0)
 }

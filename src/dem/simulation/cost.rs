@@ -13,8 +13,11 @@ pub struct SectionSeconds {
     pub neighbours: f64,
     /// The pair pass: force and history of every listed pair.
     pub pairs: f64,
-    /// The per-grain gather: pair sums, walls, intruder, rolling torque, second half kick.
+    /// The per-grain gather: pair sums, walls, intruder, rolling torque, second half kick (and
+    /// the clumps' kick).
     pub gather: f64,
+    /// The energy books' passes after the kick (only while the books are open).
+    pub books: f64,
     /// Totals, guards, the overlap sample and the periodic energy check.
     pub checks: f64,
     /// Handing each step to the simulation's pool thread and back.
@@ -22,21 +25,23 @@ pub struct SectionSeconds {
 }
 
 impl SectionSeconds {
-    pub const NAMES: [&'static str; 6] = [
+    pub const NAMES: [&'static str; 7] = [
         "drift",
         "neighbours",
         "pairs",
         "gather",
+        "books",
         "checks",
         "dispatch",
     ];
 
-    pub fn values(&self) -> [f64; 6] {
+    pub fn values(&self) -> [f64; 7] {
         [
             self.drift,
             self.neighbours,
             self.pairs,
             self.gather,
+            self.books,
             self.checks,
             self.dispatch,
         ]
@@ -44,7 +49,7 @@ impl SectionSeconds {
 
     /// The sections measured inside the step (all but `dispatch`).
     pub(super) fn inside_step(&self) -> f64 {
-        self.drift + self.neighbours + self.pairs + self.gather + self.checks
+        self.drift + self.neighbours + self.pairs + self.gather + self.books + self.checks
     }
 
     pub fn total(&self) -> f64 {
@@ -58,6 +63,7 @@ impl SectionSeconds {
             neighbours: self.neighbours - earlier.neighbours,
             pairs: self.pairs - earlier.pairs,
             gather: self.gather - earlier.gather,
+            books: self.books - earlier.books,
             checks: self.checks - earlier.checks,
             dispatch: self.dispatch - earlier.dispatch,
         }

@@ -577,14 +577,14 @@ impl Simulation {
         let mut body_terms = EnergyTerms::default();
         if self.clumps.is_some() {
             body_terms.rolling = self.kick_bodies(k);
-            if ENERGY {
-                self.book_members(k.dt, &mut body_terms);
-            }
         }
+        let kicked = Instant::now();
+        self.section_seconds.gather += (kicked - pairs_done).as_secs_f64();
         if ENERGY {
+            self.book_members(k.dt, &mut body_terms);
             body_terms.add(&self.book_pair_dissipation(k.dt));
+            self.section_seconds.books += kicked.elapsed().as_secs_f64();
         }
-        self.section_seconds.gather += pairs_done.elapsed().as_secs_f64();
         (pair_stats, sums, body_terms)
     }
 }
