@@ -202,6 +202,7 @@ pub struct WindowRate {
     pub particle_steps_per_s: f64,
     /// The kernel's sections over the window; the rest of `seconds` is the job's own loop.
     pub sections: crate::dem::simulation::SectionSeconds,
+    pub neighbour_rebuilds: u64,
 }
 
 /// Resumes the cached `phase` state and runs `steps` steps of the job's own loop.
@@ -228,6 +229,7 @@ pub fn time_window(
     let particle_steps_before = run.particle_steps();
     let step_before = run.sim.step_count();
     let sections_before = run.sim.section_seconds();
+    let builds_before = run.sim.neighbours().builds;
     let started = Instant::now();
     match run.run(&mut control) {
         Ok(RunStatus::Interrupted) => {}
@@ -254,6 +256,7 @@ pub fn time_window(
         seconds,
         particle_steps_per_s: particle_steps as f64 / seconds,
         sections,
+        neighbour_rebuilds: run.sim.neighbours().builds - builds_before,
     })
 }
 
@@ -294,6 +297,7 @@ pub fn run(
         "sections: {}",
         super::bench::section_shares(&rate.sections, rate.seconds)
     );
+    println!("neighbour_rebuilds={}", rate.neighbour_rebuilds);
     println!("particle_steps_per_s={:.0}", rate.particle_steps_per_s);
     Ok(0)
 }

@@ -57,17 +57,30 @@ impl NeighbourList {
             fill[c as usize] += 1;
         }
 
-        let rows: Vec<Vec<u32>> = super::parallel::map_collect(n, |i| {
-            let p = positions[i];
-            let c = cell_of(&p);
-            let mut row = Vec::new();
-            for cz in c[2].saturating_sub(1)..=(c[2] + 1).min(dims[2] - 1) {
-                for cy in c[1].saturating_sub(1)..=(c[1] + 1).min(dims[1] - 1) {
-                    for cx in c[0].saturating_sub(1)..=(c[0] + 1).min(dims[0] - 1) {
-                        let cell = linear([cx, cy, cz]);
-                        for &j in
-                            &cell_members[cell_start[cell] as usize..cell_start[cell + 1] as usize]
-                        {
+        // Each cell's members' positions and radii, in cell order: a grain's candidates are
+        // then three contiguous runs per (y, z) row of cells (the x-neighbours are adjacent in
+        // the linear order) read as a stream, not gathered from the particle arrays.
+        let member_sphere: Vec<[f64; 4]> = super::parallel::map_collect(n, |k| {
+            let j = cell_members[k] as usize;
+            let q = positions[j];
+            [q[0], q[1], q[2], radii[j]]
+        });
+        // Rows in fixed chunks of grains, each chunk's partners in one buffer: no allocation per
+        // grain, and the same rows for any thread count.
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = super::parallel::map_chunks(n, |range| {
+            let mut partners = Vec::with_capacity(range.len() * 8);
+            let mut row_len = Vec::with_capacity(range.len());
+            for i in range {
+                let p = positions[i];
+                let c = cell_of(&p);
+                let row_begin = partners.len();
+                let (x_low, x_high) = (c[0].saturating_sub(1), (c[0] + 1).min(dims[0] - 1));
+                for cz in c[2].saturating_sub(1)..=(c[2] + 1).min(dims[2] - 1) {
+                    for cy in c[1].saturating_sub(1)..=(c[1] + 1).min(dims[1] - 1) {
+                        let run = cell_start[linear([x_low, cy, cz])] as usize
+                            ..cell_start[linear([x_high, cy, cz]) + 1] as usize;
+                        for k in run {
+                            let j = cell_members[k];
                             if (j as usize) <= i {
                                 continue;
                             }
@@ -76,32 +89,36 @@ impl NeighbourList {
                                     continue;
                                 }
                             }
-                            let q = positions[j as usize];
-                            let cutoff = radii[i] + radii[j as usize] + skin;
+                            let q = member_sphere[k];
+                            let cutoff = radii[i] + q[3] + skin;
                             let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
                             if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < cutoff * cutoff {
-                                row.push(j);
+                                partners.push(j);
                             }
                         }
                     }
                 }
+                partners[row_begin..].sort_unstable();
+                row_len.push((partners.len() - row_begin) as u32);
             }
-            row.sort_unstable();
-            row
+            (partners, row_len)
         });
 
-        let total: usize = rows.iter().map(|r| r.len()).sum();
+        let total: usize = chunks.iter().map(|(partners, _)| partners.len()).sum();
         let mut pair_first = Vec::with_capacity(total);
         let mut pair_second = Vec::with_capacity(total);
         let mut row_start = Vec::with_capacity(n + 1);
         row_start.push(0u32);
-        for (i, row) in rows.iter().enumerate() {
-            for &j in row {
-                pair_first.push(i as u32);
-                pair_second.push(j);
+        let mut i = 0u32;
+        for (partners, row_len) in &chunks {
+            pair_second.extend_from_slice(partners);
+            for &len in row_len {
+                pair_first.extend(std::iter::repeat_n(i, len as usize));
+                row_start.push(pair_first.len() as u32);
+                i += 1;
             }
-            row_start.push(pair_first.len() as u32);
         }
+        drop(chunks);
         // Carry histories: both lists are sorted by (first, second).
         let mut history = vec![[0.0; 3]; total];
         let mut old = 0usize;
