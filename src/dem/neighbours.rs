@@ -66,10 +66,16 @@ impl NeighbourList {
             [q[0], q[1], q[2], radii[j]]
         });
         // Rows in fixed chunks of grains, each chunk's partners in one buffer: no allocation per
-        // grain, and the same rows for any thread count.
-        let chunks: Vec<(Vec<u32>, Vec<u32>)> = super::parallel::map_chunks(n, |range| {
+        // grain, and the same rows for any thread count. Each chunk also carries the histories
+        // of its surviving pairs: both lists are sorted by (first, second), so the chunk's part
+        // of the old list starts at its first grain.
+        let (old_first, old_second, old_history) =
+            (&self.pair_first, &self.pair_second, &self.history);
+        let chunks: Vec<ChunkRows> = super::parallel::map_chunks(n, |range| {
             let mut partners = Vec::with_capacity(range.len() * 8);
             let mut row_len = Vec::with_capacity(range.len());
+            let mut old = old_first.partition_point(|&f| (f as usize) < range.start);
+            let mut history = Vec::with_capacity(range.len() * 8);
             for i in range {
                 let p = positions[i];
                 let c = cell_of(&p);
@@ -100,38 +106,39 @@ impl NeighbourList {
                 }
                 partners[row_begin..].sort_unstable();
                 row_len.push((partners.len() - row_begin) as u32);
+                for &j in &partners[row_begin..] {
+                    let key = (i as u32, j);
+                    while old < old_first.len() && (old_first[old], old_second[old]) < key {
+                        old += 1;
+                    }
+                    let carried = old < old_first.len() && (old_first[old], old_second[old]) == key;
+                    history.push(if carried { old_history[old] } else { [0.0; 3] });
+                }
             }
-            (partners, row_len)
+            ChunkRows {
+                partners,
+                row_len,
+                history,
+            }
         });
 
-        let total: usize = chunks.iter().map(|(partners, _)| partners.len()).sum();
+        let total: usize = chunks.iter().map(|c| c.partners.len()).sum();
         let mut pair_first = Vec::with_capacity(total);
         let mut pair_second = Vec::with_capacity(total);
+        let mut history = Vec::with_capacity(total);
         let mut row_start = Vec::with_capacity(n + 1);
         row_start.push(0u32);
         let mut i = 0u32;
-        for (partners, row_len) in &chunks {
-            pair_second.extend_from_slice(partners);
-            for &len in row_len {
+        for chunk in &chunks {
+            pair_second.extend_from_slice(&chunk.partners);
+            history.extend_from_slice(&chunk.history);
+            for &len in &chunk.row_len {
                 pair_first.extend(std::iter::repeat_n(i, len as usize));
                 row_start.push(pair_first.len() as u32);
                 i += 1;
             }
         }
         drop(chunks);
-        // Carry histories: both lists are sorted by (first, second).
-        let mut history = vec![[0.0; 3]; total];
-        let mut old = 0usize;
-        for p in 0..total {
-            let key = (pair_first[p], pair_second[p]);
-            while old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) < key
-            {
-                old += 1;
-            }
-            if old < self.pair_first.len() && (self.pair_first[old], self.pair_second[old]) == key {
-                history[p] = self.history[old];
-            }
-        }
         let mut transposed_start = vec![0u32; n + 1];
         for &j in &pair_second {
             transposed_start[j as usize + 1] += 1;
@@ -226,6 +233,14 @@ impl NeighbourList {
         self.transposed_start.clear();
         self.transposed_pairs.clear();
     }
+}
+
+/// One chunk of grains' rows: their partners in row order, each row's length, and each pair's
+/// history carried from the old list (zero for a new pair).
+struct ChunkRows {
+    partners: Vec<u32>,
+    row_len: Vec<u32>,
+    history: Vec<Vec3>,
 }
 
 /// The linked-cell grid: cells of side ≥ 2 r_max + skin over the particles' bounding box, at
