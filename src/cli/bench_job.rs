@@ -71,6 +71,11 @@ fn build_states(preset_name: &str, threads: usize) -> anyhow::Result<()> {
         return Ok(());
     }
     std::fs::create_dir_all(state_dir(preset_name))?;
+    // The cache is relative to the working directory: say so before minutes of stepping.
+    eprintln!(
+        "bench states of `{preset_name}` not found under {}: building them (the job run to h/R = {PENETRATION_STATE_DEPTH}; minutes)",
+        state_dir(preset_name).display()
+    );
     let started = Instant::now();
     let mut run = SceneRun::new(bench_scene(preset_name)?);
     run.sim.set_threads(threads);
