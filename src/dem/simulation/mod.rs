@@ -23,6 +23,7 @@ use super::vec3::{self, Vec3};
 pub use cost::{thread_cpu_seconds, SectionSeconds};
 pub use energy::{EnergyAccount, EnergyBalance, EnergySnapshot, EnergyTerms};
 pub use overlaps::{OverlapHistogram, OverlapSummary, StiffnessHistograms, CONTACT_CLASSES};
+use pass_stats::PassStats;
 use std::time::Instant;
 
 mod cost;
@@ -37,6 +38,7 @@ mod overlaps;
 mod pair_contacts;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
 mod pair_simd;
+mod pass_stats;
 mod rolling;
 
 /// Why a run stopped early. The step loop never panics on bad numbers; it returns one of these.
@@ -638,58 +640,5 @@ impl Simulation {
     /// build has AVX2; off only to compare it with the scalar loop, which it equals bit for bit).
     pub fn set_vector_gather(&mut self, on: bool) {
         self.vector_gather = on;
-    }
-}
-
-#[derive(Clone, Copy, Debug)]
-struct PassStats {
-    max_overlap_fraction: f64,
-    max_overlap_particle: usize,
-    max_stiffness2: f64,
-    contacts: u64,
-    sliding: u64,
-    energy: energy::StepEnergy,
-}
-
-impl Default for PassStats {
-    fn default() -> Self {
-        PassStats {
-            max_overlap_fraction: 0.0,
-            max_overlap_particle: 0,
-            max_stiffness2: 0.0,
-            contacts: 0,
-            sliding: 0,
-            energy: energy::StepEnergy::default(),
-        }
-    }
-}
-
-impl PassStats {
-    #[inline(always)]
-    fn count(&mut self, particle: usize, overlap_fraction: f64, sliding: bool) {
-        if overlap_fraction > self.max_overlap_fraction {
-            self.max_overlap_fraction = overlap_fraction;
-            self.max_overlap_particle = particle;
-        }
-        self.contacts += 1;
-        self.sliding += sliding as u64;
-    }
-    #[inline(always)]
-    fn stiffness(&mut self, normal2: f64, tangential2: f64) {
-        self.max_stiffness2 = self.max_stiffness2.max(normal2).max(tangential2);
-    }
-    fn combine(parts: impl IntoIterator<Item = PassStats>) -> PassStats {
-        let mut total = PassStats::default();
-        for p in parts {
-            if p.max_overlap_fraction > total.max_overlap_fraction {
-                total.max_overlap_fraction = p.max_overlap_fraction;
-                total.max_overlap_particle = p.max_overlap_particle;
-            }
-            total.max_stiffness2 = total.max_stiffness2.max(p.max_stiffness2);
-            total.contacts += p.contacts;
-            total.sliding += p.sliding;
-            total.energy.add(&p.energy);
-        }
-        total
     }
 }
