@@ -53,6 +53,15 @@ fn state(run: &SceneRun) -> Vec<f64> {
     let e = run.sim.energy_balance().unwrap();
     out.extend_from_slice(&[e.terms.intruder_work, e.terms.normal_damping, e.residual]);
     out.extend_from_slice(&run.sim.intruder_load().total_force);
+    let diagnostics = run.sim.diagnostics();
+    out.extend_from_slice(&[
+        diagnostics.max_overlap_fraction,
+        diagnostics.max_stiffness_number,
+        diagnostics.contacts_last_step as f64,
+        diagnostics.sliding_last_step as f64,
+    ]);
+    let elastic = run.sim.energy_account().map_or(f64::NAN, |a| a.elastic_now);
+    out.push(elastic);
     out
 }
 

@@ -2,9 +2,11 @@
 //! contact law, each lane doing the scalar law's operations in the scalar law's order, so every
 //! bit is the scalar pass's. IEEE addition, multiplication, division and square root are
 //! correctly rounded in a vector lane as in a scalar register; no multiply is fused with an add
-//! (Rust never contracts, and no FMA intrinsic is used). The bookkeeping around the law — stored
-//! outputs, energy books, rolling torques, statistics — runs per contact in pair order after
-//! each group of four, as the scalar pass does it.
+//! (Rust never contracts, and no FMA intrinsic is used). The relative-CDT rolling torque, the
+//! books' stored-energy terms and the overlap statistic are lane arithmetic too (the scalar
+//! bookkeeping spent ≈ 13 % of a penetration step on them); what is summed or stored — outputs,
+//! energy sums, statistics — runs per contact in pair order after each group of four, as the
+//! scalar pass does it, so the sums see the same terms in the same order.
 //!
 //! Pairs apart are handled as they come; pairs in contact wait in a group of four, so the
 //! lanes hold contacts only. The last group of a chunk is padded with copies of its first
@@ -25,6 +27,9 @@ struct EqualGrainLaw {
     radius: f64,
     effective_radius: f64,
     effective_mass: f64,
+    /// 1 / (1/I + 1/I), as the scalar pass forms it per pair.
+    effective_inertia: f64,
+    inverse_radius: f64,
     /// The general path's statistics divide by the smaller radius; the uniform path multiplies
     /// by the inverse radius.
     general_path: bool,
@@ -45,7 +50,7 @@ struct Group {
 struct LaneResults {
     overlap: [f64; 4],
     lever: [f64; 4],
-    normal: [[f64; 4]; 3],
+    overlap_fraction: [f64; 4],
     history: [[f64; 4]; 3],
     spring_before2: [f64; 4],
     normal_force: [f64; 4],
@@ -56,6 +61,15 @@ struct LaneResults {
     tangential_force: [[f64; 4]; 3],
     force: [[f64; 4]; 3],
     moment: [[f64; 4]; 3],
+    /// The CDT rolling torque (when the law is asked for it).
+    rolling: [[f64; 4]; 3],
+    /// The books' stored-energy terms (when asked for): 0.4 F_el δ, the spring's energy after
+    /// the step, its change, and the stiffness-change term with the lanes where it applies.
+    elastic_energy: [f64; 4],
+    spring_energy: [f64; 4],
+    spring_energy_change: [f64; 4],
+    stiffness_change: [f64; 4],
+    stiffness_change_applies: [f64; 4],
 }
 
 type V = __m256d;
@@ -162,7 +176,7 @@ unsafe fn lanes_of(values: &TrustedSlice<'_, Vec3>, grains: &[usize; 4]) -> V3 {
 
 /// `rotate_history`, `normal_law` and `hertz_mindlin` of the scalar pass on four contacts.
 #[inline(always)]
-unsafe fn contact_law(
+unsafe fn contact_law<const CDT: bool, const ENERGY: bool>(
     law: &EqualGrainLaw,
     k: &Precomputed,
     group: &Group,
@@ -184,13 +198,11 @@ unsafe fn contact_law(
         _mm256_add_pd(_mm256_mul_pd(wi[1], lever), _mm256_mul_pd(wj[1], lever)),
         _mm256_add_pd(_mm256_mul_pd(wi[2], lever), _mm256_mul_pd(wj[2], lever)),
     ];
-    let relative = sub3(
-        sub3(
-            lanes_of(velocity, &group.first),
-            lanes_of(velocity, &group.second),
-        ),
-        cross(spin_sum, normal),
+    let velocity_difference = sub3(
+        lanes_of(velocity, &group.first),
+        lanes_of(velocity, &group.second),
     );
+    let relative = sub3(velocity_difference, cross(spin_sum, normal));
     // rotate_history(h, n, twist), twist = ½ (ω_i + ω_j)·n dt.
     let spin_total = [
         _mm256_add_pd(wi[0], wj[0]),
@@ -263,7 +275,14 @@ unsafe fn contact_law(
 
     store(&mut out.overlap, overlap);
     store(&mut out.lever, lever);
-    store3(&mut out.normal, normal);
+    // The scalar pass's statistic: the general path divides by the smaller radius, the
+    // uniform path multiplies by the inverse radius.
+    let overlap_fraction = if law.general_path {
+        _mm256_div_pd(overlap, splat(law.radius.min(law.radius)))
+    } else {
+        _mm256_mul_pd(overlap, splat(law.inverse_radius))
+    };
+    store(&mut out.overlap_fraction, overlap_fraction);
     store3(&mut out.history, new_history);
     store(&mut out.spring_before2, length2_after_rotation(h));
     store(&mut out.normal_force, normal_force);
@@ -274,6 +293,70 @@ unsafe fn contact_law(
     store3(&mut out.tangential_force, tangential_force);
     store3(&mut out.force, axpy(tangential_force, normal_force, normal));
     store3(&mut out.moment, cross(normal, tangential_force));
+    if CDT {
+        // The scalar pass's relative-CDT torque: −min(μ_r F_el R*, I* |ω_t| / dt) ω̂_t, zero
+        // where ω_t is (I* is the same for every pair of identical grains).
+        let w_rel = sub3(wi, wj);
+        let w_t = axpy(w_rel, neg(dot(w_rel, normal)), normal);
+        let w_t_len = _mm256_sqrt_pd(dot(w_t, w_t));
+        let capacity = _mm256_mul_pd(
+            _mm256_mul_pd(splat(k.grain_grain.rolling), elastic_normal_force),
+            splat(law.effective_radius),
+        );
+        let stopping = _mm256_div_pd(_mm256_mul_pd(splat(law.effective_inertia), w_t_len), dt);
+        let magnitude = min_as_scalar(capacity, stopping);
+        let torque = scale(w_t, _mm256_div_pd(neg(magnitude), w_t_len));
+        store3(
+            &mut out.rolling,
+            select3(
+                _mm256_cmp_pd::<_CMP_GT_OQ>(w_t_len, zero),
+                torque,
+                [zero; 3],
+            ),
+        );
+    }
+    if ENERGY {
+        // `StepEnergy::contact_stored`'s per-contact values; the sums stay per contact, in order.
+        let approach = dot(velocity_difference, normal);
+        let previous_overlap = _mm256_add_pd(overlap, _mm256_mul_pd(dt, approach));
+        store(
+            &mut out.elastic_energy,
+            _mm256_mul_pd(_mm256_mul_pd(splat(0.4), elastic_normal_force), overlap),
+        );
+        let half_compliance = _mm256_div_pd(splat(0.5), tangential_stiffness);
+        let stored_before = _mm256_mul_pd(length2_after_rotation(h), half_compliance);
+        let stored_after = _mm256_mul_pd(dot(new_history, new_history), half_compliance);
+        store(&mut out.spring_energy, stored_after);
+        store(
+            &mut out.spring_energy_change,
+            _mm256_sub_pd(stored_after, stored_before),
+        );
+        store(
+            &mut out.stiffness_change,
+            _mm256_mul_pd(
+                stored_before,
+                _mm256_sub_pd(
+                    _mm256_sqrt_pd(_mm256_div_pd(overlap, previous_overlap)),
+                    splat(1.0),
+                ),
+            ),
+        );
+        store(
+            &mut out.stiffness_change_applies,
+            _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GT_OQ>(previous_overlap, zero),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(stored_before, zero),
+            ),
+        );
+    }
+}
+
+/// `f64::min` of two numbers that are not NaN (a NaN state stops the run before it is
+/// booked): `minpd` returns its second operand when the two compare equal, which for ±0 and a
+/// positive number, the only ties here, is the same value.
+#[inline(always)]
+unsafe fn min_as_scalar(a: V, b: V) -> V {
+    _mm256_min_pd(a, b)
 }
 
 /// |h|² of the rotated spring (the books' stored energy before the step's increment).
@@ -313,6 +396,8 @@ impl Simulation {
                 radius: u.radius,
                 effective_radius: u.radius * u.radius / reach,
                 effective_mass: 1.0 / (1.0 / u.mass + 1.0 / u.mass),
+                effective_inertia: 1.0 / (1.0 / u.inertia + 1.0 / u.inertia),
+                inverse_radius: 1.0 / u.radius,
                 general_path: true,
             }
         } else {
@@ -321,10 +406,11 @@ impl Simulation {
                 radius: u.radius,
                 effective_radius: 0.5 * u.radius,
                 effective_mass: 0.5 * u.mass,
+                effective_inertia: 1.0 / (1.0 / u.inertia + 1.0 / u.inertia),
+                inverse_radius: 1.0 / u.radius,
                 general_path: false,
             }
         };
-        let uniform_inverse_radius = 1.0 / u.radius;
         let dt = k.dt;
         let n_pairs = self.neighbours.len();
         let particles = &self.particles;
@@ -377,10 +463,13 @@ impl Simulation {
                 // before the writes below.
                 let springs: [Vec3; 4] =
                     std::array::from_fn(|l| unsafe { *histories.get_unchecked(group.pair[l]) });
-                unsafe { contact_law(&law, k, group, &velocity, &spin, &springs, &mut lanes) };
+                unsafe {
+                    contact_law::<CDT, ENERGY>(
+                        &law, k, group, &velocity, &spin, &springs, &mut lanes,
+                    )
+                };
                 for l in 0..real {
                     let (q, i, j) = (group.pair[l], group.first[l], group.second[l]);
-                    let normal = lane3(&lanes.normal, l);
                     let overlap = lanes.overlap[l];
                     let cf = ContactForce {
                         normal_force: lanes.normal_force[l],
@@ -403,14 +492,16 @@ impl Simulation {
                         *overlaps.get_unchecked(q) = overlap;
                     }
                     if ENERGY {
-                        let approach = vec3::dot(vec3::sub(velocity[i], velocity[j]), normal);
-                        stats.energy.contact_stored(
-                            &cf,
-                            overlap,
-                            overlap + dt * approach,
-                            lanes.spring_before2[l],
-                            history,
-                        );
+                        // `StepEnergy::contact_stored`, its terms from the lanes.
+                        let e = &mut stats.energy;
+                        e.elastic += lanes.elastic_energy[l];
+                        e.elastic += lanes.spring_energy[l];
+                        if cf.sliding {
+                            e.terms.sliding -= lanes.spring_energy_change[l];
+                        }
+                        if lanes.stiffness_change_applies[l].to_bits() != 0 {
+                            e.terms.stiffness_change += lanes.stiffness_change[l];
+                        }
                         unsafe {
                             *slid.get_unchecked(q) = cf.sliding;
                             *normal_damping.get_unchecked(q) =
@@ -418,28 +509,9 @@ impl Simulation {
                         }
                     }
                     if CDT {
-                        let (wi, wj) = (spin[i], spin[j]);
-                        let w_rel = vec3::sub(wi, wj);
-                        let w_t = vec3::axpy(w_rel, -vec3::dot(w_rel, normal), normal);
-                        let w_t_len = vec3::norm(w_t);
-                        let torque_rolling = if w_t_len > 0.0 {
-                            let inertia_eff = 1.0 / (1.0 / inertia[i] + 1.0 / inertia[j]);
-                            let magnitude = (k.grain_grain.rolling
-                                * cf.elastic_normal_force
-                                * law.effective_radius)
-                                .min(inertia_eff * w_t_len / dt);
-                            vec3::scale(w_t, -magnitude / w_t_len)
-                        } else {
-                            vec3::ZERO
-                        };
-                        unsafe { *rolling.get_unchecked(q) = torque_rolling };
+                        unsafe { *rolling.get_unchecked(q) = lane3(&lanes.rolling, l) };
                     }
-                    let overlap_fraction = if law.general_path {
-                        overlap / law.radius.min(law.radius)
-                    } else {
-                        overlap * uniform_inverse_radius
-                    };
-                    stats.count(i, overlap_fraction, cf.sliding);
+                    stats.count(i, lanes.overlap_fraction[l], cf.sliding);
                     if DIAGNOSE {
                         let lever = lanes.lever[l];
                         let inv_m = 1.0 / mass[i] + 1.0 / mass[j];
