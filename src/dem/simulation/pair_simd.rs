@@ -4,7 +4,7 @@
 //! correctly rounded in a vector lane as in a scalar register; no multiply is fused with an add
 //! (Rust never contracts, and no FMA intrinsic is used). The relative-CDT rolling torque, the
 //! books' stored-energy terms and the overlap statistic are lane arithmetic too (the scalar
-//! bookkeeping spent ≈ 13 % of a penetration step on them); what is summed or stored — outputs,
+//! bookkeeping spent ≈ 10–13 % of a penetration step on them); what is summed or stored — outputs,
 //! energy sums, statistics — runs per contact in pair order after each group of four, as the
 //! scalar pass does it, so the sums see the same terms in the same order.
 //!
