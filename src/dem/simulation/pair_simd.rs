@@ -52,7 +52,6 @@ struct LaneResults {
     lever: [f64; 4],
     overlap_fraction: [f64; 4],
     history: [[f64; 4]; 3],
-    spring_before2: [f64; 4],
     normal_force: [f64; 4],
     elastic_normal_force: [f64; 4],
     normal_stiffness: [f64; 4],
@@ -284,7 +283,6 @@ unsafe fn contact_law<const CDT: bool, const ENERGY: bool>(
     };
     store(&mut out.overlap_fraction, overlap_fraction);
     store3(&mut out.history, new_history);
-    store(&mut out.spring_before2, length2_after_rotation(h));
     store(&mut out.normal_force, normal_force);
     store(&mut out.elastic_normal_force, elastic_normal_force);
     store(&mut out.normal_stiffness, normal_stiffness);
@@ -324,7 +322,8 @@ unsafe fn contact_law<const CDT: bool, const ENERGY: bool>(
             _mm256_mul_pd(_mm256_mul_pd(splat(0.4), elastic_normal_force), overlap),
         );
         let half_compliance = _mm256_div_pd(splat(0.5), tangential_stiffness);
-        let stored_before = _mm256_mul_pd(length2_after_rotation(h), half_compliance);
+        // |h|² of the rotated spring, before the step's increment.
+        let stored_before = _mm256_mul_pd(dot(h, h), half_compliance);
         let stored_after = _mm256_mul_pd(dot(new_history, new_history), half_compliance);
         store(&mut out.spring_energy, stored_after);
         store(
@@ -357,12 +356,6 @@ unsafe fn contact_law<const CDT: bool, const ENERGY: bool>(
 #[inline(always)]
 unsafe fn min_as_scalar(a: V, b: V) -> V {
     _mm256_min_pd(a, b)
-}
-
-/// |h|² of the rotated spring (the books' stored energy before the step's increment).
-#[inline(always)]
-unsafe fn length2_after_rotation(h: V3) -> V {
-    dot(h, h)
 }
 
 #[inline(always)]
