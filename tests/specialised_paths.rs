@@ -51,7 +51,17 @@ fn state(run: &SceneRun) -> Vec<f64> {
         out.extend_from_slice(&p.angular_velocity()[i]);
     }
     let e = run.sim.energy_balance().unwrap();
-    out.extend_from_slice(&[e.terms.intruder_work, e.terms.normal_damping, e.residual]);
+    // Every kind the books keep, each contact's dissipation included (the pair passes hand it to
+    // the books in their own records), not only the residual they sum to.
+    out.extend_from_slice(&[
+        e.terms.intruder_work,
+        e.terms.normal_damping,
+        e.terms.tangential_damping,
+        e.terms.sliding,
+        e.terms.rolling,
+        e.terms.stiffness_change,
+        e.residual,
+    ]);
     out.extend_from_slice(&run.sim.intruder_load().total_force);
     let diagnostics = run.sim.diagnostics();
     out.extend_from_slice(&[

@@ -24,9 +24,10 @@
 //! half kick leaves. In velocity Verlet a force F_{n+1} acts on the half steps either side of
 //! step n+1, and ½m(v_{n+3/2}² − v_{n+1/2}²)-type sums telescope to F_{n+1} · v_{n+1} dt exactly,
 //! so each dissipative force is booked with exactly the kinetic energy it removes. A listed
-//! pair's dissipative forces ([`ContactDissipation`]) are recovered from its force and spring (the
-//! pair pass keeps only its normal damping force and whether it slid) and booked by a pass of
-//! their own over the pairs once every grain and body is kicked
+//! pair's dissipative forces ([`ContactDissipation`]) come from a 32-byte record its pair pass
+//! leaves ([`PairDissipation`]: the normal damping force and the tangential dissipative force)
+//! and whether it slid, and are booked by a pass of their own over the pairs once every grain and
+//! body is kicked
 //! ([`Simulation::book_pair_dissipation`]): each contact once, its data read in pair order. A
 //! boundary contact and a grain's rolling torque are summed per grain as the coefficients of its
 //! velocity and spin ([`DissipationWeights`]) and booked after its kick (clump members after
@@ -121,6 +122,42 @@ impl StepEnergy {
     }
 }
 
+/// What the books take from a listed contact's pair pass, in one half cache line: F_n − F_el,
+/// and the tangential force less the spring after the step (damping while sticking) or, while
+/// sliding, the capped force itself — computed there as `(n̂ × F_t) × n̂` from the stored moment
+/// and the stored spring, the values the books once read back from the pair's output and history
+/// (96 bytes a contact, most of the books' time in cache misses; now 32).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub(super) struct PairDissipation {
+    pub tangential: Vec3,
+    pub normal_damping: f64,
+}
+
+impl PairDissipation {
+    /// From what the pair pass stores: the moment n̂ × F_t, the spring after the step, the
+    /// normal, F_n − F_el and whether the contact slid.
+    #[inline(always)]
+    pub(super) fn of(
+        moment: Vec3,
+        normal: Vec3,
+        spring_after: Vec3,
+        normal_damping: f64,
+        sliding: bool,
+    ) -> Self {
+        // F_t ⟂ n̂, so (n̂ × F_t) × n̂ = F_t: exactly zero where the law gave none.
+        let tangential_force = vec3::cross(moment, normal);
+        PairDissipation {
+            tangential: if sliding {
+                tangential_force
+            } else {
+                vec3::sub(tangential_force, spring_after)
+            },
+            normal_damping,
+        }
+    }
+}
+
 /// The dissipative forces of one contact, on its first grain \[N\]: normal damping
 /// (F_n − F_el) n̂; the tangential force less the spring's (damping while sticking) or, while
 /// sliding, the capped force itself; and n̂ × that tangential force, which each grain's spin
@@ -134,27 +171,14 @@ pub(super) struct ContactDissipation {
 }
 
 impl ContactDissipation {
-    /// A listed pair's, from its stored output, normal (recomputed exactly as the pair pass
-    /// did), stored spring, normal damping force F_n − F_el and whether it slid.
+    /// A listed pair's, from the record its pair pass left and its normal (recomputed exactly
+    /// as the pair pass did).
     #[inline(always)]
-    pub(super) fn of_pair(
-        out: &super::PairOutput,
-        normal: Vec3,
-        spring_after: Vec3,
-        normal_damping: f64,
-        sliding: bool,
-    ) -> ContactDissipation {
-        // F_t ⟂ n̂, so (n̂ × F_t) × n̂ = F_t: exactly zero where the law gave none.
-        let tangential_force = vec3::cross(out.moment, normal);
-        let tangential = if sliding {
-            tangential_force
-        } else {
-            vec3::sub(tangential_force, spring_after)
-        };
+    pub(super) fn of_pair(record: &PairDissipation, normal: Vec3, sliding: bool) -> Self {
         ContactDissipation {
-            normal: vec3::scale(normal, normal_damping),
-            tangential,
-            moment: vec3::cross(normal, tangential),
+            normal: vec3::scale(normal, record.normal_damping),
+            tangential: record.tangential,
+            moment: vec3::cross(normal, record.tangential),
             sliding,
         }
     }
@@ -314,7 +338,7 @@ impl Simulation {
     pub fn stop_energy_accounting(&mut self) {
         self.energy = None;
         self.pair_sliding = Vec::new();
-        self.pair_normal_damping = Vec::new();
+        self.pair_dissipation = Vec::new();
         self.member_dissipation = Vec::new();
     }
 
@@ -378,19 +402,19 @@ impl Simulation {
         let nl = &self.neighbours;
         // SAFETY: the step checked this list's members against the particle count and sized
         // the per-pair buffers to its pairs before the pair pass wrote them.
-        let (p, first, second, outputs, overlaps, springs, slid, normal_damping) = unsafe {
+        let (p, first, second, overlaps, slid, records) = unsafe {
             (
                 TrustedParticles::of(&self.particles),
                 TrustedSlice::new(&nl.pair_first),
                 TrustedSlice::new(&nl.pair_second),
-                TrustedSlice::new(&self.pair_output),
                 TrustedSlice::new(&self.pair_overlap),
-                TrustedSlice::new(&nl.history),
                 TrustedSlice::new(&self.pair_sliding),
-                TrustedSlice::new(&self.pair_normal_damping),
+                TrustedSlice::new(&self.pair_dissipation),
             )
         };
         let partial: Vec<EnergyTerms> = map_chunks(nl.len(), |range| {
+            // The chunk's records, packed from its first slot in this same order.
+            let first_record = range.start;
             // The chunk's contacts first, in pair order and without a branch on the contact
             // test (as unpredictable as the bed's contacts): the pairs apart book nothing, so
             // the sums below see the same terms in the same order.
@@ -401,20 +425,15 @@ impl Simulation {
                 count += usize::from(!(overlaps[q] <= 0.0));
             }
             let mut booked = EnergyTerms::default();
-            for &q in &contacts[..count] {
+            for (c, &q) in contacts[..count].iter().enumerate() {
                 let q = q as usize;
                 let overlap = overlaps[q];
                 let (a, b) = (first[q] as usize, second[q] as usize);
                 // The pair pass's normal, bit for bit (first minus second member).
                 let d = vec3::sub(p.position[a], p.position[b]);
                 let normal = vec3::scale(d, 1.0 / vec3::norm2(d).sqrt());
-                let dissipation = ContactDissipation::of_pair(
-                    &outputs[q],
-                    normal,
-                    springs[q],
-                    normal_damping[q],
-                    slid[q],
-                );
+                let dissipation =
+                    ContactDissipation::of_pair(&records[first_record + c], normal, slid[q]);
                 let relative = vec3::sub(p.velocity[a], p.velocity[b]);
                 let spin_sum = vec3::add(
                     vec3::scale(p.angular_velocity[a], p.radius[a] - 0.5 * overlap),

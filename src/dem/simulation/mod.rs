@@ -176,8 +176,8 @@ pub struct Simulation {
     /// Whether each listed pair slid in the last step, while the books are open (see
     /// `energy.rs`).
     pair_sliding: Vec<bool>,
-    /// F_n − F_el of each listed pair in the last step, while the books are open.
-    pair_normal_damping: Vec<f64>,
+    /// Each listed contact's dissipative forces in the last step, while the books are open.
+    pair_dissipation: Vec<energy::PairDissipation>,
     /// Each clump member's dissipation weights, booked after its body's kick.
     member_dissipation: Vec<energy::DissipationWeights>,
     /// Frictionless contact classes take their own path (see `pair_contacts.rs`).
@@ -268,7 +268,7 @@ impl Simulation {
             stiffness_histograms: StiffnessHistograms::default(),
             energy: None,
             pair_sliding: Vec::new(),
-            pair_normal_damping: Vec::new(),
+            pair_dissipation: Vec::new(),
             member_dissipation: Vec::new(),
             specialise_contacts: true,
             vector_pair_pass: true,
@@ -478,10 +478,11 @@ impl Simulation {
         let diagnose = step.is_multiple_of(DIAGNOSTIC_INTERVAL);
         let (pair_stats, sums, body_terms) = if self.energy.is_some() {
             self.pair_sliding.resize(n_pairs, false);
-            self.pair_normal_damping.resize(n_pairs, 0.0);
-            if self.pair_normal_damping.capacity() > n_pairs + n_pairs / 8 + 64 {
+            self.pair_dissipation
+                .resize(n_pairs, energy::PairDissipation::default());
+            if self.pair_dissipation.capacity() > n_pairs + n_pairs / 8 + 64 {
                 self.pair_sliding.shrink_to(n_pairs + n_pairs / 16);
-                self.pair_normal_damping.shrink_to(n_pairs + n_pairs / 16);
+                self.pair_dissipation.shrink_to(n_pairs + n_pairs / 16);
             }
             if self.clumps.is_some() {
                 self.member_dissipation

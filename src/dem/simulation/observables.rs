@@ -198,7 +198,7 @@ impl Simulation {
             + self.pair_rolling_torque.capacity() * v3;
         total += self.clumps.as_ref().map_or(0, |c| c.memory_bytes());
         total += self.pair_sliding.capacity()
-            + self.pair_normal_damping.capacity() * 8
+            + self.pair_dissipation.capacity() * size_of::<super::energy::PairDissipation>()
             + self.member_dissipation.capacity() * size_of::<super::energy::DissipationWeights>();
         total
     }

@@ -41,7 +41,7 @@ impl Simulation {
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
         let slid = DisjointSlice::new(&mut self.pair_sliding);
-        let normal_damping = DisjointSlice::new(&mut self.pair_normal_damping);
+        let dissipation = DisjointSlice::new(&mut self.pair_dissipation);
         let u = uniform.unwrap_or(UniformGrain {
             radius: 0.0,
             mass: 0.0,
@@ -60,6 +60,8 @@ impl Simulation {
         let uniform_inverse_radius = if u.radius > 0.0 { 1.0 / u.radius } else { 0.0 };
         let partial: Vec<PassStats> = map_chunks(n_pairs, |range| {
             let mut stats = PassStats::default();
+            // The books' records are packed, contact after contact, from the chunk's first slot.
+            let mut booked = range.start;
             for q in range {
                 // SAFETY: each pair index is handled by exactly one chunk.
                 let (history, pair_overlap) =
@@ -146,9 +148,16 @@ impl Simulation {
                     // SAFETY: as for the pair's output.
                     unsafe {
                         *slid.get_unchecked(q) = cf.sliding;
-                        *normal_damping.get_unchecked(q) =
-                            cf.normal_force - cf.elastic_normal_force;
+                        *dissipation.get_unchecked(booked) = energy::PairDissipation::of(
+                            out.moment,
+                            normal,
+                            *history,
+                            cf.normal_force - cf.elastic_normal_force,
+                            cf.sliding,
+                        );
                     }
+                    // The books' own contact test (`book_pair_dissipation`).
+                    booked += usize::from(!(overlap <= 0.0));
                 }
                 if CDT {
                     let w_rel = vec3::sub(wi, wj);

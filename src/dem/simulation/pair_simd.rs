@@ -69,6 +69,8 @@ struct LaneResults {
     spring_energy_change: [f64; 4],
     stiffness_change: [f64; 4],
     stiffness_change_applies: [f64; 4],
+    /// The books' tangential dissipative force (`PairDissipation::of`).
+    dissipation_tangential: [[f64; 4]; 3],
 }
 
 type V = __m256d;
@@ -290,7 +292,8 @@ unsafe fn contact_law<const CDT: bool, const ENERGY: bool>(
     store(&mut out.sliding, sliding);
     store3(&mut out.tangential_force, tangential_force);
     store3(&mut out.force, axpy(tangential_force, normal_force, normal));
-    store3(&mut out.moment, cross(normal, tangential_force));
+    let moment = cross(normal, tangential_force);
+    store3(&mut out.moment, moment);
     if CDT {
         // The scalar pass's relative-CDT torque: −min(μ_r F_el R*, I* |ω_t| / dt) ω̂_t, zero
         // where ω_t is (I* is the same for every pair of identical grains).
@@ -314,6 +317,16 @@ unsafe fn contact_law<const CDT: bool, const ENERGY: bool>(
         );
     }
     if ENERGY {
+        // `PairDissipation::of`: (n̂ × F_t) × n̂, less the spring unless the contact slid.
+        let stored_tangential = cross(moment, normal);
+        store3(
+            &mut out.dissipation_tangential,
+            select3(
+                sliding,
+                stored_tangential,
+                sub3(stored_tangential, new_history),
+            ),
+        );
         // `StepEnergy::contact_stored`'s per-contact values; the sums stay per contact, in order.
         let approach = dot(velocity_difference, normal);
         let previous_overlap = _mm256_add_pd(overlap, _mm256_mul_pd(dt, approach));
@@ -426,10 +439,12 @@ impl Simulation {
         let overlaps = DisjointSlice::new(&mut self.pair_overlap);
         let rolling = DisjointSlice::new(&mut self.pair_rolling_torque);
         let slid = DisjointSlice::new(&mut self.pair_sliding);
-        let normal_damping = DisjointSlice::new(&mut self.pair_normal_damping);
+        let dissipation = DisjointSlice::new(&mut self.pair_dissipation);
         let reach2 = law.reach * law.reach;
         let partial: Vec<PassStats> = map_chunks(n_pairs, |range| {
             let mut stats = PassStats::default();
+            // The books' records are packed, contact after contact, from the chunk's first slot.
+            let mut booked = range.start;
             let mut group = Group {
                 len: 0,
                 pair: [0; 4],
@@ -440,7 +455,7 @@ impl Simulation {
             };
             let mut lanes = LaneResults::default();
             // The bookkeeping of the scalar pass, per contact in pair order.
-            let mut finish = |group: &mut Group, stats: &mut PassStats| {
+            let mut finish = |group: &mut Group, stats: &mut PassStats, booked: &mut usize| {
                 let real = group.len;
                 for l in real..4 {
                     // Padding: a copy of the first contact, computed and dropped.
@@ -497,9 +512,15 @@ impl Simulation {
                         }
                         unsafe {
                             *slid.get_unchecked(q) = cf.sliding;
-                            *normal_damping.get_unchecked(q) =
-                                cf.normal_force - cf.elastic_normal_force;
+                            *dissipation.get_unchecked(*booked) = energy::PairDissipation {
+                                tangential: lane3(&lanes.dissipation_tangential, l),
+                                normal_damping: cf.normal_force - cf.elastic_normal_force,
+                            };
                         }
+                    }
+                    if ENERGY {
+                        // The books' own contact test (`book_pair_dissipation`).
+                        *booked += usize::from(!(overlap <= 0.0));
                     }
                     if CDT {
                         unsafe { *rolling.get_unchecked(q) = lane3(&lanes.rolling, l) };
@@ -555,11 +576,11 @@ impl Simulation {
                     }
                 }
                 if group.len == 4 {
-                    finish(&mut group, &mut stats);
+                    finish(&mut group, &mut stats, &mut booked);
                 }
             }
             if group.len > 0 {
-                finish(&mut group, &mut stats);
+                finish(&mut group, &mut stats, &mut booked);
             }
             stats
         });
