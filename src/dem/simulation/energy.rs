@@ -122,11 +122,12 @@ impl StepEnergy {
     }
 }
 
-/// What the books take from a listed contact's pair pass, in one half cache line: F_n − F_el,
-/// and the tangential force less the spring after the step (damping while sticking) or, while
+/// What the books take from a listed contact's pair pass, in half a cache line: F_n − F_el, and
+/// the tangential force less the spring after the step (damping while sticking) or, while
 /// sliding, the capped force itself — computed there as `(n̂ × F_t) × n̂` from the stored moment
-/// and the stored spring, the values the books once read back from the pair's output and history
-/// (96 bytes a contact, most of the books' time in cache misses; now 32).
+/// and spring, exactly as the books once did after reading back the pair's output line and
+/// history (96 bytes a contact, most of the books' time in cache misses). The pair pass packs
+/// the records contact after contact from its chunk's first slot, so the books stream them.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[repr(C, align(32))]
 pub(super) struct PairDissipation {
