@@ -28,6 +28,9 @@ pub enum JobPhase {
     Penetrate,
     /// The whole job from nothing to its end, timed once (`super::bench_whole_job`).
     Whole,
+    /// Every grain of the preset at once on its pour lattice, stepped as it compacts
+    /// (`super::bench_lattice`; for scenes too large to prepare here, e.g. `paper-fig2`).
+    Lattice,
 }
 
 impl JobPhase {
@@ -37,6 +40,7 @@ impl JobPhase {
             JobPhase::Settle => "settle",
             JobPhase::Penetrate => "penetrate",
             JobPhase::Whole => "whole",
+            JobPhase::Lattice => "lattice",
         }
     }
 }
@@ -103,7 +107,9 @@ fn build_states(preset_name: &str, threads: usize) -> anyhow::Result<()> {
                 run.phase == Phase::Settle && run.sim.step_count() >= s + SETTLE_STATE_STEPS
             }),
             JobPhase::Penetrate => run.phase == Phase::Penetrate && penetration_reached(&run),
-            JobPhase::Whole => unreachable!("the whole job has no cached state"),
+            JobPhase::Whole | JobPhase::Lattice => {
+                unreachable!("the whole job and the lattice have no cached state")
+            }
         };
         if due {
             let phase = pending.remove(0);
@@ -282,6 +288,13 @@ pub fn run(
     }
     if phase == JobPhase::Whole {
         return super::bench_whole_job::run(preset_name, threads, export);
+    }
+    if phase == JobPhase::Lattice {
+        if export.is_some() {
+            eprintln!("error: --export-lammps does not apply to --job lattice");
+            return Ok(2);
+        }
+        return super::bench_lattice::run(preset_name, steps, threads);
     }
     let rate = time_window(preset_name, phase, steps, threads, export)?;
     println!(

@@ -7,6 +7,7 @@ mod analyse;
 mod args;
 mod bench;
 mod bench_job;
+mod bench_lattice;
 mod bench_tiled;
 mod bench_whole_job;
 mod budget;

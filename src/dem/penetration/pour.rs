@@ -36,6 +36,23 @@ impl SceneRun {
     /// Inserts up to one batch of grains on a jittered lattice above everything present.
     /// Returns false if the container is too full to take a batch now.
     pub(super) fn insert_batch(&mut self) -> bool {
+        self.insert_lattice(Some(self.layers_per_batch()))
+    }
+
+    /// Places every grain still to pour at once, on the pour's lattice continued layer above
+    /// layer (no gap between batches) up to the container's top: the preset's full grain count
+    /// in one state, for the throughput and memory of a scene too large to prepare here
+    /// (`kphi bench --job lattice`). Returns the grains placed; fewer than remained when the
+    /// container is full first.
+    pub fn fill_pour_lattice(&mut self) -> usize {
+        let before = self.sim.grain_count();
+        self.insert_lattice(None);
+        self.sim.grain_count() - before
+    }
+
+    /// `layers` lattice layers (refused if their top is above the container's), or with `None`
+    /// as many as the grains still to pour need and the container holds.
+    fn insert_lattice(&mut self, layers: Option<usize>) -> bool {
         let scene = &self.scene;
         let d = scene.grain_diameter;
         // Lattice sites one grain extent (largest diameter, or a clump's length) apart.
@@ -44,7 +61,6 @@ impl SceneRun {
         // A clump reaches (extent − d)/2 further from its centre than a sphere.
         let reach = 0.5 * (extent - d);
         let spacing = INSERT_SPACING * extent;
-        let layers = self.layers_per_batch();
         let inner = if self.sim.intruder.is_some() {
             scene.intruder_radius() + 0.6 * d + reach
         } else {
@@ -57,13 +73,32 @@ impl SceneRun {
         } else {
             r + 0.5 * d
         };
-        let top = bottom + (layers - 1) as f64 * spacing;
-        if top + r > scene.container_height {
-            return false;
-        }
+        let remaining = self.grains_target.saturating_sub(self.sim.grain_count());
+        let fill = layers.is_none();
+        let layers = match layers {
+            Some(layers) => {
+                let top = bottom + (layers - 1) as f64 * spacing;
+                if top + r > scene.container_height {
+                    return false;
+                }
+                layers
+            }
+            None => {
+                let fit = ((scene.container_height - r - bottom) / spacing).floor();
+                if fit < 0.0 {
+                    return false;
+                }
+                fit as usize + 1
+            }
+        };
         let across = (outer / spacing).floor() as i64;
         let mut sites = Vec::new();
         for layer in 0..layers {
+            // A batch's sites are drawn from all its layers (the shuffle below); a fill stops
+            // at the layer that holds the last grain.
+            if fill && sites.len() >= remaining {
+                break;
+            }
             // Offset alternate layers by half a spacing.
             let shift = if layer % 2 == 1 { 0.5 * spacing } else { 0.0 };
             for iy in -across - 1..=across {
@@ -77,7 +112,6 @@ impl SceneRun {
                 }
             }
         }
-        let remaining = self.grains_target.saturating_sub(self.sim.grain_count());
         // Fisher–Yates with the scene's named RNG, then the first `remaining` sites.
         for k in (1..sites.len()).rev() {
             let j = self.rng.gen_range(0..=k);

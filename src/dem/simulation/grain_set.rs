@@ -23,7 +23,7 @@ impl Simulation {
             c.arm.push(vec3::ZERO);
             c.rolling_capacity.push(0.0);
         }
-        self.refresh_uniformity();
+        self.extend_uniformity(index);
         index
     }
 
@@ -80,7 +80,9 @@ impl Simulation {
         clumps.inertia.push(props.inertia);
         clumps.force.push(vec3::ZERO);
         clumps.torque.push(vec3::ZERO);
-        self.refresh_uniformity();
+        for index in first..self.particles.len() {
+            self.extend_uniformity(index);
+        }
         body
     }
 
@@ -149,6 +151,29 @@ impl Simulation {
         self.refresh_uniformity();
     }
 
+    /// [`Self::refresh_uniformity`] after grain `index` was appended to grains it already held
+    /// for: the same answer without rescanning them — a rescan per added grain made pouring
+    /// quadratic in the grain count (the 2.9 × 10⁶ grains of `paper-fig2` took hours to place).
+    fn extend_uniformity(&mut self, index: usize) {
+        let p = &self.particles;
+        let added = UniformGrain {
+            radius: p.radius[index],
+            mass: p.mass[index],
+            inertia: p.inertia[index],
+        };
+        self.uniform_grains = match (index, self.uniform_grains) {
+            (0, _) => added.mass.is_finite().then_some(added),
+            (_, Some(first))
+                if added.radius == first.radius
+                    && added.mass == first.mass
+                    && added.inertia == first.inertia =>
+            {
+                Some(first)
+            }
+            _ => None,
+        };
+    }
+
     /// Whether all grains are identical (decides the pair pass's fast path).
     pub(super) fn refresh_uniformity(&mut self) {
         let p = &self.particles;
@@ -195,5 +220,99 @@ impl Simulation {
         }
         reorder(&mut self.intruder_history);
         self.neighbours.permute(&new_index);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::super::params::{
+        ContactParams, GrainMaterial, NumericsParams, RollingModel, SurfaceFriction,
+    };
+    use super::*;
+
+    fn empty() -> Simulation {
+        let friction = SurfaceFriction {
+            sliding: 0.5,
+            rolling: 0.01,
+        };
+        let contact = ContactParams {
+            material: GrainMaterial {
+                density: 2500.0,
+                shear_modulus: 1.0e6,
+                poisson_ratio: 0.3,
+                restitution: 0.8,
+            },
+            grain_grain: friction,
+            grain_intruder: friction,
+            grain_wall: friction,
+            rolling_model: RollingModel::OwnSpin,
+        };
+        let numerics = NumericsParams {
+            dt: 1e-5,
+            skin: 1e-4,
+            gravity: [0.0, 0.0, -9.81],
+            max_overlap_fraction: 0.8,
+            max_speed: 50.0,
+            spatial_sort_min_grains: usize::MAX,
+        };
+        Simulation::new(contact, numerics)
+    }
+
+    /// The uniformity kept up as grains are added equals a rescan of all of them, in every case
+    /// the fast path's choice depends on: equal spheres, a different radius, a fixed grain,
+    /// clumps after spheres and spheres after clumps.
+    #[test]
+    fn uniformity_kept_while_adding_equals_a_rescan() {
+        let check = |sim: &mut Simulation, expect_uniform: bool| {
+            let kept = sim.uniform_grains;
+            sim.refresh_uniformity();
+            assert_eq!(
+                kept,
+                sim.uniform_grains,
+                "after {} grains",
+                sim.particles.len()
+            );
+            assert_eq!(kept.is_some(), expect_uniform);
+        };
+        let mut sim = empty();
+        for k in 0..5 {
+            sim.add_sphere([0.01 * k as f64, 0.0, 0.0], [0.0; 3], 1e-3);
+            check(&mut sim, true);
+        }
+        sim.add_sphere([0.1, 0.0, 0.0], [0.0; 3], 1.1e-3);
+        check(&mut sim, false);
+        sim.add_sphere([0.2, 0.0, 0.0], [0.0; 3], 1e-3);
+        check(&mut sim, false);
+
+        let mut fixed_first = empty();
+        fixed_first.add_sphere([0.0; 3], [0.0; 3], 1e-3);
+        fixed_first.fix_particle(0);
+        check(&mut fixed_first, false);
+        fixed_first.add_sphere([0.01, 0.0, 0.0], [0.0; 3], 1e-3);
+        check(&mut fixed_first, false);
+
+        let mut mixed = empty();
+        mixed.add_sphere([0.0; 3], [0.0; 3], 1e-3);
+        let identity = Quaternion {
+            w: 1.0,
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        };
+        mixed.add_clump([0.01, 0.0, 0.0], identity, GrainShape::Dimer, 1e-3);
+        check(&mut mixed, false);
+
+        let mut clumps = empty();
+        for k in 0..3 {
+            clumps.add_clump(
+                [0.01 * k as f64, 0.0, 0.0],
+                identity,
+                GrainShape::Trimer,
+                1e-3,
+            );
+            check(&mut clumps, true);
+        }
+        clumps.add_sphere([0.1, 0.0, 0.0], [0.0; 3], 1e-3);
+        check(&mut clumps, false);
     }
 }
