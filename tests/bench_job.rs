@@ -249,3 +249,94 @@ fn the_whole_job_is_timed_end_to_end_and_its_replay_does_the_same_steps() {
         );
     }
 }
+
+#[test]
+fn the_penetration_window_takes_the_jobs_field_frames_on_their_schedule() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = |frames: bool| {
+        let mut a = vec![
+            "bench",
+            "--job",
+            "penetrate",
+            "--preset",
+            "crash",
+            "--steps",
+            "1600",
+            "--threads",
+            "1",
+        ];
+        if frames {
+            a.push("--field-frames");
+        }
+        a
+    };
+    let out = kphi_in(dir.path(), &args(true));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    // crash: R = 5 mm, frames every 0.1 R of travel (the single-frame rule's schedule); 1 600
+    // steps of 0.2 T_R at 2 cm/s travel ≈ 2.2 mm, so several frames fall in the window.
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("field_frames="))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    let frames: usize = line["field_frames=".len()..]
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(frames >= 2, "{line}");
+    let without = kphi_in(dir.path(), &args(false));
+    assert!(!String::from_utf8_lossy(&without.stdout).contains("field_frames="));
+    for refused in [
+        vec![
+            "bench",
+            "--job",
+            "pour",
+            "--preset",
+            "crash",
+            "--field-frames",
+        ],
+        vec!["bench", "--steps", "1", "--field-frames"],
+    ] {
+        let out = kphi_in(dir.path(), &refused);
+        assert_eq!(out.status.code(), Some(2), "{refused:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("--job penetrate"));
+    }
+}
+
+#[test]
+fn the_lattice_bench_places_every_grain_of_the_preset_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = kphi_in(
+        dir.path(),
+        &[
+            "bench", "--job", "lattice", "--preset", "smoke", "--steps", "40",
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    // "<placed> of its <target> grains on the pour lattice"
+    let head = stdout.lines().next().unwrap();
+    let words: Vec<&str> = head.split_whitespace().collect();
+    let at = words.iter().position(|w| *w == "of").unwrap();
+    let placed: usize = words[at - 1].trim_start_matches(',').parse().unwrap();
+    let target: usize = words[at + 2].parse().unwrap();
+    let number_after = |word: &str, skip: usize| -> f64 {
+        let at = words.iter().position(|w| *w == word).unwrap();
+        words[at + skip].parse().unwrap()
+    };
+    // "… up to z = <top> mm in a container <height> mm tall …"
+    let (top_mm, height_mm) = (number_after("z", 2), number_after("container", 1));
+    // Every grain, or as many as reach the container's top: smoke's grains are 4 mm, its
+    // lattice layers 1.15 d = 4.6 mm apart, so a full column ends within r + 4.6 mm of the top.
+    assert!(target > 1000 && placed <= target, "{head}");
+    assert!(
+        placed == target || top_mm + 2.0 + 4.6 > height_mm,
+        "the column stopped short of the top: {head}"
+    );
+    assert!(placed * 10 > target * 8, "{head}");
+    assert!(printed_value(&stdout, "memory_per_grain_bytes") < 1024.0);
+    assert!(printed_value(&stdout, "particle_steps_per_s") > 0.0);
+    assert!(!dir.path().join("target").exists(), "nothing cached");
+}

@@ -334,6 +334,15 @@ fn segment_distance2(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
     dot(q, q)
 }
 
+/// A worker's scratch lists for its probes, reused from probe to probe (no allocation per
+/// probe or cell).
+#[derive(Default)]
+struct ProbeBuffers {
+    inside: Vec<usize>,
+    near: Vec<(usize, f64)>,
+    hits: Vec<usize>,
+}
+
 /// Per-probe Cartesian sums before rotation into the ring frame.
 #[derive(Default)]
 struct ProbeSums {
@@ -398,7 +407,7 @@ pub fn coarse_grain(
         }
     };
     let norm = cut_gaussian_norm();
-    let probe = |p: [f64; 3]| -> ProbeSums {
+    let probe = |p: [f64; 3], buffers: &mut ProbeBuffers| -> ProbeSums {
         let mut sums = ProbeSums::default();
         contact_hash.for_each_near(p, basic_radius, |q| {
             let d = sub(contact_points[q], p);
@@ -410,7 +419,8 @@ pub fn coarse_grain(
             Estimator::Paper { grain_diameter: d } => {
                 let volume = std::f64::consts::PI * (3.0 * d).powi(3) / 6.0;
                 let w = paper_equivalent_width(d);
-                let mut inside = Vec::new();
+                let inside = &mut buffers.inside;
+                inside.clear();
                 let mut weight_sum = 0.0;
                 grain_hash.for_each_near(p, basic_radius, |i| {
                     let r = sub(positions[i], p);
@@ -432,7 +442,7 @@ pub fn coarse_grain(
                     [0.0; 3]
                 };
                 inside.sort_unstable();
-                for &i in &inside {
+                for &i in inside.iter() {
                     let g = &grains[i];
                     sums.density += g.mass / volume;
                     for &(force, point) in
@@ -453,7 +463,8 @@ pub fn coarse_grain(
             Estimator::Gauss { width } => {
                 let reach = GAUSS_CUTOFF * width;
                 let c3 = norm / ((2.0 * std::f64::consts::PI).powf(1.5) * width.powi(3));
-                let mut near = Vec::new();
+                let near = &mut buffers.near;
+                near.clear();
                 grain_hash.for_each_near(p, reach, |i| {
                     let r = sub(positions[i], p);
                     let r2 = dot(r, r);
@@ -462,7 +473,7 @@ pub fn coarse_grain(
                     }
                 });
                 near.sort_unstable_by_key(|x| x.0);
-                for &(i, weight) in &near {
+                for &(i, weight) in near.iter() {
                     sums.density += grains[i].mass * weight;
                     for a in 0..3 {
                         sums.momentum[a] += grains[i].mass * weight * grains[i].velocity[a];
@@ -473,23 +484,40 @@ pub fn coarse_grain(
                 } else {
                     [0.0; 3]
                 };
-                for &(i, weight) in &near {
+                for &(i, weight) in near.iter() {
                     let dv = sub(grains[i].velocity, mean_velocity);
                     add_outer(&mut sums.stress, dv, dv, grains[i].mass * weight);
                 }
-                let mut hits = Vec::new();
-                contact_hash.for_each_near(p, reach + largest_radius, |q| hits.push(q));
-                hits.sort_unstable();
-                for q in hits {
+                let branch = |q: usize| {
                     let c = &snapshot.contacts[q];
                     let end = positions[c.grain as usize];
                     let start = match c.other {
                         Some(o) => positions[o as usize],
                         None => c.point,
                     };
-                    if segment_distance2(p, start, end) >= reach * reach {
-                        continue;
+                    (c, start, end)
+                };
+                // Only the segments within reach are sorted and summed (in index order, as
+                // before: the same terms in the same order). A contact point beyond
+                // reach + r_max cannot have its segment within reach (see the hash above).
+                let hits = &mut buffers.hits;
+                hits.clear();
+                // (with a margin far above rounding, so no segment within reach is dropped)
+                let candidate_radius = (reach + largest_radius) * (1.0 + 1e-9);
+                let candidate_radius2 = candidate_radius * candidate_radius;
+                contact_hash.for_each_near(p, reach + largest_radius, |q| {
+                    let d = sub(contact_points[q], p);
+                    if dot(d, d) > candidate_radius2 {
+                        return;
                     }
+                    let (_, start, end) = branch(q);
+                    if segment_distance2(p, start, end) < reach * reach {
+                        hits.push(q);
+                    }
+                });
+                hits.sort_unstable();
+                for &q in hits.iter() {
+                    let (c, start, end) = branch(q);
                     let weight = norm * segment_weight(p, start, end, width, reach);
                     add_outer(&mut sums.stress, c.force, sub(end, start), weight);
                 }
@@ -499,7 +527,7 @@ pub fn coarse_grain(
     };
     let cells: Vec<CellField> = (0..grid.cells())
         .into_par_iter()
-        .map(|index| {
+        .map_init(ProbeBuffers::default, |buffers, index| {
             let k = index % grid.n_r;
             let l = index / grid.n_r;
             let r = grid.r_centre(k);
@@ -509,7 +537,7 @@ pub fn coarse_grain(
             for a in 0..m {
                 let theta = 2.0 * std::f64::consts::PI * (a as f64 + 0.5) / m as f64;
                 let (s, c) = theta.sin_cos();
-                let sums = probe([r * c, r * s, z]);
+                let sums = probe([r * c, r * s, z], buffers);
                 // Rows of the rotation: r̂, θ̂, ẑ.
                 let rot = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]];
                 for i in 0..3 {

@@ -319,6 +319,10 @@ pub(super) enum Command {
         /// The preset whose job --job runs.
         #[arg(long, default_value = "reduced")]
         preset: String,
+        /// With --job penetrate: also take the job's default field frames on their schedule
+        /// (every d/2 of travel) and report their share of the stepping.
+        #[arg(long)]
+        field_frames: bool,
         /// Grain shape (--grains counts member spheres).
         #[arg(long, value_enum, default_value = "sphere")]
         shape: ShapeArg,

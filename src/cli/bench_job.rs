@@ -214,15 +214,21 @@ pub struct WindowRate {
     /// The kernel's sections over the window; the rest of `seconds` is the job's own loop.
     pub sections: crate::dem::simulation::SectionSeconds,
     pub neighbour_rebuilds: u64,
+    /// Field frames taken on the job's schedule (with `--field-frames`) and their seconds,
+    /// which are inside `seconds`.
+    pub field_frames: usize,
+    pub field_frame_seconds: f64,
 }
 
-/// Resumes the cached `phase` state and runs `steps` steps of the job's own loop.
+/// Resumes the cached `phase` state and runs `steps` steps of the job's own loop; with
+/// `field_frames`, the penetration takes the job's default field frames on their schedule.
 pub fn time_window(
     preset_name: &str,
     phase: JobPhase,
     steps: u64,
     threads: usize,
     export: Option<&Path>,
+    field_frames: bool,
 ) -> anyhow::Result<WindowRate> {
     build_states(preset_name, threads.max(2))?;
     let path = state_path(preset_name, phase);
@@ -236,6 +242,30 @@ pub fn time_window(
     let mut progress = |_: &crate::dem::penetration::Progress| {};
     let mut control = RunControl::new(&cancel, &thread_count, &mut progress);
     control.stop_after_steps = Some(steps);
+    // The state was built without frames: the schedule resumes at the depths still ahead.
+    let scene = run.scene.clone();
+    let depth_now = run.depth();
+    let frame_seconds = std::cell::Cell::new(0.0);
+    let frames_taken = std::cell::Cell::new(0usize);
+    let mut sample = |sim: &crate::dem::Simulation, depth: f64| {
+        let started = Instant::now();
+        let frame = crate::pipeline::record_field_frame(sim, &scene, depth, false).encode();
+        frame_seconds.set(frame_seconds.get() + started.elapsed().as_secs_f64());
+        frames_taken.set(frames_taken.get() + 1);
+        frame
+    };
+    if field_frames {
+        if phase != JobPhase::Penetrate {
+            anyhow::bail!("--field-frames applies to --job penetrate only");
+        }
+        control.field_sampler = Some(crate::dem::penetration::FieldSampler {
+            depths: crate::pipeline::field_depths(&scene)
+                .into_iter()
+                .filter(|h| *h > depth_now)
+                .collect(),
+            sample: &mut sample,
+        });
+    }
     let grains = run.sim.grain_count();
     let particle_steps_before = run.particle_steps();
     let step_before = run.sim.step_count();
@@ -268,6 +298,8 @@ pub fn time_window(
         particle_steps_per_s: particle_steps as f64 / seconds,
         sections,
         neighbour_rebuilds: run.sim.neighbours().builds - builds_before,
+        field_frames: frames_taken.get(),
+        field_frame_seconds: frame_seconds.get(),
     })
 }
 
@@ -278,6 +310,7 @@ pub fn run(
     steps: u64,
     threads: usize,
     export: Option<&Path>,
+    field_frames: bool,
 ) -> anyhow::Result<i32> {
     if preset(preset_name).is_none() {
         eprintln!(
@@ -296,7 +329,11 @@ pub fn run(
         }
         return super::bench_lattice::run(preset_name, steps, threads);
     }
-    let rate = time_window(preset_name, phase, steps, threads, export)?;
+    if field_frames && phase != JobPhase::Penetrate {
+        eprintln!("error: --field-frames applies to --job penetrate only");
+        return Ok(2);
+    }
+    let rate = time_window(preset_name, phase, steps, threads, export, field_frames)?;
     println!(
         "bench --job {}: preset {preset_name} (relative-cdt rolling), {} grains, {} steps, {threads} thread(s)",
         phase.name(),
@@ -316,6 +353,17 @@ pub fn run(
         super::bench::section_shares(&rate.sections, rate.seconds)
     );
     println!("neighbour_rebuilds={}", rate.neighbour_rebuilds);
+    if field_frames {
+        let stepping = rate.seconds - rate.field_frame_seconds;
+        println!(
+            "field_frames={} in {:.3} s ({:.3} s a frame): {:.1} % of the stepping's {:.3} s",
+            rate.field_frames,
+            rate.field_frame_seconds,
+            rate.field_frame_seconds / rate.field_frames.max(1) as f64,
+            100.0 * rate.field_frame_seconds / stepping,
+            stepping
+        );
+    }
     println!("particle_steps_per_s={:.0}", rate.particle_steps_per_s);
     Ok(0)
 }

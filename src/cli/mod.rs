@@ -448,6 +448,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             export_lammps,
             job: Some(phase),
             preset,
+            field_frames,
             ..
         } => bench_job::run(
             &preset,
@@ -455,7 +456,16 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             steps,
             threads as usize,
             export_lammps.as_deref(),
+            field_frames,
         ),
+        Command::Bench {
+            job: None,
+            field_frames: true,
+            ..
+        } => {
+            eprintln!("error: --field-frames applies to --job penetrate only");
+            Ok(2)
+        }
         Command::Bench {
             grains,
             steps,
@@ -469,6 +479,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<i32> {
             general,
             job: None,
             preset: _,
+            field_frames: false,
         } => bench::run(bench::BenchOptions {
             grains: grains as usize,
             steps,
