@@ -339,4 +339,19 @@ fn the_lattice_bench_places_every_grain_of_the_preset_at_once() {
     assert!(printed_value(&stdout, "memory_per_grain_bytes") < 1024.0);
     assert!(printed_value(&stdout, "particle_steps_per_s") > 0.0);
     assert!(!dir.path().join("target").exists(), "nothing cached");
+    let refused = kphi_in(
+        dir.path(),
+        &[
+            "bench",
+            "--job",
+            "lattice",
+            "--preset",
+            "smoke",
+            "--export-lammps",
+            "out",
+        ],
+    );
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--export-lammps"));
+    assert!(!dir.path().join("out").exists(), "nothing written");
 }
