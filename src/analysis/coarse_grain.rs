@@ -409,14 +409,19 @@ pub fn coarse_grain(
     let norm = cut_gaussian_norm();
     let probe = |p: [f64; 3], buffers: &mut ProbeBuffers| -> ProbeSums {
         let mut sums = ProbeSums::default();
-        contact_hash.for_each_near(p, basic_radius, |q| {
-            let d = sub(contact_points[q], p);
-            if dot(d, d) < basic_radius * basic_radius {
-                sums.contacts += 1.0;
-            }
-        });
+        // Contacts within 1.5 d of the probe, counted (whole numbers: any order sums alike).
+        // The Gaussian counts them in its own visit of the contacts below.
+        let count_contacts = |sums: &mut ProbeSums| {
+            contact_hash.for_each_near(p, basic_radius, |q| {
+                let d = sub(contact_points[q], p);
+                if dot(d, d) < basic_radius * basic_radius {
+                    sums.contacts += 1.0;
+                }
+            })
+        };
         match estimator {
             Estimator::Paper { grain_diameter: d } => {
+                count_contacts(&mut sums);
                 let volume = std::f64::consts::PI * (3.0 * d).powi(3) / 6.0;
                 let w = paper_equivalent_width(d);
                 let inside = &mut buffers.inside;
@@ -505,9 +510,19 @@ pub fn coarse_grain(
                 // (with a margin far above rounding, so no segment within reach is dropped)
                 let candidate_radius = (reach + largest_radius) * (1.0 + 1e-9);
                 let candidate_radius2 = candidate_radius * candidate_radius;
+                // One visit serves the count too when its ball holds the count's 1.5 d.
+                let counted_here = reach + largest_radius >= basic_radius;
+                if !counted_here {
+                    count_contacts(&mut sums);
+                }
+                let contacts = &mut sums.contacts;
                 contact_hash.for_each_near(p, reach + largest_radius, |q| {
                     let d = sub(contact_points[q], p);
-                    if dot(d, d) > candidate_radius2 {
+                    let distance2 = dot(d, d);
+                    if counted_here && distance2 < basic_radius * basic_radius {
+                        *contacts += 1.0;
+                    }
+                    if distance2 > candidate_radius2 {
                         return;
                     }
                     let (_, start, end) = branch(q);
